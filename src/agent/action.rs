@@ -1,0 +1,40 @@
+//! The pick-and-place action (spec `tasks.md` §4).
+
+use crate::render::Pixel;
+use serde::{Deserialize, Serialize};
+
+/// A position (x, y, z in metres) and a quaternion written (x, y, z, w).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub position: [f64; 3],
+    pub rotation: [f64; 4],
+}
+
+impl Pose {
+    /// A pose rotated only about world +z by `yaw` radians.
+    pub fn from_yaw(position: [f64; 3], yaw: f64) -> Self {
+        let (s, c) = (yaw / 2.0).sin_cos();
+        Self { position, rotation: [0.0, 0.0, s, c] }
+    }
+
+    /// The yaw of a yaw-only quaternion, in (−π, π].
+    pub fn yaw(&self) -> f64 {
+        let [x, y, z, w] = self.rotation;
+        (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+    }
+}
+
+/// One pick and one place. `pick_px`/`place_px` are heightmap cells; `rot_index` k ∈ 0..n_rot
+/// gives θ = k·2π/n_rot and the place pose carries a yaw of −θ.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Action {
+    pub pick: Pose,
+    pub place: Pose,
+    pub pick_px: Pixel,
+    pub place_px: Pixel,
+    pub rot_index: usize,
+    /// The policy's probability of its pick (1.0 for the scripted expert).
+    pub pick_confidence: f32,
+    /// The policy's probability of its place (1.0 for the scripted expert).
+    pub place_confidence: f32,
+}

@@ -1,0 +1,33 @@
+//! Agents: whatever turns an observation and an instruction into a pick-and-place action.
+
+mod action;
+mod affordance;
+
+pub use action::{Action, Pose};
+pub use affordance::Affordances;
+
+use crate::render::Observation;
+
+/// A policy acting from what it sees and what it is told.
+///
+/// The scripted expert is not an `Agent`: it reads the simulator's state, not the observation,
+/// and is plugged into the episode loop by the tasks module.
+pub trait Agent {
+    /// A short name for tables and logs (`"cliport"`, …).
+    fn name(&self) -> &str;
+    /// Chooses the next pick and place.
+    fn act(&mut self, obs: &Observation, instruction: &str) -> Result<Action, AgentError>;
+    /// The affordance maps behind the last action, for whoever wants to draw them.
+    fn affordances(&self) -> Option<&Affordances> {
+        None
+    }
+}
+
+/// Why an agent could not act.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error("model error: {0}")]
+    Model(String),
+    #[error("bad instruction: {0}")]
+    Instruction(String),
+}

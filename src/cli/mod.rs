@@ -1,0 +1,34 @@
+//! Command-line interface: one file per subcommand.
+
+use clap::{Parser, Subcommand};
+
+/// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
+#[derive(Parser)]
+#[command(name = "cliport", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print the version and the modules this build contains.
+    Version,
+}
+
+pub fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result: anyhow::Result<()> = match cli.command {
+        Command::Version => {
+            println!("cliport {}", env!("CARGO_PKG_VERSION"));
+            Ok(())
+        }
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
