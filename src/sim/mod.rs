@@ -1,0 +1,14 @@
+//! The simulated tabletop (spec `tasks.md` §1, §5, §10): rapier bodies for the table and the
+//! objects, settling, and the suction pick-and-place primitive.
+
+pub mod assets;
+mod kit_outlines;
+mod suction;
+mod world;
+
+pub use kit_outlines::{kit_outline, KitOutline, Loop, KIT_OUTLINES, KIT_SHAPE_COUNT};
+pub use suction::{PrimitiveOutcome, Touch, LIFT_HEIGHT};
+pub use world::{
+    ObjectId, ObjectKind, SettleOutcome, World, OBS_Z_MAX, REST_SPEED, SETTLE_BUDGET, TASK_Z_MAX,
+    TIME_STEP,
+};
