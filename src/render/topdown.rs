@@ -20,7 +20,28 @@ pub const SHADING: f32 = 0.9375;
 
 /// Rays per cell along each axis; a cell takes the highest of its `SUBSAMPLES²` hits, as the
 /// original keeps the highest of the camera points falling in a cell.
-pub const SUBSAMPLES: usize = 2;
+pub const SUBSAMPLES: usize = 3;
+
+/// How far beyond a cell its rays reach, in metres: (low x, high x, low y, high y). The original's
+/// fused maps show objects slightly grown (its point clouds are displaced by about a millimetre:
+/// spec §3.1 back-projects pixel indices without the half-pixel centre offset, and §3.3 keeps the
+/// highest point of three cameras); objects grow most towards +x, where the front camera looks
+/// from. Fitted on `tests/fixtures/fidelity` (see `tests/render.rs`).
+pub const SAMPLE_REACH: [f32; 4] = [0.001, 0.0005, 0.0005, 0.0005];
+
+/// Offsets from a cell's lower corner of its `n × n` rays.
+fn sample_offsets(n: usize) -> Vec<(f32, f32)> {
+    let ps = PIXEL_SIZE as f32;
+    let [xl, xh, yl, yh] = SAMPLE_REACH;
+    let at = |k: usize, lo: f32, hi: f32| -lo + (k as f32 + 0.5) / n as f32 * (ps + lo + hi);
+    let mut out = Vec::with_capacity(n * n);
+    for sy in 0..n {
+        for sx in 0..n {
+            out.push((at(sx, xl, xh), at(sy, yl, yh)));
+        }
+    }
+    out
+}
 
 /// One object as the renderer needs it.
 pub struct SceneItem<'a> {
@@ -32,21 +53,46 @@ pub struct SceneItem<'a> {
 }
 
 /// Raw top-down maps: height (m above z = 0), albedo and owner per cell, row-major
-/// `[OBS_H][OBS_W]`. Cells showing the table have height 0, [`TABLE_ALBEDO`] and owner `None`.
+/// `[OBS_H][OBS_W]`. Cells with no object have height 0 and owner `None` (and show the
+/// `background`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TopDown {
     pub height: Vec<f32>,
     pub albedo: Vec<[u8; 3]>,
     pub owner: Vec<Option<usize>>,
+    pub background: Background,
 }
 
-/// Casts the rays. Surfaces at or above `z_max` are cut (the map keeps z < `z_max`).
+/// What a cell shows where no object is above it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Background {
+    /// The visible table (spec §1: it covers exactly the map): height 0, table colour.
+    Table,
+    /// Nothing: the cell is unseen, black with height 0 (spec §3.2).
+    Empty,
+}
+
+/// Casts the rays with [`SUBSAMPLES`]² rays per cell over the table. Surfaces at or above
+/// `z_max` are cut (the map keeps z < `z_max`).
 pub fn top_down<'a>(items: impl IntoIterator<Item = SceneItem<'a>>, z_max: f32) -> TopDown {
+    top_down_with(items, z_max, Background::Table, SUBSAMPLES)
+}
+
+/// [`top_down`] with a chosen background and `subsamples`² rays per cell (at least 1).
+pub fn top_down_with<'a>(
+    items: impl IntoIterator<Item = SceneItem<'a>>,
+    z_max: f32,
+    background: Background,
+    subsamples: usize,
+) -> TopDown {
     let n = OBS_H * OBS_W;
+    let subsamples = subsamples.max(1);
+    let offsets = sample_offsets(subsamples);
     let mut out = TopDown {
         height: vec![0.0; n],
         albedo: vec![TABLE_ALBEDO; n],
         owner: vec![None; n],
+        background,
     };
     let (x0, y0, ps) = (BOUNDS[0][0] as f32, BOUNDS[1][0] as f32, PIXEL_SIZE as f32);
     let z_top = z_max - 1e-5;
@@ -54,7 +100,7 @@ pub fn top_down<'a>(items: impl IntoIterator<Item = SceneItem<'a>>, z_max: f32) 
     for item in items {
         for part in item.parts {
             let pose = item.pose * part.local;
-            let r = part.bounding_radius();
+            let r = part.bounding_radius() + 0.001;
             let c = pose.translation;
             if c.z - r >= z_max || c.z + r <= 0.0 {
                 continue;
@@ -74,19 +120,16 @@ pub fn top_down<'a>(items: impl IntoIterator<Item = SceneItem<'a>>, z_max: f32) 
                     let cell = row * OBS_W + col;
                     let mut best = out.height[cell];
                     let mut hit = false;
-                    for sy in 0..SUBSAMPLES {
-                        for sx in 0..SUBSAMPLES {
-                            let f = |k: usize| (k as f32 + 0.5) / SUBSAMPLES as f32;
-                            let x = x0 + (col as f32 + f(sx)) * ps;
-                            let y = y0 + (row as f32 + f(sy)) * ps;
-                            let origin = inv.transform_point(Vector::new(x, y, z_top));
-                            let ray = Ray::new(origin, local_dir);
-                            if let Some(t) = part.cast_local_ray(&ray, z_top) {
-                                let z = z_top - t;
-                                if z > best {
-                                    best = z;
-                                    hit = true;
-                                }
+                    for &(dx, dy) in &offsets {
+                        let x = x0 + col as f32 * ps + dx;
+                        let y = y0 + row as f32 * ps + dy;
+                        let origin = inv.transform_point(Vector::new(x, y, z_top));
+                        let ray = Ray::new(origin, local_dir);
+                        if let Some(t) = part.cast_local_ray(&ray, z_top) {
+                            let z = z_top - t;
+                            if z > best {
+                                best = z;
+                                hit = true;
                             }
                         }
                     }
@@ -112,9 +155,10 @@ impl TopDown {
     pub fn to_observation(&self) -> Observation {
         let mut obs = Observation::empty();
         for (i, (&h, owner)) in self.height.iter().zip(&self.owner).enumerate() {
-            let rgb = match owner {
-                Some(_) => shade(self.albedo[i]),
-                None => TABLE_RENDERED,
+            let rgb = match (owner, self.background) {
+                (Some(_), _) => shade(self.albedo[i]),
+                (None, Background::Table) => TABLE_RENDERED,
+                (None, Background::Empty) => [0, 0, 0],
             };
             obs.color[3 * i..3 * i + 3].copy_from_slice(&rgb);
             obs.height[i] = h;
@@ -136,6 +180,9 @@ mod tests {
         assert!(td.owner.iter().all(|o| o.is_none()));
         let obs = td.to_observation();
         assert!(obs.color.iter().all(|&c| c == TABLE_RENDERED[0]));
+        let obs = top_down_with(std::iter::empty(), 0.28, Background::Empty, 1).to_observation();
+        assert!(obs.color.iter().all(|&c| c == 0));
+        assert!(obs.height.iter().all(|&h| h == 0.0));
     }
 
     #[test]

@@ -3,7 +3,9 @@
 
 use super::assets::{self, AssetGeometry};
 use crate::agent::Pose;
-use crate::render::{top_down, Observation, SceneItem, TopDown, VisualPart, OBS_H, OBS_W};
+use crate::render::{
+    top_down, top_down_with, Background, Observation, SceneItem, TopDown, VisualPart, OBS_H, OBS_W,
+};
 use rapier3d::math::{Pose as RPose, Rotation, Vector};
 use rapier3d::prelude::{
     CoefficientCombineRule, ColliderBuilder, ColliderHandle, PhysicsWorld, RigidBodyBuilder,
@@ -378,6 +380,11 @@ impl World {
     /// Raw top-down maps up to `z_max` (heights, albedos, owners).
     pub fn top_down(&self, z_max: f32) -> TopDown {
         top_down(self.scene_items(), z_max)
+    }
+
+    /// [`Self::top_down`] with a chosen background and `subsamples`² rays per cell.
+    pub fn top_down_with(&self, z_max: f32, background: Background, subsamples: usize) -> TopDown {
+        top_down_with(self.scene_items(), z_max, background, subsamples)
     }
 
     /// The policy observation (spec §3): colour (shaded albedo, table 47) and height maps over
