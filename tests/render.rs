@@ -1,7 +1,9 @@
 //! Renderer conventions (spec §3.2–§3.4) and fidelity against the original's observations.
 
 use cliport::agent::Pose;
-use cliport::render::{shade, Background, BOUNDS, OBS_H, OBS_W, PIXEL_SIZE, TABLE_RENDERED};
+use cliport::render::{
+    shade, Background, RaySampling, BOUNDS, OBS_H, OBS_W, PIXEL_SIZE, TABLE_RENDERED,
+};
 use cliport::sim::{World, OBS_Z_MAX};
 use std::path::{Path, PathBuf};
 
@@ -107,7 +109,7 @@ fn bare_table_and_empty_cells() {
     let mut w = World::new();
     w.add_block([0.04; 3], Pose::from_yaw([0.5, 0.0, 0.02], 0.0), RED, 0.01);
     let obs = w
-        .top_down_with(OBS_Z_MAX, Background::Empty, 1)
+        .top_down_with(OBS_Z_MAX, Background::Empty, RaySampling::Corner)
         .to_observation();
     let (u, v) = (160, 80);
     assert_eq!(obs.rgb(u, v), shade(RED));
@@ -264,7 +266,7 @@ struct Fidelity {
     color_err: [f64; 3],
 }
 
-fn compare(name: &str, subsamples: usize) -> Fidelity {
+fn compare(name: &str, sampling: RaySampling) -> Fidelity {
     let dir = fixture_dir();
     let scene: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join(format!("{name}.scene.json"))).expect("scene.json"),
@@ -281,7 +283,7 @@ fn compare(name: &str, subsamples: usize) -> Fidelity {
     );
     let w = build_scene(&scene);
     let obs = w
-        .top_down_with(OBS_Z_MAX, Background::Table, subsamples)
+        .top_down_with(OBS_Z_MAX, Background::Table, sampling)
         .to_observation();
     let (mut inter, mut union, mut ref_only, mut ours_only) = (0usize, 0, 0, 0);
     let mut dh = Vec::new();
@@ -316,7 +318,7 @@ fn compare(name: &str, subsamples: usize) -> Fidelity {
     };
     eprintln!("  occupied cells: both {inter}, original only {ref_only}, ours only {ours_only}");
     eprintln!(
-        "fidelity {name} ({subsamples}² rays/cell): IoU {:.4}, median |dh| {:.2} mm, colour error {:.1} {:.1} {:.1}",
+        "fidelity {name} ({sampling:?}): IoU {:.4}, median |dh| {:.2} mm, colour error {:.1} {:.1} {:.1}",
         f.iou,
         f.median_dh * 1e3,
         f.color_err[0],
@@ -333,7 +335,7 @@ fn compare(name: &str, subsamples: usize) -> Fidelity {
 #[test]
 fn fidelity_against_the_original_renders() {
     for name in ["packing-boxes-pairs-seed0", "packing-boxes-pairs-seed2"] {
-        let f = compare(name, cliport::render::SUBSAMPLES);
+        let f = compare(name, RaySampling::Observation);
         assert!(f.iou >= 0.945, "{name}: occupancy IoU {}", f.iou);
         assert!(f.median_dh <= 0.003, "{name}: median |dh| {}", f.median_dh);
         assert!(
@@ -350,7 +352,7 @@ fn fidelity_against_the_original_renders() {
 fn fidelity_by_subsampling() {
     for name in ["packing-boxes-pairs-seed0", "packing-boxes-pairs-seed2"] {
         for s in 1..=4 {
-            compare(name, s);
+            compare(name, RaySampling::Grid(s));
         }
     }
 }

@@ -9,7 +9,7 @@ mod visual;
 pub use observation::{Observation, OBS_CHANNELS};
 pub use pixel::{pixel_to_world, world_to_pixel, Pixel, BOUNDS, OBS_H, OBS_W, PIXEL_SIZE};
 pub use topdown::{
-    shade, top_down, top_down_with, Background, SceneItem, TopDown, SHADING, SUBSAMPLES,
-    TABLE_ALBEDO, TABLE_RENDERED,
+    shade, top_down, top_down_with, Background, RaySampling, SceneItem, TopDown, SAMPLE_REACH,
+    SHADING, SUBSAMPLES, TABLE_ALBEDO, TABLE_RENDERED,
 };
 pub use visual::{inside_loops, Outline, VisualPart, VisualShape};

@@ -29,10 +29,42 @@ pub const SUBSAMPLES: usize = 3;
 /// from. Fitted on `tests/fixtures/fidelity` (see `tests/render.rs`).
 pub const SAMPLE_REACH: [f32; 4] = [0.001, 0.0005, 0.0005, 0.0005];
 
-/// Offsets from a cell's lower corner of its `n × n` rays.
-fn sample_offsets(n: usize) -> Vec<(f32, f32)> {
+/// Where in each cell the rays go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RaySampling {
+    /// The policy observation: [`SUBSAMPLES`]² rays spread over the cell and [`SAMPLE_REACH`]
+    /// beyond it (objects look as grown as in the original's fused maps).
+    Observation,
+    /// `n × n` rays evenly inside the cell (no reach).
+    Grid(usize),
+    /// One ray at the cell's lower corner, the point [`super::pixel_to_world`] returns: a cell
+    /// owned by an object in this sampling is a pick point on that object (oracle masks).
+    Corner,
+}
+
+impl RaySampling {
+    /// Offsets of the rays from the cell's lower corner.
+    pub fn offsets(self) -> Vec<(f32, f32)> {
+        match self {
+            RaySampling::Observation => sample_offsets(SUBSAMPLES, SAMPLE_REACH),
+            RaySampling::Grid(n) => sample_offsets(n.max(1), [0.0; 4]),
+            RaySampling::Corner => vec![(0.0, 0.0)],
+        }
+    }
+
+    /// How far the rays reach beyond the cell.
+    fn reach(self) -> f32 {
+        match self {
+            RaySampling::Observation => SAMPLE_REACH.iter().fold(0.0f32, |a, &b| a.max(b)),
+            _ => 0.0,
+        }
+    }
+}
+
+/// Offsets from a cell's lower corner of its `n × n` rays spread over the cell grown by `reach`.
+fn sample_offsets(n: usize, reach: [f32; 4]) -> Vec<(f32, f32)> {
     let ps = PIXEL_SIZE as f32;
-    let [xl, xh, yl, yh] = SAMPLE_REACH;
+    let [xl, xh, yl, yh] = reach;
     let at = |k: usize, lo: f32, hi: f32| -lo + (k as f32 + 0.5) / n as f32 * (ps + lo + hi);
     let mut out = Vec::with_capacity(n * n);
     for sy in 0..n {
@@ -72,22 +104,21 @@ pub enum Background {
     Empty,
 }
 
-/// Casts the rays with [`SUBSAMPLES`]² rays per cell over the table. Surfaces at or above
-/// `z_max` are cut (the map keeps z < `z_max`).
+/// Casts the rays of the observation ([`RaySampling::Observation`]) over the table. Surfaces
+/// at or above `z_max` are cut (the map keeps z < `z_max`).
 pub fn top_down<'a>(items: impl IntoIterator<Item = SceneItem<'a>>, z_max: f32) -> TopDown {
-    top_down_with(items, z_max, Background::Table, SUBSAMPLES)
+    top_down_with(items, z_max, Background::Table, RaySampling::Observation)
 }
 
-/// [`top_down`] with a chosen background and `subsamples`² rays per cell (at least 1).
+/// [`top_down`] with a chosen background and ray sampling.
 pub fn top_down_with<'a>(
     items: impl IntoIterator<Item = SceneItem<'a>>,
     z_max: f32,
     background: Background,
-    subsamples: usize,
+    sampling: RaySampling,
 ) -> TopDown {
     let n = OBS_H * OBS_W;
-    let subsamples = subsamples.max(1);
-    let offsets = sample_offsets(subsamples);
+    let offsets = sampling.offsets();
     let mut out = TopDown {
         height: vec![0.0; n],
         albedo: vec![TABLE_ALBEDO; n],
@@ -100,24 +131,52 @@ pub fn top_down_with<'a>(
     for item in items {
         for part in item.parts {
             let pose = item.pose * part.local;
-            let r = part.bounding_radius() + 0.001;
-            let c = pose.translation;
-            if c.z - r >= z_max || c.z + r <= 0.0 {
+            let (lo, hi) = part.local_bounds();
+            // World bounds from the eight corners of the local box.
+            let (mut wlo, mut whi) = (Vector::splat(f32::MAX), Vector::splat(f32::MIN));
+            for k in 0..8 {
+                let corner = Vector::new(
+                    if k & 1 == 0 { lo.x } else { hi.x },
+                    if k & 2 == 0 { lo.y } else { hi.y },
+                    if k & 4 == 0 { lo.z } else { hi.z },
+                );
+                let w = pose.transform_point(corner);
+                wlo = wlo.min(w);
+                whi = whi.max(w);
+            }
+            if wlo.z >= z_max || whi.z <= 0.0 {
                 continue;
             }
-            let col_lo = (((c.x - r - x0) / ps).floor().max(0.0)) as usize;
-            let col_hi = (((c.x + r - x0) / ps).ceil().min(OBS_W as f32 - 1.0)).max(-1.0);
-            let row_lo = (((c.y - r - y0) / ps).floor().max(0.0)) as usize;
-            let row_hi = (((c.y + r - y0) / ps).ceil().min(OBS_H as f32 - 1.0)).max(-1.0);
+            let reach = sampling.reach();
+            let col_lo = ((wlo.x - reach - x0) / ps).floor().max(0.0) as usize;
+            let col_hi = ((whi.x + reach - x0) / ps).floor().min(OBS_W as f32 - 1.0);
+            let row_lo = ((wlo.y - reach - y0) / ps).floor().max(0.0) as usize;
+            let row_hi = ((whi.y + reach - y0) / ps).floor().min(OBS_H as f32 - 1.0);
             if col_hi < 0.0 || row_hi < 0.0 {
                 continue;
             }
             let (col_hi, row_hi) = (col_hi as usize, row_hi as usize);
             let inv = pose.inverse();
             let local_dir = inv.transform_vector(dir);
+            // An upright part is only hit by rays whose local xy lies over its local bounds:
+            // cells farther than half a cell diagonal (+ the rays' reach) are skipped.
+            let upright = local_dir.z < -0.9999;
+            let slack = ps * std::f32::consts::FRAC_1_SQRT_2 + reach;
             for row in row_lo..=row_hi {
                 for col in col_lo..=col_hi {
                     let cell = row * OBS_W + col;
+                    if upright {
+                        let cx = x0 + (col as f32 + 0.5) * ps;
+                        let cy = y0 + (row as f32 + 0.5) * ps;
+                        let l = inv.transform_point(Vector::new(cx, cy, 0.0));
+                        if l.x < lo.x - slack
+                            || l.x > hi.x + slack
+                            || l.y < lo.y - slack
+                            || l.y > hi.y + slack
+                        {
+                            continue;
+                        }
+                    }
                     let mut best = out.height[cell];
                     let mut hit = false;
                     for &(dx, dy) in &offsets {
@@ -180,7 +239,13 @@ mod tests {
         assert!(td.owner.iter().all(|o| o.is_none()));
         let obs = td.to_observation();
         assert!(obs.color.iter().all(|&c| c == TABLE_RENDERED[0]));
-        let obs = top_down_with(std::iter::empty(), 0.28, Background::Empty, 1).to_observation();
+        let obs = top_down_with(
+            std::iter::empty(),
+            0.28,
+            Background::Empty,
+            RaySampling::Corner,
+        )
+        .to_observation();
         assert!(obs.color.iter().all(|&c| c == 0));
         assert!(obs.height.iter().all(|&h| h == 0.0));
     }

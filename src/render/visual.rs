@@ -47,6 +47,33 @@ impl VisualPart {
         }
     }
 
+    /// Axis-aligned bounds (mins, maxs) of the part in its own frame.
+    pub fn local_bounds(&self) -> (Vector, Vector) {
+        match &self.shape {
+            VisualShape::Cuboid { half } => (-Vector::from(*half), Vector::from(*half)),
+            VisualShape::Prism { outer, z0, z1, .. } => {
+                let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+                for p in outer {
+                    for k in 0..2 {
+                        lo[k] = lo[k].min(p[k]);
+                        hi[k] = hi[k].max(p[k]);
+                    }
+                }
+                (
+                    Vector::new(lo[0], lo[1], *z0),
+                    Vector::new(hi[0], hi[1], *z1),
+                )
+            }
+            VisualShape::Dish { profile } => {
+                let r = profile.last().map_or(0.0, |p| p[0]);
+                let (zl, zh) = profile
+                    .iter()
+                    .fold((f32::MAX, f32::MIN), |(l, h), p| (l.min(p[1]), h.max(p[1])));
+                (Vector::new(-r, -r, zl.min(0.0)), Vector::new(r, r, zh))
+            }
+        }
+    }
+
     /// Radius of a sphere around the part origin that contains the part.
     pub fn bounding_radius(&self) -> f32 {
         match &self.shape {

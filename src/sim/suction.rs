@@ -16,7 +16,9 @@
 //!
 //! No wall clock is involved anywhere (spec §5.2 pitfall).
 
-use super::world::{from_rapier, to_rapier, ObjectId, SettleOutcome, World};
+use super::world::{
+    from_rapier, to_rapier, ObjectId, SettleOutcome, World, RELEASE_MIN_STEPS, SETTLE_BUDGET,
+};
 use crate::agent::Pose;
 use rapier3d::math::{Pose as RPose, Vector};
 use rapier3d::parry::bounding_volume::BoundingVolume;
@@ -112,7 +114,7 @@ impl World {
         self.dirty = true;
         // Retreat to postplace and settle.
         self.tool = to_rapier(place) * RPose::translation(0.0, 0.0, LIFT_HEIGHT as f32);
-        let settle = self.settle();
+        let settle = self.settle_between(RELEASE_MIN_STEPS, SETTLE_BUDGET);
         PrimitiveOutcome {
             touched,
             picked: Some(id),

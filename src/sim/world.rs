@@ -4,7 +4,8 @@
 use super::assets::{self, AssetGeometry};
 use crate::agent::Pose;
 use crate::render::{
-    top_down, top_down_with, Background, Observation, SceneItem, TopDown, VisualPart, OBS_H, OBS_W,
+    top_down, top_down_with, Background, Observation, RaySampling, SceneItem, TopDown, VisualPart,
+    OBS_H, OBS_W,
 };
 use rapier3d::math::{Pose as RPose, Rotation, Vector};
 use rapier3d::prelude::{
@@ -23,6 +24,9 @@ pub const REST_SPEED: f32 = 0.005;
 pub const SETTLE_BUDGET: usize = 1200;
 /// Settling takes at least this many steps, so that objects placed at rest start falling first.
 pub const SETTLE_MIN_STEPS: usize = 3;
+/// After a release, physics runs at least this long (0.25 s) before the rest check, as the
+/// original's tool retreat does; an object released over an edge has begun to tip by then.
+pub const RELEASE_MIN_STEPS: usize = 60;
 /// Top of the oracle / task workspace (spec §1), used by [`World::segmentation`].
 pub const TASK_Z_MAX: f32 = 0.30;
 /// Top of the observation workspace (spec §1).
@@ -331,11 +335,16 @@ impl World {
 
     /// [`Self::settle`] with a custom step budget.
     pub fn settle_with_budget(&mut self, budget: usize) -> SettleOutcome {
+        self.settle_between(SETTLE_MIN_STEPS, budget)
+    }
+
+    /// Settles taking at least `min_steps` and at most `budget` steps.
+    pub fn settle_between(&mut self, min_steps: usize, budget: usize) -> SettleOutcome {
         let mut steps = 0;
         while steps < budget {
             self.step();
             steps += 1;
-            if steps >= SETTLE_MIN_STEPS && self.at_rest() {
+            if steps >= min_steps && self.at_rest() {
                 return SettleOutcome {
                     steps,
                     settled: true,
@@ -382,9 +391,21 @@ impl World {
         top_down(self.scene_items(), z_max)
     }
 
-    /// [`Self::top_down`] with a chosen background and `subsamples`² rays per cell.
-    pub fn top_down_with(&self, z_max: f32, background: Background, subsamples: usize) -> TopDown {
-        top_down_with(self.scene_items(), z_max, background, subsamples)
+    /// [`Self::top_down`] with a chosen background and ray sampling.
+    pub fn top_down_with(
+        &self,
+        z_max: f32,
+        background: Background,
+        sampling: RaySampling,
+    ) -> TopDown {
+        top_down_with(self.scene_items(), z_max, background, sampling)
+    }
+
+    /// The scripted expert's exact top-down map (spec §2.2) over the task bounds (z < 0.30):
+    /// one ray per cell at the cell's lower corner, so every cell an object owns is a point on
+    /// that object's top ([`crate::render::pixel_to_world`] of the cell, at its height).
+    pub fn oracle_map(&self) -> TopDown {
+        self.top_down_with(TASK_Z_MAX, Background::Table, RaySampling::Corner)
     }
 
     /// The policy observation (spec §3): colour (shaded albedo, table 47) and height maps over
@@ -393,10 +414,11 @@ impl World {
         self.top_down(OBS_Z_MAX).to_observation()
     }
 
-    /// Per heightmap cell (row-major `[OBS_H][OBS_W]`), the topmost object below z = 0.30
-    /// (`None` = table).
+    /// Per heightmap cell (row-major `[OBS_H][OBS_W]`), the topmost object below z = 0.30 at
+    /// the cell's lower corner (`None` = table), as in [`Self::oracle_map`]: picking at
+    /// `pixel_to_world(cell)` of a cell owned by an object touches that object.
     pub fn segmentation(&self) -> Vec<Option<ObjectId>> {
-        let td = self.top_down(TASK_Z_MAX);
+        let td = self.oracle_map();
         debug_assert_eq!(td.owner.len(), OBS_H * OBS_W);
         td.owner.into_iter().map(|o| o.map(ObjectId)).collect()
     }
