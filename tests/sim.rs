@@ -225,3 +225,326 @@ fn same_calls_give_identical_worlds() {
     assert_eq!(p1, p2);
     assert_eq!(s1, s2);
 }
+
+// ---------- oracle-like episodes: the accuracy the scripted expert relies on ----------
+
+mod episodes {
+    use super::*;
+    use cliport::render::{pixel_to_world, Pixel, OBS_W};
+    use cliport::sim::ObjectId;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// KD partition of spec §6.5 (container-local boxes: (centre, size)).
+    fn kd(
+        lo: [f64; 3],
+        hi: [f64; 3],
+        m: f64,
+        rng: &mut ChaCha8Rng,
+        out: &mut Vec<([f64; 3], [f64; 3])>,
+    ) {
+        let axes: Vec<usize> = (0..3).filter(|&a| hi[a] - lo[a] > 2.0 * m).collect();
+        if axes.is_empty() {
+            let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+            let s = [0, 1, 2].map(|a| hi[a] - lo[a]);
+            out.push((c, s));
+            return;
+        }
+        let a = axes[rng.random_range(0..axes.len())];
+        let cut = rng.random_range(lo[a] + m..hi[a] - m);
+        let (mut h1, mut l2) = (hi, lo);
+        h1[a] = cut - 0.005;
+        l2[a] = cut + 0.005;
+        kd(lo, h1, m, rng, out);
+        kd(l2, hi, m, rng, out);
+    }
+
+    fn local_to_world(frame: &Pose, p: [f64; 3]) -> [f64; 3] {
+        let (s, c) = frame.yaw().sin_cos();
+        let o = frame.position;
+        [
+            o[0] + c * p[0] - s * p[1],
+            o[1] + s * p[0] + c * p[1],
+            o[2] + p[2],
+        ]
+    }
+
+    /// A random pose whose circle of `radius` is free of `taken` circles and inside the table.
+    fn free_pose(
+        rng: &mut ChaCha8Rng,
+        radius: f64,
+        taken: &mut Vec<([f64; 2], f64)>,
+        z: f64,
+    ) -> Option<Pose> {
+        for _ in 0..500 {
+            let x = rng.random_range(0.25 + radius..0.75 - radius);
+            let y = rng.random_range(-0.5 + radius..0.5 - radius);
+            if taken
+                .iter()
+                .all(|(c, r)| ((c[0] - x).powi(2) + (c[1] - y).powi(2)).sqrt() > r + radius)
+            {
+                taken.push(([x, y], radius));
+                return Some(Pose::from_yaw(
+                    [x, y, z],
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                ));
+            }
+        }
+        None
+    }
+
+    /// The expert's pick: a uniformly random cell of the object's mask, at its height.
+    fn pick_on(w: &World, id: ObjectId, rng: &mut ChaCha8Rng) -> Option<[f64; 3]> {
+        let map = w.oracle_map();
+        let cells: Vec<usize> = (0..map.owner.len())
+            .filter(|&i| map.owner[i] == Some(id.0))
+            .collect();
+        if cells.is_empty() {
+            return None;
+        }
+        let i = cells[rng.random_range(0..cells.len())];
+        let (x, y) = pixel_to_world(Pixel::new(i / OBS_W, i % OBS_W));
+        Some([x, y, map.height[i] as f64])
+    }
+
+    /// Zone metric of §7.3 for a box: fraction of its 2 cm sample points inside the zone.
+    fn zone_fraction(
+        w: &World,
+        id: ObjectId,
+        size: [f64; 3],
+        zone: &Pose,
+        zsize: [f64; 3],
+        zmax: f64,
+    ) -> f64 {
+        let p = w.pose(id);
+        let q = p.rotation;
+        let rot = |v: [f64; 3]| {
+            // Rotate v by quaternion q (x, y, z, w).
+            let (x, y, z, s) = (q[0], q[1], q[2], q[3]);
+            let t = [
+                2.0 * (y * v[2] - z * v[1]),
+                2.0 * (z * v[0] - x * v[2]),
+                2.0 * (x * v[1] - y * v[0]),
+            ];
+            [
+                v[0] + s * t[0] + (y * t[2] - z * t[1]),
+                v[1] + s * t[1] + (z * t[0] - x * t[2]),
+                v[2] + s * t[2] + (x * t[1] - y * t[0]),
+            ]
+        };
+        let grid = |d: f64| {
+            let mut v = Vec::new();
+            let mut t = -d / 2.0;
+            while t < d / 2.0 {
+                v.push(t);
+                t += 0.02;
+            }
+            v
+        };
+        let (zs, zc) = zone.yaw().sin_cos();
+        let (mut inside, mut all) = (0, 0);
+        for &a in &grid(size[0]) {
+            for &b in &grid(size[1]) {
+                for &c in &grid(size[2]) {
+                    let r = rot([a, b, c]);
+                    let wp = [
+                        p.position[0] + r[0],
+                        p.position[1] + r[1],
+                        p.position[2] + r[2],
+                    ];
+                    let d = [
+                        wp[0] - zone.position[0],
+                        wp[1] - zone.position[1],
+                        wp[2] - zone.position[2],
+                    ];
+                    let lx = zc * d[0] + zs * d[1];
+                    let ly = -zs * d[0] + zc * d[1];
+                    all += 1;
+                    if lx.abs() < zsize[0] / 2.0 && ly.abs() < zsize[1] / 2.0 && d[2] < zmax {
+                        inside += 1;
+                    }
+                }
+            }
+        }
+        inside as f64 / all as f64
+    }
+
+    /// packing-boxes-pairs with its expert (§11.2, §8): every box must end inside the zone.
+    #[test]
+    fn packing_boxes_episodes_succeed() {
+        let (mut ok, mut total, mut steps) = (0, 0, 0u64);
+        let (mut worst_pos, mut worst_yaw) = (0.0f64, 0.0f64);
+        let start = std::time::Instant::now();
+        for seed in 0..30u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut w = World::new();
+            let zsize: [f64; 3] = [
+                rng.random_range(0.05..0.3),
+                rng.random_range(0.05..0.3),
+                0.05,
+            ];
+            let mut taken = Vec::new();
+            let cr = 0.5 * (zsize[0].powi(2) + zsize[1].powi(2)).sqrt();
+            let Some(zone) = free_pose(&mut rng, cr, &mut taken, 0.025) else {
+                continue;
+            };
+            w.add_container(zsize, zone, BROWN);
+            let mut cells = Vec::new();
+            kd(
+                [0.01, 0.01, 0.0],
+                [zsize[0] - 0.01, zsize[1] - 0.01, zsize[2]],
+                0.05,
+                &mut rng,
+                &mut cells,
+            );
+            let mut boxes = Vec::new();
+            for (c, s) in &cells {
+                let r = 0.5 * (s[0].powi(2) + s[1].powi(2)).sqrt();
+                let Some(pose) = free_pose(&mut rng, r, &mut taken, s[2] / 2.0) else {
+                    continue;
+                };
+                let local = [
+                    c[0] - zsize[0] / 2.0,
+                    c[1] - zsize[1] / 2.0,
+                    c[2] - zsize[2] / 2.0,
+                ];
+                let target = Pose::from_yaw(local_to_world(&zone, local), zone.yaw());
+                boxes.push((w.add_block(*s, pose, RED, 0.1), *s, target));
+            }
+            w.settle();
+            let steps0 = w.steps_taken();
+            // Farthest first.
+            boxes.sort_by(|a, b| {
+                let d = |x: &(ObjectId, [f64; 3], Pose)| planar(&w.pose(x.0), &x.2);
+                d(b).total_cmp(&d(a))
+            });
+            for (id, _, target) in &boxes {
+                let obj = w.pose(*id);
+                let Some(pick) = pick_on(&w, *id, &mut rng) else {
+                    continue;
+                };
+                let out = w.pick_place(&Pose::from_yaw(pick, 0.0), &place_for(&obj, pick, target));
+                assert_eq!(
+                    out.picked,
+                    Some(*id),
+                    "seed {seed}: the pick touched {:?}",
+                    out.touched
+                );
+            }
+            steps += w.steps_taken() - steps0;
+            for (id, _, target) in &boxes {
+                let p = w.pose(*id);
+                worst_pos = worst_pos.max(planar(&p, target));
+                // Boxes are symmetric under a half turn.
+                let dy = yaw_diff(p.yaw(), target.yaw());
+                worst_yaw = worst_yaw.max(dy.min(std::f64::consts::PI - dy));
+            }
+            let frac: f64 = boxes
+                .iter()
+                .map(|(id, s, _)| zone_fraction(&w, *id, *s, &zone, zsize, 0.0525))
+                .sum::<f64>()
+                / boxes.len().max(1) as f64;
+            total += 1;
+            if frac > 0.99 {
+                ok += 1;
+            } else {
+                eprintln!(
+                    "seed {seed}: {} boxes, zone fraction {frac:.3}",
+                    boxes.len()
+                );
+            }
+        }
+        eprintln!(
+            "packing episodes: {ok}/{total} succeeded, {steps} physics steps, {:.1} ms each",
+            start.elapsed().as_secs_f64() * 1e3 / total as f64
+        );
+        eprintln!(
+            "worst placement error: {:.2} mm, {:.2}°",
+            worst_pos * 1e3,
+            worst_yaw.to_degrees()
+        );
+        assert!(ok as f64 >= 0.97 * total as f64, "{ok}/{total}");
+        assert!(worst_pos < 0.003 && worst_yaw < 1f64.to_radians());
+    }
+
+    /// put-block-in-bowl with its expert (§11.1): the block must end within 5 cm of the bowl origin.
+    #[test]
+    fn block_in_bowl_episodes_succeed() {
+        let mut ok = 0;
+        for seed in 0..40u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(1000 + seed);
+            let mut w = World::new();
+            let mut taken = Vec::new();
+            let bowl_pose = free_pose(&mut rng, 0.085, &mut taken, 0.0).unwrap();
+            let bowl = w.add_fixed_bowl(bowl_pose, BROWN);
+            let block_pose = free_pose(&mut rng, 0.03, &mut taken, 0.02).unwrap();
+            let block = w.add_block([0.04; 3], block_pose, RED, 0.01);
+            // Distractor bowls and blocks around.
+            for i in 0..4 {
+                if i % 2 == 0 {
+                    if let Some(p) = free_pose(&mut rng, 0.085, &mut taken, 0.0) {
+                        w.add_bowl(p, [78, 121, 167]);
+                    }
+                } else if let Some(p) = free_pose(&mut rng, 0.03, &mut taken, 0.02) {
+                    w.add_block([0.04; 3], p, [89, 169, 79], 0.01);
+                }
+            }
+            w.settle();
+            let obj = w.pose(block);
+            let pick = pick_on(&w, block, &mut rng).unwrap();
+            let target = w.pose(bowl);
+            let place = place_for(&obj, pick, &Pose::from_yaw(target.position, obj.yaw()));
+            let out = w.pick_place(&Pose::from_yaw(pick, 0.0), &place);
+            assert_eq!(out.picked, Some(block));
+            let d = planar(&w.pose(block), &target);
+            if d < 0.05 {
+                ok += 1;
+            } else {
+                eprintln!("seed {seed}: block ended {d:.3} m from the bowl origin");
+            }
+        }
+        assert!(ok >= 39, "{ok}/40");
+    }
+
+    /// packing-shapes (§11.3): a kit piece placed at the container centre ends inside it.
+    #[test]
+    fn kit_shape_into_container_episodes_succeed() {
+        let mut ok = 0;
+        for seed in 0..40u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(2000 + seed);
+            let mut w = World::new();
+            let mut taken = Vec::new();
+            let zsize: [f64; 3] = [
+                rng.random_range(0.1..0.15),
+                rng.random_range(0.1..0.15),
+                0.05,
+            ];
+            let zone = free_pose(&mut rng, 0.11, &mut taken, 0.025).unwrap();
+            w.add_container(zsize, zone, BROWN);
+            let shape = (seed as usize) % 20;
+            let p = free_pose(&mut rng, 0.06, &mut taken, 0.01).unwrap();
+            let id = w.add_kit_shape(shape, [0.003, 0.003, 0.001], p, RED, false);
+            w.settle();
+            let obj = w.pose(id);
+            let Some(pick) = pick_on(&w, id, &mut rng) else {
+                panic!("shape {shape} invisible")
+            };
+            let target = Pose::from_yaw([zone.position[0], zone.position[1], 0.0], zone.yaw());
+            let out = w.pick_place(&Pose::from_yaw(pick, 0.0), &place_for(&obj, pick, &target));
+            assert_eq!(out.picked, Some(id), "shape {shape}");
+            let e = w.pose(id);
+            let (s, c) = zone.yaw().sin_cos();
+            let d = [
+                e.position[0] - zone.position[0],
+                e.position[1] - zone.position[1],
+            ];
+            let (lx, ly) = (c * d[0] + s * d[1], -s * d[0] + c * d[1]);
+            if lx.abs() < zsize[0] / 2.0 && ly.abs() < zsize[1] / 2.0 {
+                ok += 1;
+            } else {
+                eprintln!("seed {seed} shape {shape}: ended at local ({lx:.3}, {ly:.3})");
+            }
+        }
+        assert!(ok >= 39, "{ok}/40");
+    }
+}
