@@ -2,6 +2,7 @@
 //! pixel ↔ world conversion, and pictures for people.
 
 mod observation;
+pub mod picture;
 mod pixel;
 mod topdown;
 mod visual;
