@@ -548,3 +548,44 @@ mod episodes {
         assert!(ok >= 39, "{ok}/40");
     }
 }
+
+#[test]
+fn a_rigid_bowl_can_be_picked_and_placed() {
+    let mut w = World::new();
+    w.add_container(
+        [0.2, 0.2, 0.05],
+        Pose::from_yaw([0.5, 0.2, 0.025], 0.0),
+        BROWN,
+    );
+    let bowl = w.add_bowl(Pose::from_yaw([0.4, -0.25, 0.0], 0.4), [78, 121, 167]);
+    w.settle();
+    // Onto the table, then into the container (compound against compound).
+    for (i, target) in [[0.65, -0.3], [0.5, 0.2]].into_iter().enumerate() {
+        let p = w.pose(bowl);
+        let (s, co) = p.yaw().sin_cos();
+        let centre = [
+            p.position[0] + co * -0.0254 - s * 0.0088,
+            p.position[1] + s * -0.0254 + co * 0.0088,
+        ];
+        let pick = Pose::from_yaw([centre[0], centre[1], 0.01], 0.0);
+        // The tool goes to the target; the origin keeps its offset from the pick point.
+        let place = Pose::from_yaw([target[0], target[1], 0.0], 0.0);
+        let off = [p.position[0] - centre[0], p.position[1] - centre[1]];
+        let out = w.pick_place(&pick, &place);
+        assert_eq!(out.picked, Some(bowl), "move {i}");
+        assert!(out.settle.settled);
+        let e = w.pose(bowl);
+        let want = Pose::from_yaw([target[0] + off[0], target[1] + off[1], 0.0], 0.0);
+        assert!(planar(&e, &want) < 0.003, "move {i}: {}", planar(&e, &want));
+        // Upright: the quaternion's x, y parts stay small.
+        assert!(
+            e.rotation[0].abs() < 0.02 && e.rotation[1].abs() < 0.02,
+            "{:?}",
+            e.rotation
+        );
+    }
+    assert!(
+        w.pose(bowl).position[2] > 0.0005,
+        "rests on the container floor"
+    );
+}
