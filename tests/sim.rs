@@ -589,3 +589,40 @@ fn a_rigid_bowl_can_be_picked_and_placed() {
         "rests on the container floor"
     );
 }
+
+#[test]
+fn a_box_released_over_a_wall_edge_tips_over() {
+    let mut w = World::new();
+    w.add_container(
+        [0.2, 0.2, 0.05],
+        Pose::from_yaw([0.5, 0.0, 0.025], 0.0),
+        BROWN,
+    );
+    let id = w.add_block(
+        [0.05, 0.05, 0.05],
+        Pose::from_yaw([0.5, -0.3, 0.025], 0.0),
+        RED,
+        0.1,
+    );
+    w.settle();
+    // Centre 1.5 cm inside the wall at x = 0.6: the box rests on the wall top, overhanging.
+    let out = w.pick_place(
+        &Pose::from_yaw([0.5, -0.3, 0.05], 0.0),
+        &Pose::from_yaw([0.585, 0.0, 0.05], 0.0),
+    );
+    assert_eq!(out.picked, Some(id));
+    let released = out.released_at.expect("placed");
+    assert!(
+        released.position[2] > 0.07,
+        "released on the wall top: {released:?}"
+    );
+    assert!(out.settle.settled, "{:?}", out.settle);
+    let p = w.pose(id);
+    eprintln!("after tipping: {p:?}, {} steps", out.settle.steps);
+    // It has fallen off the wall edge into the box: lower, and no longer where it was released.
+    assert!(
+        p.position[2] < released.position[2] - 0.01,
+        "z {}",
+        p.position[2]
+    );
+}

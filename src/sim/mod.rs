@@ -9,6 +9,6 @@ mod world;
 pub use kit_outlines::{kit_outline, KitOutline, Loop, KIT_OUTLINES, KIT_SHAPE_COUNT};
 pub use suction::{PrimitiveOutcome, Touch, LIFT_HEIGHT};
 pub use world::{
-    ObjectId, ObjectKind, SettleOutcome, World, OBS_Z_MAX, RELEASE_MIN_STEPS, REST_SPEED,
+    ObjectId, ObjectKind, SettleOutcome, SimError, World, OBS_Z_MAX, RELEASE_MIN_STEPS, REST_SPEED,
     SETTLE_BUDGET, TASK_Z_MAX, TIME_STEP,
 };

@@ -61,6 +61,18 @@ pub(super) struct Object {
     pub visuals: Vec<VisualPart>,
 }
 
+/// Requests the simulator cannot carry out.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error(
+        "unknown kitting shape {index}: shapes are numbered 0..{}",
+        super::KIT_SHAPE_COUNT
+    )]
+    UnknownShape { index: usize },
+    #[error("kitting shape scale {scale:?} must be positive on every axis (default [0.003, 0.003, 0.001])")]
+    BadScale { scale: [f64; 3] },
+}
+
 /// How a settle ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SettleOutcome {
@@ -221,10 +233,28 @@ impl World {
         self.insert(ObjectKind::Bowl, assets::bowl(color), pose, color, None)
     }
 
+    /// [`Self::add_kit_shape`] that refuses a shape index outside 0..20 or a non-positive scale.
+    pub fn try_add_kit_shape(
+        &mut self,
+        shape: usize,
+        scale: [f64; 3],
+        pose: Pose,
+        color: [u8; 3],
+        fixed: bool,
+    ) -> Result<ObjectId, SimError> {
+        if shape >= super::KIT_SHAPE_COUNT {
+            return Err(SimError::UnknownShape { index: shape });
+        }
+        if scale.iter().any(|s| s.is_nan() || *s <= 0.0) {
+            return Err(SimError::BadScale { scale });
+        }
+        Ok(self.add_kit_shape(shape, scale, pose, color, fixed))
+    }
+
     /// A kitting piece of outline `shape` (0..20, Appendix B) at the original's mesh `scale`
     /// ([`assets::KIT_DEFAULT_SCALE`] = Appendix sizes, 2 cm thick); origin at the bottom face.
-    /// Rigid (mass 0.1) unless `fixed`. A shape index out of range is clamped to 19 — callers
-    /// pick indices from [`super::KIT_SHAPE_COUNT`].
+    /// Rigid (mass 0.1) unless `fixed`. A shape index out of range is clamped to 19 and a
+    /// non-positive scale made tiny; [`Self::try_add_kit_shape`] reports them instead.
     pub fn add_kit_shape(
         &mut self,
         shape: usize,
@@ -429,5 +459,30 @@ impl World {
             .iter()
             .position(|o| o.as_ref().is_some_and(|o| o.collider == c))
             .map(ObjectId)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn world_can_move_between_threads() {
+        fn assert_send<T: Send>() {}
+        assert_send::<World>();
+    }
+
+    #[test]
+    fn bad_kit_shapes_are_reported() {
+        let mut w = World::new();
+        let pose = Pose::from_yaw([0.5, 0.0, 0.0], 0.0);
+        let e = w.try_add_kit_shape(20, assets::KIT_DEFAULT_SCALE, pose, [0; 3], false);
+        assert_eq!(e, Err(SimError::UnknownShape { index: 20 }));
+        let e = w.try_add_kit_shape(3, [0.003, 0.0, 0.001], pose, [0; 3], false);
+        assert!(matches!(e, Err(SimError::BadScale { .. })));
+        assert!(w
+            .try_add_kit_shape(3, assets::KIT_DEFAULT_SCALE, pose, [0; 3], true)
+            .is_ok());
+        assert!(w.is_fixed(ObjectId(0)));
     }
 }
