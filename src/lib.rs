@@ -4,5 +4,7 @@
 //! [`agent`] (action) → back into [`sim`]; [`tasks`] define scenes, language and rewards.
 
 pub mod agent;
-pub mod render;
 pub mod checkpoint;
+pub mod render;
+pub mod sim;
+pub mod tasks;

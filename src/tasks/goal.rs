@@ -1,0 +1,163 @@
+//! Goal records and the reward bookkeeping shared by all tasks (spec `tasks.md` §7.1, §7.4).
+
+use super::metric::{points_in_zone, pose_matches};
+use crate::agent::Pose;
+use crate::sim::{ObjectId, World};
+use std::collections::VecDeque;
+
+/// An object a goal is about.
+#[derive(Debug, Clone)]
+pub struct GoalObject {
+    pub id: ObjectId,
+    /// Yaw symmetry in radians for the pose metric (0 = yaw ignored).
+    pub symmetry: f64,
+    /// Object-frame sample points for the zone metric.
+    pub points: Vec<[f64; 3]>,
+}
+
+/// How a goal is scored.
+#[derive(Debug, Clone)]
+pub enum Metric {
+    /// Fraction of objects matching an allowed target (planar `pos_eps`, yaw `rot_eps`).
+    Pose { pos_eps: f64, rot_eps: f64 },
+    /// Fraction of sample points inside the zone footprint and below `zmax` (zone frame).
+    Zone {
+        zone: Pose,
+        size: [f64; 3],
+        zmax: f64,
+    },
+}
+
+/// One goal (§7.1).
+#[derive(Debug, Clone)]
+pub struct Goal {
+    pub objects: Vec<GoalObject>,
+    /// `matches[i][j]`: object i may go to target j.
+    pub matches: Vec<Vec<bool>>,
+    pub targets: Vec<Pose>,
+    /// Targets reusable (only affects the expert).
+    pub replace: bool,
+    /// The expert turns the object to the target yaw.
+    pub rotations: bool,
+    pub metric: Metric,
+    /// The reward this goal is worth.
+    pub weight: f64,
+    pub instruction: String,
+}
+
+impl Goal {
+    /// Does object `i` (at `pose`) match target `j`? For zone goals this is the pose test with
+    /// the engine defaults (1 cm, 15°), as the expert uses it.
+    pub fn object_matches(&self, i: usize, pose: &Pose, j: usize) -> bool {
+        let (pos_eps, rot_eps) = match self.metric {
+            Metric::Pose { pos_eps, rot_eps } => (pos_eps, rot_eps),
+            Metric::Zone { .. } => (DEFAULT_POS_EPS, DEFAULT_ROT_EPS),
+        };
+        pose_matches(
+            pose,
+            &self.targets[j],
+            self.objects[i].symmetry,
+            pos_eps,
+            rot_eps,
+        )
+    }
+
+    /// Score of this goal in the current world, in [0, weight].
+    pub fn score(&self, world: &World) -> f64 {
+        if self.objects.is_empty() {
+            return 0.0;
+        }
+        match &self.metric {
+            Metric::Pose { .. } => {
+                let n = (0..self.objects.len())
+                    .filter(|&i| {
+                        let pose = world.pose(self.objects[i].id);
+                        (0..self.targets.len())
+                            .any(|j| self.matches[i][j] && self.object_matches(i, &pose, j))
+                    })
+                    .count();
+                self.weight * n as f64 / self.objects.len() as f64
+            }
+            Metric::Zone { zone, size, zmax } => {
+                let (mut inside, mut total) = (0usize, 0usize);
+                for o in &self.objects {
+                    inside += points_in_zone(&o.points, &world.pose(o.id), zone, *size, *zmax);
+                    total += o.points.len();
+                }
+                if total == 0 {
+                    0.0
+                } else {
+                    self.weight * inside as f64 / total as f64
+                }
+            }
+        }
+    }
+}
+
+/// Default pose tolerance of the engine.
+pub const DEFAULT_POS_EPS: f64 = 0.01;
+/// Default yaw tolerance of the engine (15°).
+pub const DEFAULT_ROT_EPS: f64 = 15.0 * std::f64::consts::PI / 180.0;
+
+/// The goal list of an episode with the reward accumulator (§7.4).
+#[derive(Debug, Clone, Default)]
+pub struct Progress {
+    goals: VecDeque<Goal>,
+    completed_text: String,
+    /// Sum of weights of completed goals (P).
+    completed: f64,
+    /// Total reward handed out so far (C).
+    handed_out: f64,
+}
+
+impl Progress {
+    pub fn new(goals: Vec<Goal>, completed_text: &str) -> Self {
+        Self {
+            goals: goals.into(),
+            completed_text: completed_text.to_string(),
+            completed: 0.0,
+            handed_out: 0.0,
+        }
+    }
+
+    /// The current goal.
+    pub fn current(&self) -> Option<&Goal> {
+        self.goals.front()
+    }
+
+    /// Scores the current goal after an action and advances the bookkeeping; returns the
+    /// cumulative reward C.
+    pub fn update(&mut self, world: &World) -> f64 {
+        if let Some(goal) = self.goals.front() {
+            let s = goal.score(world);
+            self.handed_out = self.completed + s;
+            if (goal.weight - s).abs() < 0.01 {
+                self.completed += goal.weight;
+                self.goals.pop_front();
+            }
+        }
+        self.handed_out
+    }
+
+    /// Cumulative reward so far.
+    pub fn total(&self) -> f64 {
+        self.handed_out
+    }
+
+    pub fn done(&self) -> bool {
+        self.goals.is_empty() || self.handed_out > 0.99
+    }
+
+    /// The instruction of the current goal, or the completed string.
+    pub fn instruction(&self) -> String {
+        self.goals
+            .front()
+            .map(|g| g.instruction.clone())
+            .unwrap_or_else(|| self.completed_text.clone())
+    }
+
+    /// Drops all goals (the expert gave up).
+    pub fn clear(&mut self) {
+        self.goals.clear();
+    }
+}

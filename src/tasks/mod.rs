@@ -1,0 +1,96 @@
+//! Tasks: scenes from a seed, language goals, partial-credit rewards and the scripted expert
+//! (spec `tasks.md` §6–§9, §11).
+//!
+//! The code implements task *families* ([`families`]); the benchmark's *variants*
+//! (`packing-boxes-pairs-seen-colors`, …) are data in `tasks/*.toml`, compiled into the binary.
+//! [`make_task`] turns a variant name into a [`Task`].
+
+mod config;
+mod error;
+pub mod families;
+mod frames;
+mod goal;
+pub mod language;
+mod metric;
+mod oracle;
+mod palette;
+mod partition;
+mod placement;
+mod split;
+mod variant_task;
+
+use std::collections::BTreeMap;
+
+pub use config::{variant, variants, MaxSteps, VariantConfig};
+pub use error::TaskError;
+pub use goal::{Goal, GoalObject, Metric, Progress};
+pub use language::{fill_template, ground_instruction, Grounding};
+pub use metric::{pose_matches, zone_points};
+pub use palette::{palette, Palette};
+pub use partition::kd_partition;
+pub use placement::{free_mask, random_pose, random_size};
+pub use split::{split_seeds, Split};
+pub use variant_task::VariantTask;
+
+use crate::agent::Action;
+use crate::sim::World;
+
+/// Slot values of a goal: placeholder name → text (`{"colors": "blue and yellow"}`).
+pub type Slots = BTreeMap<String, String>;
+
+/// One benchmark task: builds its scene, states its goal, scores the world, knows the expert move.
+///
+/// Call order per episode: [`Task::reset`] (or [`Task::reset_with`]), then per step
+/// `instruction` → act → `World::pick_place` → [`Task::reward`] (exactly once per action: it
+/// advances the goal bookkeeping) → [`Task::done`].
+pub trait Task: Send {
+    /// The variant name (`"packing-shapes"`).
+    fn name(&self) -> &str;
+    /// Empties `world` and builds this task's scene for `seed`; the world is settled afterwards.
+    fn reset(&mut self, world: &mut World, seed: u64) -> Result<(), TaskError> {
+        self.reset_with(world, seed, &Slots::new()).map(|_| ())
+    }
+    /// Like [`Task::reset`], but the goal uses the requested slot values where given
+    /// (`{"colors": "gray"}` → the relevant boxes are gray). Returns warnings about requests
+    /// that could not be honoured (unknown colour, …); the scene is built anyway.
+    fn reset_with(
+        &mut self,
+        world: &mut World,
+        seed: u64,
+        slots: &Slots,
+    ) -> Result<Vec<String>, TaskError>;
+    /// The current goal in the task's own template (the "completed" string once all goals are done).
+    fn instruction(&self) -> String;
+    /// Placeholder values of the current goal.
+    fn slots(&self) -> Slots;
+    /// The task's own template, e.g. `"pack all the {colors} blocks into the brown box"`.
+    fn default_template(&self) -> String;
+    /// Cumulative partial credit in [0, 1] after the last action (spec §7.4).
+    fn reward(&mut self, world: &World) -> f64;
+    /// No goal left, or more than 0.99 handed out.
+    fn done(&self) -> bool;
+    /// The scripted expert's next action (spec §8); `None` when it gives up (nothing visible).
+    fn oracle(&mut self, world: &World) -> Option<Action>;
+    /// Step budget of the current episode (some tasks set it at reset).
+    fn max_steps(&self) -> usize;
+    /// Fixes the split (train colours/shapes vs eval ones) for later resets. Without it the split
+    /// follows the seed: even seeds are training seeds, odd seeds val/test (spec §13).
+    fn set_split(&mut self, _split: Option<Split>) {}
+}
+
+/// Names of all task variants, sorted.
+pub fn task_names() -> Vec<String> {
+    variants().iter().map(|v| v.name.clone()).collect()
+}
+
+/// The task variant called `name`; an unknown name is an error listing the valid ones.
+pub fn make_task(name: &str) -> Result<Box<dyn Task>, TaskError> {
+    Ok(Box::new(VariantTask::new(variant(name)?.clone())?))
+}
+
+/// Like [`make_task`] with the split fixed (see [`Task::set_split`]).
+pub fn make_task_in(name: &str, split: Split) -> Result<Box<dyn Task>, TaskError> {
+    let mut task = make_task(name)?;
+    task.set_split(Some(split));
+    Ok(task)
+}
