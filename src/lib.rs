@@ -5,6 +5,7 @@
 
 pub mod agent;
 pub mod checkpoint;
+pub mod episode;
 pub mod render;
 pub mod sim;
 pub mod tasks;

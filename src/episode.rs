@@ -1,0 +1,163 @@
+//! The one episode loop: reset → observe → act (scripted expert or an [`Agent`]) →
+//! `World::pick_place` → reward / done. `run`, `eval`, `demos` and the tests all use it; they
+//! differ only in the policy they plug in and in what they do with each step.
+
+use crate::agent::{Action, Affordances, Agent, AgentError};
+use crate::render::Observation;
+use crate::sim::World;
+use crate::tasks::{fill_template, Task, TaskError};
+
+/// Who chooses the actions.
+pub enum Policy<'a> {
+    /// The task's scripted expert (privileged state, spec §8).
+    Oracle,
+    /// A policy acting on the observation and the instruction.
+    Agent(&'a mut dyn Agent),
+}
+
+/// Knobs of one episode.
+#[derive(Debug, Clone, Default)]
+pub struct EpisodeOptions {
+    /// Step budget; `None` = the task's own `max_steps()`.
+    pub max_steps: Option<usize>,
+    /// A `{colors}`-style template filled from `task.slots()` at every step and given to the
+    /// agent instead of `task.instruction()`; `None` = the task's own instruction.
+    pub template: Option<String>,
+}
+
+/// One action of an episode.
+#[derive(Debug, Clone)]
+pub struct StepRecord {
+    /// 0-based step number.
+    pub index: usize,
+    /// The observation the action was chosen from.
+    pub obs: Observation,
+    /// The instruction the policy was given.
+    pub instruction: String,
+    pub action: Action,
+    /// Cumulative reward after this action.
+    pub reward: f64,
+}
+
+/// How an episode went.
+#[derive(Debug, Clone)]
+pub struct EpisodeResult {
+    pub task: String,
+    pub seed: u64,
+    /// The first instruction given to the policy.
+    pub instruction: String,
+    /// Reward gained by each action (may be negative).
+    pub rewards: Vec<f64>,
+    /// Sum of `rewards` = the final cumulative partial credit.
+    pub total_reward: f64,
+    /// Actions taken.
+    pub steps: usize,
+    /// Every goal completed (total reward > 0.99, the benchmark's "done" threshold).
+    pub success: bool,
+    /// The observation after the last action.
+    pub final_observation: Observation,
+    /// The scripted expert found nothing visible to pick and gave up.
+    pub oracle_gave_up: bool,
+}
+
+/// Why an episode could not be run.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    #[error(transparent)]
+    Task(#[from] TaskError),
+    #[error("the agent failed at step {step}: {source}")]
+    Agent { step: usize, source: AgentError },
+}
+
+/// Total reward above which an episode counts as solved (spec §7.4, §13).
+pub const SUCCESS_THRESHOLD: f64 = 0.99;
+
+/// Runs one episode of `task` from `seed` in a fresh world.
+pub fn run_episode(
+    task: &mut dyn Task,
+    seed: u64,
+    policy: Policy,
+    opts: &EpisodeOptions,
+    on_step: &mut dyn FnMut(&StepRecord, Option<&Affordances>),
+) -> Result<EpisodeResult, EpisodeError> {
+    let mut world = World::new();
+    task.reset(&mut world, seed)?;
+    run_prepared_episode(task, &mut world, seed, policy, opts, on_step)
+}
+
+/// The loop of [`run_episode`] on a world the caller already reset with `task`
+/// (e.g. with `Task::reset_with` and requested slot values).
+pub fn run_prepared_episode(
+    task: &mut dyn Task,
+    world: &mut World,
+    seed: u64,
+    mut policy: Policy,
+    opts: &EpisodeOptions,
+    on_step: &mut dyn FnMut(&StepRecord, Option<&Affordances>),
+) -> Result<EpisodeResult, EpisodeError> {
+    let max_steps = opts.max_steps.unwrap_or_else(|| task.max_steps());
+    let instruction_now = |task: &dyn Task| -> Result<String, TaskError> {
+        match &opts.template {
+            Some(t) => fill_template(t, &task.slots()),
+            None => Ok(task.instruction()),
+        }
+    };
+    let first_instruction = instruction_now(task)?;
+    let mut rewards = Vec::new();
+    let mut total = 0.0;
+    let mut gave_up = false;
+    for index in 0..max_steps {
+        if task.done() {
+            break;
+        }
+        let obs = world.observe();
+        let instruction = instruction_now(task)?;
+        let action = match &mut policy {
+            Policy::Oracle => match task.oracle(world) {
+                Some(a) => a,
+                None => {
+                    gave_up = true;
+                    break;
+                }
+            },
+            Policy::Agent(agent) => {
+                agent
+                    .act(&obs, &instruction)
+                    .map_err(|source| EpisodeError::Agent {
+                        step: index,
+                        source,
+                    })?
+            }
+        };
+        world.pick_place(&action.pick, &action.place);
+        world.settle();
+        let reward = task.reward(world);
+        rewards.push(reward - total);
+        total = reward;
+        let affordances = match &policy {
+            Policy::Agent(agent) => agent.affordances(),
+            Policy::Oracle => None,
+        };
+        on_step(
+            &StepRecord {
+                index,
+                obs,
+                instruction,
+                action,
+                reward,
+            },
+            affordances,
+        );
+    }
+    Ok(EpisodeResult {
+        task: task.name().to_string(),
+        seed,
+        instruction: first_instruction,
+        steps: rewards.len(),
+        rewards,
+        total_reward: total,
+        success: total > SUCCESS_THRESHOLD,
+        final_observation: world.observe(),
+        oracle_gave_up: gave_up,
+    })
+}
