@@ -129,8 +129,8 @@ pub fn run_prepared_episode(
                     })?
             }
         };
+        // The primitive settles the world afterwards (spec §5.4).
         world.pick_place(&action.pick, &action.place);
-        world.settle();
         let reward = task.reward(world);
         rewards.push(reward - total);
         total = reward;
