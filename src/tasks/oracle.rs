@@ -3,8 +3,8 @@
 use super::frames::{compose, distance, invert, yaw_only};
 use super::goal::Goal;
 use crate::agent::{Action, Pose};
-use crate::render::{pixel_to_world, world_to_pixel, Pixel, OBS_W};
-use crate::sim::World;
+use crate::render::{pixel_to_world, world_to_pixel, Pixel, OBS_H, OBS_W};
+use crate::sim::{ObjectId, World};
 use rand::Rng;
 
 /// Number of discrete place rotations of the action interface (§4).
@@ -47,12 +47,7 @@ pub fn expert_action<R: Rng>(goal: &Goal, world: &World, rng: &mut R) -> Option<
     let obs = world.observe();
     for i in order {
         let id = goal.objects[i].id;
-        let cells: Vec<usize> = seg
-            .iter()
-            .enumerate()
-            .filter(|(_, s)| **s == Some(id))
-            .map(|(k, _)| k)
-            .collect();
+        let cells = pick_cells(&seg, id);
         if cells.is_empty() {
             continue;
         }
@@ -79,6 +74,34 @@ pub fn expert_action<R: Rng>(goal: &Goal, world: &World, rng: &mut R) -> Option<
         });
     }
     None
+}
+
+/// Cells of the object's top-down mask to pick from: the mask eroded by a 3×3 square, so that
+/// the cell's corner (where `pixel_to_world` puts the pick) lies on the object and not just
+/// beside it (a mask cell only needs part of its area covered); the whole mask when erosion
+/// leaves nothing (very thin objects).
+fn pick_cells(seg: &[Option<ObjectId>], id: ObjectId) -> Vec<usize> {
+    let owned = |r: isize, c: isize| {
+        r >= 0
+            && c >= 0
+            && (r as usize) < OBS_H
+            && (c as usize) < OBS_W
+            && seg[r as usize * OBS_W + c as usize] == Some(id)
+    };
+    let mask: Vec<usize> = (0..seg.len()).filter(|&k| seg[k] == Some(id)).collect();
+    let inner: Vec<usize> = mask
+        .iter()
+        .copied()
+        .filter(|&k| {
+            let (r, c) = ((k / OBS_W) as isize, (k % OBS_W) as isize);
+            (-1..=1).all(|dr| (-1..=1).all(|dc| owned(r + dr, c + dc)))
+        })
+        .collect();
+    if inner.is_empty() {
+        mask
+    } else {
+        inner
+    }
 }
 
 /// Discrete rotation label of an expert action (§4): θ = yaw(pick) − yaw(place), rounded to
