@@ -6,6 +6,7 @@
 
 pub mod agent;
 pub mod checkpoint;
+pub mod data;
 pub mod episode;
 pub mod render;
 pub mod sim;

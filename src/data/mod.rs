@@ -1,0 +1,10 @@
+//! Demonstration episodes on disk: one safetensors file per episode ([`episode_file`]) and a
+//! folder of them ([`Dataset`]). The format is described in the README ("Episode files").
+
+mod dataset;
+mod episode_file;
+mod error;
+
+pub use dataset::Dataset;
+pub use episode_file::{episode_file_name, read_episode, write_episode, EpisodeData, FORMAT};
+pub use error::DataError;
