@@ -4,5 +4,7 @@
 //! [`agent`] (action) → back into [`sim`]; [`tasks`] define scenes, language and rewards.
 
 pub mod agent;
-pub mod render;
 pub mod checkpoint;
+pub mod eval;
+pub mod render;
+pub mod viz;

@@ -1,0 +1,37 @@
+//! Everything that can stop a sweep, each saying what to do about it.
+
+use super::merge::MergeError;
+use super::prompts::PromptError;
+use super::report::ReportError;
+use super::shard::ShardError;
+use super::store::StoreError;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Prompt(#[from] PromptError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error(transparent)]
+    Report(#[from] ReportError),
+    #[error(transparent)]
+    Shard(#[from] ShardError),
+    #[error(transparent)]
+    Merge(#[from] MergeError),
+    #[error("unknown task {name:?}; valid tasks: {valid}")]
+    UnknownTask { name: String, valid: String },
+    #[error("no tasks given: pass --task NAME[,NAME…] (valid tasks: {valid})")]
+    NoTasks { valid: String },
+    #[error("--episodes must be at least 1 (found {0})")]
+    NoEpisodes(usize),
+    #[error("the CLIPort model is not available in this build{detail}; use --agent oracle, or a build that includes the model")]
+    ModelUnavailable { detail: String },
+    #[error("task {task}, seed {seed}: {message}")]
+    Episode {
+        task: String,
+        seed: u64,
+        message: String,
+    },
+    #[error("pictures: {0}")]
+    Viz(String),
+}

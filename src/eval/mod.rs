@@ -1,0 +1,36 @@
+//! Evaluation sweeps: tasks × instruction templates × seeds, resumable (`--out`), shardable
+//! (`--shard i/n`) and mergeable, with JSON / Markdown / CSV reports.
+//!
+//! The flow: [`PromptSet`] (templates per task family) → [`SweepDef`] (what to run, with a
+//! stable id) → [`run_sweep`] over an [`EpisodeSource`] (the simulator, or a stand-in) →
+//! [`SweepReport`] → [`merge_reports`] for shards.
+
+mod agent_spec;
+mod atomic;
+mod error;
+mod merge;
+mod meta;
+mod prompts;
+mod record;
+mod report;
+mod runner;
+mod shard;
+mod store;
+mod summary;
+mod sweep;
+mod template;
+
+pub use agent_spec::{build_agent, AgentSpec};
+pub use atomic::atomic_write;
+pub use error::EvalError;
+pub use merge::{merge_reports, MergeError};
+pub use meta::Meta;
+pub use prompts::{PromptError, PromptFile, PromptLine, PromptSet};
+pub use record::{quantize, EpisodeOutcome, EpisodeRecord};
+pub use report::{ReportError, SweepReport};
+pub use runner::{progress_bar, run_sweep, EpisodeSource, RunOptions};
+pub use shard::{Shard, ShardError};
+pub use store::{EpisodeStore, StoreError};
+pub use summary::{summarize, SummaryRow};
+pub use sweep::{Job, SweepDef, TaskTemplates};
+pub use template::{Template, TemplateError};

@@ -1,0 +1,117 @@
+//! One finished episode of a sweep, as stored on disk and in the JSON report.
+
+use super::sweep::Job;
+use serde::{Deserialize, Serialize};
+
+/// What running one episode gave (before it is tied to its place in a sweep).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeOutcome {
+    /// The instruction the agent received (the first one if it changed during the episode).
+    pub instruction: String,
+    /// Reward gained at each step.
+    pub rewards: Vec<f64>,
+    /// Sum of the gains (the episode score, partial credit in [0, 1]).
+    pub total_reward: f64,
+    pub steps: usize,
+    /// Whether the task reported every goal done.
+    pub success: bool,
+}
+
+/// One episode record. Field names are part of the `--json` schema.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    pub task: String,
+    pub seed: u64,
+    pub template: String,
+    pub instruction: String,
+    pub rewards: Vec<f64>,
+    pub steps: usize,
+    pub success: bool,
+    pub total_reward: f64,
+    pub template_index: usize,
+    /// Position in the unsharded sweep (orders merged shards).
+    pub job: usize,
+}
+
+/// Rounds to 1e-6. Such values survive a JSON round trip bit for bit (a short decimal parses
+/// exactly), so a resumed or merged sweep reproduces an uninterrupted one exactly.
+pub fn quantize(x: f64) -> f64 {
+    if x.is_finite() {
+        (x * 1e6).round() / 1e6
+    } else {
+        x
+    }
+}
+
+impl EpisodeRecord {
+    /// Ties an outcome to its job, rounding rewards with [`quantize`].
+    pub fn new(job: &Job, outcome: EpisodeOutcome) -> Self {
+        Self {
+            task: job.task.clone(),
+            seed: job.seed,
+            template: job.template.clone(),
+            instruction: outcome.instruction,
+            rewards: outcome.rewards.into_iter().map(quantize).collect(),
+            steps: outcome.steps,
+            success: outcome.success,
+            total_reward: quantize(outcome.total_reward),
+            template_index: job.template_index,
+            job: job.index,
+        }
+    }
+
+    /// Whether this record is the result of `job` (same place, task, template and seed).
+    pub fn is_for(&self, job: &Job) -> bool {
+        self.job == job.index
+            && self.task == job.task
+            && self.seed == job.seed
+            && self.template_index == job.template_index
+            && self.template == job.template
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantized_values_round_trip_through_json() {
+        let mut x = 0.0f64;
+        for i in 0..2000 {
+            x += 1.0 / (3.0 + i as f64);
+            let q = quantize(x.fract());
+            let s = serde_json::to_string(&q).unwrap();
+            let back: f64 = serde_json::from_str(&s).unwrap();
+            assert_eq!(back.to_bits(), q.to_bits(), "{q} via {s}");
+        }
+        assert_eq!(quantize(1.0 / 3.0), 0.333333);
+    }
+
+    #[test]
+    fn record_matches_its_job_only() {
+        let job = Job {
+            index: 4,
+            task: "t".into(),
+            template_index: 1,
+            template: "go {x}".into(),
+            from_prompts: true,
+            seed: 7,
+        };
+        let out = EpisodeOutcome {
+            instruction: "go red".into(),
+            rewards: vec![0.5, 0.5],
+            total_reward: 1.0,
+            steps: 2,
+            success: true,
+        };
+        let rec = EpisodeRecord::new(&job, out);
+        assert!(rec.is_for(&job));
+        let other = Job {
+            seed: 9,
+            ..job.clone()
+        };
+        assert!(!rec.is_for(&other));
+        let json = serde_json::to_string(&rec).unwrap();
+        assert_eq!(serde_json::from_str::<EpisodeRecord>(&json).unwrap(), rec);
+    }
+}

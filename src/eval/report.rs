@@ -1,0 +1,159 @@
+//! The sweep report: `--json` (summary, episodes, meta), the Markdown table and `--csv`.
+
+use super::atomic::atomic_write;
+use super::meta::Meta;
+use super::record::EpisodeRecord;
+use super::summary::{summarize, SummaryRow};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The `--json` document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepReport {
+    pub summary: Vec<SummaryRow>,
+    pub episodes: Vec<EpisodeRecord>,
+    pub meta: Meta,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path} is not a sweep report (`cliport eval --json` output): {source}")]
+    Parse {
+        path: String,
+        source: serde_json::Error,
+    },
+}
+
+impl SweepReport {
+    /// Builds the report of `episodes` (sorted into sweep order here) with summaries.
+    pub fn new(mut episodes: Vec<EpisodeRecord>, meta: Meta) -> Self {
+        episodes.sort_by_key(|e| e.job);
+        let summary = summarize(&episodes, &meta.agent);
+        Self {
+            summary,
+            episodes,
+            meta,
+        }
+    }
+
+    /// Pretty JSON text.
+    pub fn to_json(&self) -> String {
+        // Serialising plain data with string keys cannot fail.
+        serde_json::to_string_pretty(self).unwrap_or_default() + "\n"
+    }
+
+    /// Writes the JSON report atomically.
+    pub fn write_json(&self, path: &Path) -> Result<(), ReportError> {
+        atomic_write(path, self.to_json().as_bytes()).map_err(|source| ReportError::Write {
+            path: path.display().to_string(),
+            source,
+        })
+    }
+
+    /// Reads a JSON report written by [`Self::write_json`].
+    pub fn read_json(path: &Path) -> Result<Self, ReportError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ReportError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        serde_json::from_str(&text).map_err(|source| ReportError::Parse {
+            path: path.display().to_string(),
+            source,
+        })
+    }
+
+    /// The Markdown table: one row per task × template.
+    pub fn to_markdown(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "| task | template | episodes | mean reward | ± CI95 | success % | mean steps |"
+        );
+        let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|");
+        for r in &self.summary {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {:.3} | {:.3} | {:.1} | {:.2} |",
+                r.task,
+                markdown_cell(&r.template),
+                r.episodes,
+                r.mean_reward,
+                r.ci95,
+                100.0 * r.success_rate,
+                r.mean_steps
+            );
+        }
+        s
+    }
+
+    /// CSV of the summary (RFC 4180 quoting).
+    pub fn to_csv(&self) -> String {
+        let mut s = String::from(
+            "task,agent,template_index,template,episodes,mean_reward,ci95,success_rate,mean_steps\n",
+        );
+        for r in &self.summary {
+            let _ = writeln!(
+                s,
+                "{},{},{},{},{},{},{},{},{}",
+                csv_field(&r.task),
+                csv_field(&r.agent),
+                r.template_index,
+                csv_field(&r.template),
+                r.episodes,
+                r.mean_reward,
+                r.ci95,
+                r.success_rate,
+                r.mean_steps
+            );
+        }
+        s
+    }
+
+    /// Writes the CSV atomically.
+    pub fn write_csv(&self, path: &Path) -> Result<(), ReportError> {
+        atomic_write(path, self.to_csv().as_bytes()).map_err(|source| ReportError::Write {
+            path: path.display().to_string(),
+            source,
+        })
+    }
+}
+
+fn markdown_cell(s: &str) -> String {
+    format!("`{}`", s.replace('|', "\\|").replace('`', "'"))
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_quotes_only_when_needed() {
+        assert_eq!(csv_field("plain"), "plain");
+        assert_eq!(csv_field("a, b"), "\"a, b\"");
+        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
+    }
+
+    #[test]
+    fn markdown_cell_escapes_pipes() {
+        assert_eq!(markdown_cell("a|b"), "`a\\|b`");
+    }
+}

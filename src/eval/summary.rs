@@ -1,0 +1,108 @@
+//! Per (task, template) statistics of a sweep.
+
+use super::record::{quantize, EpisodeRecord};
+use serde::{Deserialize, Serialize};
+
+/// One row of the summary. Field names are part of the `--json` schema.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SummaryRow {
+    pub task: String,
+    pub agent: String,
+    pub template: String,
+    pub episodes: usize,
+    /// Mean episode score (the paper's "success" number, partial credit).
+    pub mean_reward: f64,
+    /// Fraction of episodes the task reported fully solved.
+    pub success_rate: f64,
+    pub mean_steps: f64,
+    /// Half-width of the normal-approximation 95 % interval of `mean_reward`:
+    /// 1.96 · s / √n with the sample standard deviation s (0 for one episode).
+    pub ci95: f64,
+    pub template_index: usize,
+}
+
+/// Groups records by (task, template) in the order they first appear (the sweep's order when
+/// records are sorted by job) and computes each group's row. Values are rounded to 1e-6.
+pub fn summarize(records: &[EpisodeRecord], agent: &str) -> Vec<SummaryRow> {
+    let mut groups: Vec<((String, usize), Vec<&EpisodeRecord>)> = Vec::new();
+    for r in records {
+        let key = (r.task.clone(), r.template_index);
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, v)) => v.push(r),
+            None => groups.push((key, vec![r])),
+        }
+    }
+    groups
+        .into_iter()
+        .map(|((task, template_index), rs)| {
+            let n = rs.len() as f64;
+            let mean = rs.iter().map(|r| r.total_reward).sum::<f64>() / n;
+            let var = if rs.len() > 1 {
+                rs.iter()
+                    .map(|r| (r.total_reward - mean).powi(2))
+                    .sum::<f64>()
+                    / (n - 1.0)
+            } else {
+                0.0
+            };
+            SummaryRow {
+                task,
+                agent: agent.to_string(),
+                template: rs[0].template.clone(),
+                episodes: rs.len(),
+                mean_reward: quantize(mean),
+                success_rate: quantize(rs.iter().filter(|r| r.success).count() as f64 / n),
+                mean_steps: quantize(rs.iter().map(|r| r.steps as f64).sum::<f64>() / n),
+                ci95: quantize(1.96 * var.sqrt() / n.sqrt()),
+                template_index,
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(task: &str, ti: usize, total: f64, steps: usize, success: bool) -> EpisodeRecord {
+        EpisodeRecord {
+            task: task.into(),
+            seed: 0,
+            template: format!("t{ti}"),
+            instruction: String::new(),
+            rewards: vec![total],
+            steps,
+            success,
+            total_reward: total,
+            template_index: ti,
+            job: 0,
+        }
+    }
+
+    #[test]
+    fn groups_in_order_and_computes_statistics() {
+        let rs = vec![
+            rec("b", 0, 1.0, 2, true),
+            rec("b", 0, 0.5, 4, false),
+            rec("a", 1, 1.0, 1, true),
+            rec("b", 0, 0.0, 6, false),
+        ];
+        let rows = summarize(&rs, "oracle");
+        assert_eq!(rows.len(), 2);
+        assert_eq!(
+            (
+                rows[0].task.as_str(),
+                rows[0].template_index,
+                rows[0].episodes
+            ),
+            ("b", 0, 3)
+        );
+        assert_eq!(rows[0].mean_reward, 0.5);
+        assert_eq!(rows[0].success_rate, quantize(1.0 / 3.0));
+        assert_eq!(rows[0].mean_steps, 4.0);
+        // s = 0.5, n = 3 → 1.96 · 0.5 / √3
+        assert_eq!(rows[0].ci95, quantize(1.96 * 0.5 / 3f64.sqrt()));
+        assert_eq!(rows[1].ci95, 0.0);
+        assert_eq!(rows[1].agent, "oracle");
+    }
+}
