@@ -8,6 +8,8 @@ pub mod agent;
 pub mod checkpoint;
 pub mod data;
 pub mod episode;
+pub mod eval;
 pub mod render;
 pub mod sim;
 pub mod tasks;
+pub mod viz;
