@@ -1,5 +1,9 @@
 //! Command-line interface: one file per subcommand.
 
+mod bench;
+mod demos;
+mod run;
+
 use clap::{Parser, Subcommand};
 
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
@@ -14,6 +18,12 @@ struct Cli {
 enum Command {
     /// Print the version and the modules this build contains.
     Version,
+    /// Record scripted-expert demonstrations: one file per successful episode.
+    Demos(demos::DemosArgs),
+    /// Run one episode from a free instruction and print every pick and place.
+    Run(run::RunArgs),
+    /// Time reset, render, one pick-and-place and whole expert episodes per task.
+    Bench(bench::BenchArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -23,6 +33,9 @@ pub fn main() -> std::process::ExitCode {
             println!("cliport {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Demos(args) => demos::main(args),
+        Command::Run(args) => run::main(args),
+        Command::Bench(args) => bench::main(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

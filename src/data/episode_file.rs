@@ -201,6 +201,14 @@ pub fn write_episode(path: &Path, ep: &EpisodeData) -> Result<(), DataError> {
         .map_err(wr)?;
     tmp.write_all(&bytes).map_err(wr)?;
     tmp.as_file().sync_all().map_err(wr)?;
+    // Temporary files are created owner-only; episode files are ordinary data files.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(0o644))
+            .map_err(wr)?;
+    }
     tmp.persist(path).map_err(|e| wr(e.error))?;
     Ok(())
 }

@@ -188,10 +188,11 @@ pub fn ground_instruction(instruction: &str, task: Option<&str>) -> Result<Groun
             name: String::new(),
             valid: super::task_names(),
         })?;
-    let examples: Vec<String> = candidates
+    let mut examples: Vec<String> = candidates
         .iter()
         .map(|v| format!("\"{}\"", v.template))
         .collect();
+    examples.dedup();
     Ok(Grounding {
         task: v.name.clone(),
         slots: Slots::new(),

@@ -29,7 +29,7 @@ pub use metric::{pose_matches, zone_points};
 pub use palette::{palette, Palette};
 pub use partition::kd_partition;
 pub use placement::{free_mask, random_pose, random_size};
-pub use split::{split_seeds, Split};
+pub use split::{split_seeds, Split, FIRST_TEST_SEED};
 pub use variant_task::VariantTask;
 
 use crate::agent::Action;

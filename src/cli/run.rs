@@ -1,0 +1,132 @@
+//! `cliport run "<instruction>"`: ground the instruction to a task scene, run one episode and
+//! print every pick and place.
+
+use anyhow::Context;
+use clap::Args;
+use cliport::agent::{Action, Agent};
+use cliport::episode::{run_prepared_episode, EpisodeOptions, Policy, StepRecord};
+use cliport::eval::{build_agent, AgentSpec};
+use cliport::sim::World;
+use cliport::tasks::{ground_instruction, make_task, FIRST_TEST_SEED};
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// What to do, e.g. "pack the gray blocks in the brown box", "put the red blocks in a green
+    /// bowl", "pack the heart in the brown box". The task whose templates match is chosen and its
+    /// scene is built to contain what the instruction names.
+    instruction: String,
+    /// Who acts: `oracle` (the scripted expert) or `cliport` (the learned agent).
+    #[arg(long, default_value = "oracle")]
+    agent: String,
+    /// Weights folder for `--agent cliport`.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Checkpoint file for `--agent cliport`.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Use this task variant instead of the one the instruction matches.
+    #[arg(long)]
+    task: Option<String>,
+    /// Scene seed (even = training colours/shapes, odd = evaluation ones).
+    #[arg(long, default_value_t = FIRST_TEST_SEED)]
+    seed: u64,
+    /// Step budget instead of the task's own.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    max_steps: Option<u64>,
+}
+
+/// The agent named on the command line; `None` = the scripted expert.
+fn agent_from_args(args: &RunArgs) -> anyhow::Result<Option<Box<dyn Agent>>> {
+    let spec = match args.agent.as_str() {
+        "oracle" => AgentSpec::Oracle,
+        "cliport" => AgentSpec::Cliport {
+            weights: args.weights.clone(),
+            checkpoint: args.checkpoint.clone(),
+        },
+        other => anyhow::bail!("unknown agent `{other}`; expected `oracle` or `cliport`"),
+    };
+    Ok(build_agent(&spec)?)
+}
+
+fn describe(a: &Action) -> String {
+    let p = |pose: &cliport::agent::Pose| {
+        format!(
+            "({:.3}, {:.3}, {:.3}) m",
+            pose.position[0], pose.position[1], pose.position[2]
+        )
+    };
+    format!(
+        "pick px (row {}, col {}) at {} conf {:.2} | place px (row {}, col {}) at {} yaw {:.1}° (rotation {}) conf {:.2}",
+        a.pick_px.row,
+        a.pick_px.col,
+        p(&a.pick),
+        a.pick_confidence,
+        a.place_px.row,
+        a.place_px.col,
+        p(&a.place),
+        a.place.yaw().to_degrees(),
+        a.rot_index,
+        a.place_confidence
+    )
+}
+
+pub fn main(args: RunArgs) -> anyhow::Result<()> {
+    let mut agent = agent_from_args(&args)?;
+    let grounding = ground_instruction(&args.instruction, args.task.as_deref())?;
+    for w in &grounding.warnings {
+        eprintln!("warning: {w}");
+    }
+    let mut task = make_task(&grounding.task)?;
+    let mut world = World::new();
+    let warnings = task
+        .reset_with(&mut world, args.seed, &grounding.slots)
+        .with_context(|| format!("building the `{}` scene", grounding.task))?;
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
+    // The agent hears the user's words when they matched a task; otherwise the task's own goal.
+    let template = (!grounding.slots.is_empty() && !args.instruction.contains(['{', '}']))
+        .then(|| args.instruction.clone());
+    println!("task: {} (seed {})", grounding.task, args.seed);
+    println!("goal: {}", task.instruction());
+    let opts = EpisodeOptions {
+        max_steps: args.max_steps.map(|n| n as usize),
+        template,
+    };
+    let policy = match agent.as_deref_mut() {
+        Some(a) => Policy::Agent(a),
+        None => Policy::Oracle,
+    };
+    let mut last = 0.0;
+    let result = run_prepared_episode(
+        task.as_mut(),
+        &mut world,
+        args.seed,
+        policy,
+        &opts,
+        &mut |s: &StepRecord, _| {
+            println!("step {}: {}", s.index + 1, describe(&s.action));
+            println!(
+                "        reward {:+.3} (total {:.3})",
+                s.reward - last,
+                s.reward
+            );
+            last = s.reward;
+        },
+    )?;
+    if result.oracle_gave_up {
+        eprintln!("warning: the expert found nothing visible to pick and stopped");
+    }
+    println!(
+        "final score: {:.3} after {} step(s) — {}",
+        result.total_reward,
+        result.steps,
+        if result.success {
+            "solved"
+        } else {
+            "not solved"
+        }
+    );
+    Ok(())
+}
