@@ -161,3 +161,113 @@ impl Progress {
         self.goals.clear();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tasks::metric::zone_points;
+
+    fn block_goal(world: &mut World, at: [[f64; 2]; 2], target: [f64; 2], weight: f64) -> Goal {
+        let objects = at
+            .iter()
+            .map(|p| GoalObject {
+                id: world.add_block(
+                    [0.04; 3],
+                    Pose::from_yaw([p[0], p[1], 0.02], 0.0),
+                    [255, 0, 0],
+                    0.01,
+                ),
+                symmetry: 0.0,
+                points: zone_points([0.04; 3]),
+            })
+            .collect();
+        Goal {
+            objects,
+            matches: vec![vec![true]; 2],
+            targets: vec![Pose::from_yaw([target[0], target[1], 0.0], 0.0)],
+            replace: false,
+            rotations: false,
+            metric: Metric::Pose {
+                pos_eps: 0.05,
+                rot_eps: DEFAULT_ROT_EPS,
+            },
+            weight,
+            instruction: "goal".into(),
+        }
+    }
+
+    #[test]
+    fn pose_goal_gives_partial_credit_and_completes() {
+        let mut w = World::new();
+        // One of two blocks within 5 cm of the target.
+        let g = block_goal(&mut w, [[0.5, 0.0], [0.3, 0.3]], [0.52, 0.01], 1.0);
+        let b = g.objects[1].id;
+        let mut p = Progress::new(vec![g], "done.");
+        assert_eq!(p.update(&w), 0.5);
+        assert!(!p.done());
+        assert_eq!(p.instruction(), "goal");
+        // Both blocks may count against the same target (no exclusivity in the reward).
+        w.set_pose(b, Pose::from_yaw([0.51, 0.02, 0.02], 1.0));
+        assert_eq!(p.update(&w), 1.0);
+        assert!(p.done());
+        assert_eq!(p.instruction(), "done.");
+    }
+
+    #[test]
+    fn completed_goals_stay_paid_and_rewards_can_shrink() {
+        let mut w = World::new();
+        let g1 = block_goal(&mut w, [[0.5, 0.0], [0.5, 0.0]], [0.5, 0.0], 0.5);
+        let g2 = block_goal(&mut w, [[0.3, 0.3], [0.7, -0.3]], [0.3, 0.3], 0.5);
+        let moved = g2.objects[0].id;
+        let first = g1.objects[0].id;
+        let mut p = Progress::new(vec![g1, g2], "done.");
+        assert_eq!(p.update(&w), 0.5, "first goal complete");
+        // Spoiling the first goal is not penalised; the second one scores half.
+        w.set_pose(first, Pose::from_yaw([0.7, 0.4, 0.02], 0.0));
+        assert_eq!(p.update(&w), 0.75);
+        w.set_pose(moved, Pose::from_yaw([0.6, 0.3, 0.02], 0.0));
+        assert_eq!(p.update(&w), 0.5, "partial credit can be lost");
+        assert!(!p.done());
+    }
+
+    #[test]
+    fn zone_goal_counts_points_in_the_container() {
+        let mut w = World::new();
+        let zone = Pose::from_yaw([0.5, 0.0, 0.025], 0.3);
+        w.add_container([0.2, 0.2, 0.05], zone, [156, 117, 95]);
+        let size = [0.05, 0.05, 0.05];
+        let id = w.add_block(
+            size,
+            Pose::from_yaw([0.3, 0.3, 0.025], 0.0),
+            [0, 0, 255],
+            0.1,
+        );
+        let goal = Goal {
+            objects: vec![GoalObject {
+                id,
+                symmetry: 0.0,
+                points: zone_points(size),
+            }],
+            matches: vec![vec![true]],
+            targets: vec![zone],
+            replace: false,
+            rotations: true,
+            metric: Metric::Zone {
+                zone,
+                size: [0.2, 0.2, 0.05],
+                zmax: 0.0525,
+            },
+            weight: 1.0,
+            instruction: "pack".into(),
+        };
+        assert_eq!(goal.score(&w), 0.0);
+        w.set_pose(id, Pose::from_yaw([0.52, 0.01, 0.027], 0.7));
+        w.settle();
+        assert_eq!(goal.score(&w), 1.0);
+        // Centred on the +x wall: one of the three x layers of sample points lies outside.
+        let edge = crate::tasks::frames::apply(&zone, [0.1, 0.0, 0.0]);
+        w.set_pose(id, Pose::from_yaw([edge[0], edge[1], 0.027], 0.3));
+        let s = goal.score(&w);
+        assert!((s - 2.0 / 3.0).abs() < 1e-9, "{s}");
+    }
+}
