@@ -1,0 +1,152 @@
+//! The task-side commands end to end: `cliport run`, `cliport demos`, `cliport bench`.
+
+use std::process::Command;
+
+fn cliport(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cliport"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+#[test]
+fn run_grounds_the_instruction_and_prints_each_step() {
+    let (ok, out, err) = cliport(&["run", "pack the gray blocks in the brown box"]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("task: packing-boxes-pairs-seen-colors"),
+        "{out}"
+    );
+    assert!(
+        out.contains("goal: pack all the gray blocks into the brown box"),
+        "{out}"
+    );
+    assert!(
+        out.contains("step 1: pick px (row ") && out.contains("yaw ") && out.contains("conf 1.00"),
+        "{out}"
+    );
+    assert!(out.contains("final score: 1.000"), "{out}");
+    assert!(err.is_empty(), "{err}");
+}
+
+#[test]
+fn run_warns_but_still_runs() {
+    let (ok, out, err) = cliport(&["run", "--seed", "4", "sing me a song"]);
+    assert!(ok, "{err}");
+    assert!(err.contains("warning: no task template matches"), "{err}");
+    assert!(out.contains("final score:"), "{out}");
+    let (ok, out, err) = cliport(&["run", "put the gold blocks in a red bowl"]);
+    assert!(ok, "{err}");
+    assert!(err.contains("`gold` is not a colour"), "{err}");
+    assert!(out.contains("bowl"), "{out}");
+    let (ok, _, err) = cliport(&["run", "--task", "packing-boxes", "pack it"]);
+    assert!(
+        !ok && err.contains("valid tasks are: packing-boxes-pairs-seen-colors"),
+        "{err}"
+    );
+}
+
+#[test]
+fn demos_store_successful_episodes_and_refuse_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demos");
+    let (ok, _, err) = cliport(&[
+        "demos",
+        "--task",
+        "packing-shapes",
+        "--split",
+        "val",
+        "--n",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let ds = cliport::data::Dataset::open(&out).unwrap();
+    assert_eq!(ds.len(), 2);
+    let ep = ds.load(0).unwrap();
+    assert_eq!(
+        (ep.task.as_str(), ep.split.as_str(), ep.seed % 2),
+        ("packing-shapes", "val", 1)
+    );
+    assert!(ep.total_reward > 0.99);
+    assert!(std::fs::read_dir(&out).unwrap().all(|e| e
+        .unwrap()
+        .path()
+        .extension()
+        .is_some_and(|x| x == "safetensors")));
+
+    let (ok, _, err) = cliport(&[
+        "demos",
+        "--task",
+        "packing-shapes",
+        "--split",
+        "val",
+        "--n",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("0 is not in 1.."), "{err}");
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, b"x").unwrap();
+    let bad = file.join("sub");
+    let (ok, _, err) = cliport(&[
+        "demos",
+        "--task",
+        "packing-shapes",
+        "--split",
+        "val",
+        "--n",
+        "1",
+        "--out",
+        bad.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && err.contains("cannot create the output folder"),
+        "{err}"
+    );
+    let (ok, _, err) = cliport(&[
+        "demos",
+        "--task",
+        "nope",
+        "--split",
+        "val",
+        "--n",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("valid tasks are"), "{err}");
+}
+
+#[test]
+fn bench_reports_every_stage_as_json() {
+    let (ok, out, err) = cliport(&[
+        "bench",
+        "--json",
+        "--episodes",
+        "1",
+        "--task",
+        "put-block-in-bowl-seen",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let row = &v["tasks"][0];
+    assert_eq!(row["task"], "put-block-in-bowl-seen-colors");
+    for k in [
+        "reset_ms",
+        "render_ms",
+        "oracle_ms",
+        "pick_place_ms",
+        "episode_ms",
+        "mean_reward",
+    ] {
+        assert!(row[k].as_f64().is_some_and(|x| x >= 0.0), "{k}: {row}");
+    }
+}
