@@ -1,6 +1,8 @@
-//! Where parameters come from: formula weights (parity fixtures), and — to come — safetensors,
-//! original torch-zip checkpoints, and checks of keys and shapes against a model.
+//! Where parameters come from: formula weights (parity fixtures), safetensors files, original
+//! torch-zip checkpoints (`.ckpt`/`.pth`), and checks of keys and shapes against a model.
 
+mod error;
 mod formula;
 
-pub use formula::{formula_tensor, formula_value, fnv1a64, FormulaBackend};
+pub use error::{CheckpointError, WrongShape};
+pub use formula::{fnv1a64, formula_tensor, formula_value, FormulaBackend};

@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod tokenizer;
+
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
 #[derive(Parser)]
 #[command(name = "cliport", version, about, long_about = None)]
@@ -14,6 +16,8 @@ struct Cli {
 enum Command {
     /// Print the version and the modules this build contains.
     Version,
+    /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
+    Tokenizer(tokenizer::TokenizerArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -23,6 +27,7 @@ pub fn main() -> std::process::ExitCode {
             println!("cliport {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Tokenizer(args) => tokenizer::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,227 @@
+//! OpenAI's modified ResNet (CLIP's RN50 image tower), written here on candle ops: three-conv
+//! stem, anti-aliased average-pool strides, bottleneck stages, attention pool. candle-transformers
+//! has no such model. The tower is frozen, so every BatchNorm (always in eval mode for CLIP, see
+//! model.md §11) is folded into the convolution before it at load time:
+//! `w' = w·γ/√(σ²+ε)`, `b' = β − μ·γ/√(σ²+ε)`.
+
+use super::config::ClipConfig;
+use candle_core::{DType, Module, Result, Tensor};
+use candle_nn::{Linear, VarBuilder};
+
+const BN_EPS: f64 = 1e-5;
+
+/// A bias-free convolution followed by an eval-mode BatchNorm, folded into one conv with bias.
+struct ConvBn {
+    weight: Tensor,
+    bias: Tensor,
+    stride: usize,
+    padding: usize,
+}
+
+impl ConvBn {
+    /// conv weight `conv.weight` under `vb_conv`, BatchNorm under `vb_bn`.
+    fn new(
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        vb_conv: VarBuilder,
+        vb_bn: VarBuilder,
+    ) -> Result<Self> {
+        let w = vb_conv
+            .get((cout, cin, k, k), "weight")?
+            .to_dtype(DType::F32)?;
+        let get = |n: &str| vb_bn.get(cout, n)?.to_dtype(DType::F32);
+        let (gamma, beta) = (get("weight")?, get("bias")?);
+        let (mean, var) = (get("running_mean")?, get("running_var")?);
+        let scale = (gamma / (var + BN_EPS)?.sqrt()?)?;
+        let bias = (beta - (mean * &scale)?)?;
+        let dtype = vb_conv.dtype();
+        Ok(Self {
+            weight: w
+                .broadcast_mul(&scale.reshape((cout, 1, 1, 1))?)?
+                .to_dtype(dtype)?,
+            bias: bias.reshape((1, cout, 1, 1))?.to_dtype(dtype)?,
+            stride,
+            padding: k / 2,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?
+            .broadcast_add(&self.bias)
+    }
+}
+
+/// Bottleneck(inplanes, planes, stride), expansion 4, average-pool downsampling.
+struct Bottleneck {
+    conv1: ConvBn,
+    conv2: ConvBn,
+    conv3: ConvBn,
+    downsample: Option<ConvBn>,
+    stride: usize,
+}
+
+impl Bottleneck {
+    fn new(inplanes: usize, planes: usize, stride: usize, vb: VarBuilder) -> Result<Self> {
+        let out = planes * 4;
+        let downsample = if stride > 1 || inplanes != out {
+            let d = vb.pp("downsample");
+            Some(ConvBn::new(inplanes, out, 1, 1, d.pp("0"), d.pp("1"))?)
+        } else {
+            None
+        };
+        Ok(Self {
+            conv1: ConvBn::new(inplanes, planes, 1, 1, vb.pp("conv1"), vb.pp("bn1"))?,
+            conv2: ConvBn::new(planes, planes, 3, 1, vb.pp("conv2"), vb.pp("bn2"))?,
+            conv3: ConvBn::new(planes, out, 1, 1, vb.pp("conv3"), vb.pp("bn3"))?,
+            downsample,
+            stride,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let h = self.conv1.forward(x)?.relu()?;
+        let h = self.conv2.forward(&h)?.relu()?;
+        let h = avg_pool(&h, self.stride)?;
+        let h = self.conv3.forward(&h)?;
+        let identity = match &self.downsample {
+            Some(d) => d.forward(&avg_pool(x, self.stride)?)?,
+            None => x.clone(),
+        };
+        (h + identity)?.relu()
+    }
+}
+
+/// `nn.AvgPool2d(s)` (kernel = stride = s, floor); identity for s = 1.
+fn avg_pool(x: &Tensor, s: usize) -> Result<Tensor> {
+    if s > 1 {
+        x.avg_pool2d(s)
+    } else {
+        Ok(x.clone())
+    }
+}
+
+/// CLIP's attention pool (`visual.attnpool`): one query (the mean token) attends over the grid.
+struct AttentionPool {
+    positional_embedding: Tensor,
+    q_proj: Linear,
+    k_proj: Linear,
+    v_proj: Linear,
+    c_proj: Linear,
+    heads: usize,
+}
+
+impl AttentionPool {
+    fn new(cfg: &ClipConfig, vb: VarBuilder) -> Result<Self> {
+        let e = cfg.vision_out_channels();
+        let grid = cfg.image_resolution / 32;
+        Ok(Self {
+            positional_embedding: vb.get((grid * grid + 1, e), "positional_embedding")?,
+            q_proj: candle_nn::linear(e, e, vb.pp("q_proj"))?,
+            k_proj: candle_nn::linear(e, e, vb.pp("k_proj"))?,
+            v_proj: candle_nn::linear(e, e, vb.pp("v_proj"))?,
+            c_proj: candle_nn::linear(e, cfg.embed_dim, vb.pp("c_proj"))?,
+            heads: cfg.vision_heads,
+        })
+    }
+
+    /// x [B, C, h, w] with h·w + 1 = positional rows → [B, embed_dim].
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        let n = self.positional_embedding.dim(0)?;
+        if h * w + 1 != n {
+            candle_core::bail!(
+                "the attention pool was made for a {0}×{0} grid ({1}×{1} input); found {h}×{w}",
+                ((n - 1) as f64).sqrt() as usize,
+                ((n - 1) as f64).sqrt() as usize * 32
+            );
+        }
+        let tokens = x.flatten_from(2)?.transpose(1, 2)?; // [B, hw, C]
+        let mean = tokens.mean_keepdim(1)?;
+        let tokens =
+            Tensor::cat(&[&mean, &tokens], 1)?.broadcast_add(&self.positional_embedding)?;
+        let hd = c / self.heads;
+        let heads = |t: Tensor, l: usize| -> Result<Tensor> {
+            t.reshape((b, l, self.heads, hd))?
+                .transpose(1, 2)?
+                .contiguous()
+        };
+        let q = heads(self.q_proj.forward(&tokens.narrow(1, 0, 1)?)?, 1)?;
+        let q = (q * (1.0 / (hd as f64).sqrt()))?;
+        let k = heads(self.k_proj.forward(&tokens)?, n)?;
+        let v = heads(self.v_proj.forward(&tokens)?, n)?;
+        let att = candle_nn::ops::softmax_last_dim(&q.matmul(&k.t()?)?)?;
+        let out = att.matmul(&v)?.transpose(1, 2)?.reshape((b, c))?;
+        self.c_proj.forward(&out)
+    }
+}
+
+/// The modified ResNet: `prepool` returns the 8 maps CLIPort's decoder reads.
+pub struct ModifiedResNet {
+    stem: [ConvBn; 3],
+    layers: Vec<Vec<Bottleneck>>,
+    attnpool: AttentionPool,
+}
+
+impl ModifiedResNet {
+    /// Parameters under `vb` (the `visual` prefix of a CLIP state dict).
+    pub fn new(cfg: &ClipConfig, vb: VarBuilder) -> Result<Self> {
+        let w = cfg.vision_width;
+        let stem = [
+            ConvBn::new(3, w / 2, 3, 2, vb.pp("conv1"), vb.pp("bn1"))?,
+            ConvBn::new(w / 2, w / 2, 3, 1, vb.pp("conv2"), vb.pp("bn2"))?,
+            ConvBn::new(w / 2, w, 3, 1, vb.pp("conv3"), vb.pp("bn3"))?,
+        ];
+        let mut inplanes = w;
+        let mut layers = Vec::new();
+        for (li, &blocks) in cfg.vision_layers.iter().enumerate() {
+            let planes = w << li;
+            let stride = if li == 0 { 1 } else { 2 };
+            let vbl = vb.pp(format!("layer{}", li + 1));
+            let mut stage = Vec::with_capacity(blocks);
+            for b in 0..blocks {
+                let s = if b == 0 { stride } else { 1 };
+                stage.push(Bottleneck::new(inplanes, planes, s, vbl.pp(b))?);
+                inplanes = planes * 4;
+            }
+            layers.push(stage);
+        }
+        Ok(Self {
+            stem,
+            layers,
+            attnpool: AttentionPool::new(cfg, vb.pp("attnpool"))?,
+        })
+    }
+
+    /// CLIP-normalised RGB [B,3,H,W] → (layer4 map [B, 32·width, H/32, W/32], the 8 maps
+    /// `[stem relu1, relu2, relu3, stem avgpool, layer1, layer2, layer3, layer4]`).
+    pub fn prepool(&self, image: &Tensor) -> Result<(Tensor, Vec<Tensor>)> {
+        let (_, c, _, _) = image.dims4()?;
+        if c != 3 {
+            candle_core::bail!("CLIP expects [B, 3, H, W] RGB, found {:?}", image.dims());
+        }
+        let mut ims = Vec::with_capacity(8);
+        let mut x = image.clone();
+        for conv in &self.stem {
+            x = conv.forward(&x)?.relu()?;
+            ims.push(x.clone());
+        }
+        x = x.avg_pool2d(2)?;
+        ims.push(x.clone());
+        for stage in &self.layers {
+            for block in stage {
+                x = block.forward(&x)?;
+            }
+            ims.push(x.clone());
+        }
+        Ok((x, ims))
+    }
+
+    /// The image embedding [B, embed_dim] (prepool + attention pool); the input must have the
+    /// size the attention pool was made for (`image_resolution`).
+    pub fn encode_image(&self, image: &Tensor) -> Result<Tensor> {
+        let (x, _) = self.prepool(image)?;
+        self.attnpool.forward(&x)
+    }
+}
