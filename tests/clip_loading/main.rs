@@ -3,4 +3,5 @@
 //! `cargo test --release --test clip_loading`
 
 mod checkpoint;
+mod source;
 mod torch_writer;
