@@ -11,6 +11,7 @@ mod resnet;
 mod source;
 mod text;
 mod tokenizer;
+mod vit;
 
 pub use cache::{TextFeatureCache, TextFeatures};
 pub use clean::clean_prompt;
@@ -22,3 +23,4 @@ pub use tokenizer::{
     build_tokenizer_json, bytes_to_unicode, read_merges, ClipTokenizer, CONTEXT_LENGTH, EOT_TOKEN,
     SOT_TOKEN, VOCAB_SIZE,
 };
+pub use vit::{read_hf_vision_config, ClipVit};
