@@ -175,9 +175,9 @@ pub fn read_hf_vision_config(path: &Path) -> std::result::Result<ClipVisionConfi
         patch_size: num("patch_size", Some(32))?,
     };
     if cfg.patch_size == 0
-        || cfg.image_size % cfg.patch_size != 0
+        || !cfg.image_size.is_multiple_of(cfg.patch_size)
         || cfg.num_attention_heads == 0
-        || cfg.embed_dim % cfg.num_attention_heads != 0
+        || !cfg.embed_dim.is_multiple_of(cfg.num_attention_heads)
     {
         return Err(cerr(format!(
             "inconsistent vision_config: image_size {} / patch_size {}, hidden_size {} / heads {}",
@@ -246,7 +246,7 @@ mod tests {
             .into_iter()
             .map(|v| v[0])
             .collect();
-        assert_eq!(r, vec![-0.10546875, 0.2265625, 0.7734375, 1.10546875]);
+        assert_eq!(r, vec![-0.10546875, 0.2265625, 0.7734375, 1.0 + 27.0 / 256.0]);
         // Weights sum to one.
         let w = cubic_weights(0.3);
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
