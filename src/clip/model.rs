@@ -42,6 +42,12 @@ impl Clip {
         self.text.forward(tokens)
     }
 
+    /// Only the sentence feature [B, embed_dim] of [`Self::encode_text`], computed on the
+    /// positions up to the end token (the causal mask makes the rest irrelevant): ~5× less work.
+    pub fn encode_text_feature(&self, tokens: &Tensor) -> Result<Tensor> {
+        self.text.sentence_feature(tokens)
+    }
+
     /// CLIP-normalised RGB [B,3,H,W] → (final map [B, 2048, H/32, W/32], the 8 intermediates
     /// of the fixture in order: stem relu1, relu2, relu3, stem avgpool, layer1..layer4; the last
     /// one is the final map again).

@@ -125,7 +125,22 @@ impl TextTower {
     /// tokens [B, context] (any integer dtype) → (sentence feature [B, embed_dim] read at the
     /// first end-of-text token, `ln_final` output [B, context, width]).
     pub fn forward(&self, tokens: &Tensor) -> Result<(Tensor, Tensor)> {
-        let (b, l) = tokens.dims2()?;
+        let ids = self.check_ids(tokens)?;
+        let l = ids.dim(1)?;
+        self.run(&ids, l)
+    }
+
+    /// Only the sentence feature [B, embed_dim]. The mask is causal, so positions after the
+    /// last end token cannot change it: the tower runs on the first `max(eot) + 1` positions
+    /// only (13 of 77 for a typical instruction).
+    pub fn sentence_feature(&self, tokens: &Tensor) -> Result<Tensor> {
+        let ids = self.check_ids(tokens)?;
+        let used = first_argmax(&ids)?.into_iter().max().unwrap_or(0) as usize + 1;
+        Ok(self.run(&ids, used)?.0)
+    }
+
+    fn check_ids(&self, tokens: &Tensor) -> Result<Tensor> {
+        let (_, l) = tokens.dims2()?;
         if l != self.context_length {
             candle_core::bail!(
                 "text tokens must be [B, {}], found {:?}",
@@ -133,14 +148,22 @@ impl TextTower {
                 tokens.dims()
             );
         }
-        let ids = tokens.to_dtype(DType::U32)?;
+        tokens.to_dtype(DType::U32)
+    }
+
+    /// The tower on the first `l` positions of `ids` [B, context] (u32).
+    fn run(&self, ids: &Tensor, l: usize) -> Result<(Tensor, Tensor)> {
+        let b = ids.dim(0)?;
+        let ids = ids.narrow(1, 0, l)?.contiguous()?;
+        let mask = self.mask.narrow(0, 0, l)?.narrow(1, 0, l)?.contiguous()?;
+        let pos = self.positional_embedding.narrow(0, 0, l)?;
         let x = self
             .token_embedding
             .index_select(&ids.flatten_all()?, 0)?
             .reshape((b, l, ()))?;
-        let mut x = x.broadcast_add(&self.positional_embedding)?;
+        let mut x = x.broadcast_add(&pos)?;
         for block in &self.blocks {
-            x = block.forward(&x, &self.mask)?;
+            x = block.forward(&x, &mask)?;
         }
         let emb = self.ln_final.forward(&x)?;
         // The end token has the largest id, so argmax finds it (first maximum, as torch).

@@ -246,7 +246,10 @@ mod tests {
             .into_iter()
             .map(|v| v[0])
             .collect();
-        assert_eq!(r, vec![-0.10546875, 0.2265625, 0.7734375, 1.0 + 27.0 / 256.0]);
+        assert_eq!(
+            r,
+            vec![-0.10546875, 0.2265625, 0.7734375, 1.0 + 27.0 / 256.0]
+        );
         // Weights sum to one.
         let w = cubic_weights(0.3);
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);

@@ -180,6 +180,15 @@ fn clip_text_and_prepool() {
     let (feat, emb) = clip.encode_text(&fx["text_tokens"]).expect("encode_text");
     check("text_feat", &feat, &fx["text_feat"], &mut errs);
     check("text_emb", &emb, &fx["text_emb"], &mut errs);
+    let fast = clip
+        .encode_text_feature(&fx["text_tokens"])
+        .expect("encode_text_feature");
+    check(
+        "text_feat (encode_text_feature)",
+        &fast,
+        &fx["text_feat"],
+        &mut errs,
+    );
 
     let (last, ims) = clip.prepool(&fx["image_input"]).expect("prepool");
     assert_eq!(ims.len(), 8);
