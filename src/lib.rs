@@ -13,3 +13,4 @@ pub mod render;
 pub mod sim;
 pub mod tasks;
 pub mod viz;
+pub mod clip;

@@ -6,6 +6,8 @@ mod run;
 
 use clap::{Parser, Subcommand};
 
+mod tokenizer;
+
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
 #[derive(Parser)]
 #[command(name = "cliport", version, about, long_about = None)]
@@ -24,6 +26,8 @@ enum Command {
     Run(run::RunArgs),
     /// Time reset, render, one pick-and-place and whole expert episodes per task.
     Bench(bench::BenchArgs),
+    /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
+    Tokenizer(tokenizer::TokenizerArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -36,6 +40,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Demos(args) => demos::main(args),
         Command::Run(args) => run::main(args),
         Command::Bench(args) => bench::main(args),
+        Command::Tokenizer(args) => tokenizer::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
