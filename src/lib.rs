@@ -4,5 +4,6 @@
 //! [`agent`] (action) → back into [`sim`]; [`tasks`] define scenes, language and rewards.
 
 pub mod agent;
-pub mod render;
 pub mod checkpoint;
+pub mod model;
+pub mod render;

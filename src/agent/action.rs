@@ -14,7 +14,10 @@ impl Pose {
     /// A pose rotated only about world +z by `yaw` radians.
     pub fn from_yaw(position: [f64; 3], yaw: f64) -> Self {
         let (s, c) = (yaw / 2.0).sin_cos();
-        Self { position, rotation: [0.0, 0.0, s, c] }
+        Self {
+            position,
+            rotation: [0.0, 0.0, s, c],
+        }
     }
 
     /// The yaw of a yaw-only quaternion, in (−π, π].

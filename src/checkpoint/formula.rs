@@ -109,18 +109,70 @@ mod tests {
     #[test]
     fn check_triples() {
         let cases: &[(&str, &[usize], u64, u32, u64)] = &[
-            ("attention.attn_stream_one.conv1.0.weight", &[64, 6, 3, 3], 2863, 0x3e143a4c, 0x42b4f89119731965),
-            ("attention.attn_stream_one.conv1.0.bias", &[64], 19, 0xbcc95340, 0xabce69d12bcc90a0),
-            ("attention.attn_stream_two.clip_rn50.visual.bn1.running_var", &[32], 21, 0x3f97a98e, 0x860d0cd64b96b3ba),
-            ("attention.attn_stream_two.clip_rn50.visual.bn1.running_mean", &[32], 12, 0x3d80a6db, 0x40cb00d03e032498),
-            ("attention.attn_stream_two.clip_rn50.visual.bn1.weight", &[32], 20, 0x3f866cae, 0xedb5772186a69df1),
-            ("attention.attn_stream_two.clip_rn50.logit_scale", &[], 0, 0xbd0714aa, 0x3d67b68727062bf6),
-            ("attention.attn_stream_two.clip_rn50.text_projection", &[512, 1024], 294543, 0x3c2bd036, 0xd47bcd8c5e22c439),
-            ("transport.query_stream_two.lat_fusion6.conv.1.weight", &[16, 48, 1, 1], 158, 0xbe53b0da, 0xb820f957bbfa968f),
+            (
+                "attention.attn_stream_one.conv1.0.weight",
+                &[64, 6, 3, 3],
+                2863,
+                0x3e143a4c,
+                0x42b4f89119731965,
+            ),
+            (
+                "attention.attn_stream_one.conv1.0.bias",
+                &[64],
+                19,
+                0xbcc95340,
+                0xabce69d12bcc90a0,
+            ),
+            (
+                "attention.attn_stream_two.clip_rn50.visual.bn1.running_var",
+                &[32],
+                21,
+                0x3f97a98e,
+                0x860d0cd64b96b3ba,
+            ),
+            (
+                "attention.attn_stream_two.clip_rn50.visual.bn1.running_mean",
+                &[32],
+                12,
+                0x3d80a6db,
+                0x40cb00d03e032498,
+            ),
+            (
+                "attention.attn_stream_two.clip_rn50.visual.bn1.weight",
+                &[32],
+                20,
+                0x3f866cae,
+                0xedb5772186a69df1,
+            ),
+            (
+                "attention.attn_stream_two.clip_rn50.logit_scale",
+                &[],
+                0,
+                0xbd0714aa,
+                0x3d67b68727062bf6,
+            ),
+            (
+                "attention.attn_stream_two.clip_rn50.text_projection",
+                &[512, 1024],
+                294543,
+                0x3c2bd036,
+                0xd47bcd8c5e22c439,
+            ),
+            (
+                "transport.query_stream_two.lat_fusion6.conv.1.weight",
+                &[16, 48, 1, 1],
+                158,
+                0xbe53b0da,
+                0xb820f957bbfa968f,
+            ),
         ];
         for (name, dims, idx, bits, seed) in cases {
             assert_eq!(fnv1a64(name), *seed, "seed of {name}");
-            assert_eq!(formula_value(name, dims, *idx).to_bits(), *bits, "value of {name}[{idx}]");
+            assert_eq!(
+                formula_value(name, dims, *idx).to_bits(),
+                *bits,
+                "value of {name}[{idx}]"
+            );
         }
     }
 }

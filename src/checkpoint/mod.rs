@@ -3,4 +3,4 @@
 
 mod formula;
 
-pub use formula::{formula_tensor, formula_value, fnv1a64, FormulaBackend};
+pub use formula::{fnv1a64, formula_tensor, formula_value, FormulaBackend};

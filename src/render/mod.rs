@@ -5,4 +5,4 @@ mod observation;
 mod pixel;
 
 pub use observation::{Observation, OBS_CHANNELS};
-pub use pixel::{pixel_to_world, world_to_pixel, Pixel, BOUNDS, PIXEL_SIZE, OBS_H, OBS_W};
+pub use pixel::{pixel_to_world, world_to_pixel, Pixel, BOUNDS, OBS_H, OBS_W, PIXEL_SIZE};

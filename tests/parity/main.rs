@@ -4,3 +4,4 @@
 //! and layout); every input is read from the fixture files.
 
 mod common;
+mod model;

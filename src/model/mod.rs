@@ -1,0 +1,15 @@
+//! The CLIPort two-stream transporter (spec `model.md`): spatial stream, CLIP-LingUNet
+//! semantic stream, their fusions, the attention (pick) and transport (place) modules, the
+//! rotation warp and the correlation, and the presets.
+
+pub mod blocks;
+pub mod conv;
+pub mod fusion;
+pub mod lingunet;
+pub mod norm;
+pub mod preprocess;
+pub mod resample;
+pub mod spatial;
+pub mod warp;
+
+pub use norm::BnMode;

@@ -1,0 +1,97 @@
+//! BatchNorm2d with the two behaviours the original shows at inference (spec `model.md` §11).
+
+use candle_core::{DType, Result, Tensor};
+use candle_nn::VarBuilder;
+
+/// Which statistics the semantic stream's `Up` BatchNorms use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum BnMode {
+    /// "Mode A": the statistics of the current call (mean and biased variance over N×H×W),
+    /// as the original's `act()` computes (it never switches to eval mode).
+    Batch,
+    /// "Mode B": the running statistics stored in the checkpoint (eval mode).
+    Running,
+}
+
+/// An affine BatchNorm2d (eps 1e-5) with its running statistics.
+#[derive(Debug, Clone)]
+pub struct BatchNorm2d {
+    weight: Tensor,
+    bias: Tensor,
+    running_mean: Tensor,
+    running_var: Tensor,
+    eps: f64,
+}
+
+impl BatchNorm2d {
+    /// Loads `weight`, `bias`, `running_mean`, `running_var` (and records `num_batches_tracked`
+    /// as known but unused).
+    pub fn load(vb: VarBuilder, c: usize) -> Result<Self> {
+        Ok(Self {
+            weight: vb.get(c, "weight")?,
+            bias: vb.get(c, "bias")?,
+            running_mean: vb.get(c, "running_mean")?,
+            running_var: vb.get(c, "running_var")?,
+            eps: 1e-5,
+        })
+    }
+
+    /// Normalises `x [N, C, H, W]` with the statistics `mode` selects.
+    pub fn forward(&self, x: &Tensor, mode: BnMode) -> Result<Tensor> {
+        let c = self.weight.dim(0)?;
+        let (mean, var) = match mode {
+            BnMode::Running => (self.running_mean.clone(), self.running_var.clone()),
+            BnMode::Batch => {
+                // Statistics accumulated in float64, as PyTorch's CPU kernel does.
+                let x64 = x
+                    .to_dtype(DType::F64)?
+                    .transpose(0, 1)?
+                    .contiguous()?
+                    .flatten_from(1)?;
+                let mean = x64.mean(1)?;
+                let var = x64.broadcast_sub(&mean.unsqueeze(1)?)?.sqr()?.mean(1)?;
+                (mean.to_dtype(x.dtype())?, var.to_dtype(x.dtype())?)
+            }
+        };
+        let scale = (self.weight.clone() / (var + self.eps)?.sqrt()?)?;
+        let shift = (&self.bias - (&mean * &scale)?)?;
+        x.broadcast_mul(&scale.reshape((1, c, 1, 1))?)?
+            .broadcast_add(&shift.reshape((1, c, 1, 1))?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn batch_mode_normalises_each_channel_over_n_h_w() {
+        let dev = Device::Cpu;
+        let bn = BatchNorm2d {
+            weight: Tensor::new(&[1f32, 2.0], &dev).unwrap(),
+            bias: Tensor::new(&[0f32, 1.0], &dev).unwrap(),
+            running_mean: Tensor::new(&[0f32, 0.0], &dev).unwrap(),
+            running_var: Tensor::new(&[1f32, 1.0], &dev).unwrap(),
+            eps: 0.0,
+        };
+        // channel 0 values {0, 2, 4, 6} over N=2, H=1, W=2: mean 3, biased var 5.
+        let x = Tensor::new(
+            &[[[[0f32, 2.0]], [[1.0, 1.0]]], [[[4.0, 6.0]], [[1.0, 1.0]]]],
+            &dev,
+        )
+        .unwrap();
+        let y = bn.forward(&x, BnMode::Batch).unwrap();
+        let v = y.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert!((v[0] + 3.0 / 5f32.sqrt()).abs() < 1e-6);
+        let yr = bn
+            .forward(&x, BnMode::Running)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        assert_eq!(yr[0], 0.0);
+        assert_eq!(yr[2], 3.0);
+    }
+}
