@@ -19,7 +19,7 @@ pub struct Conv2d {
     bias: Option<Tensor>,
     stride: usize,
     padding: usize,
-    /// `weight` reshaped for the matrix-product paths: `[out, k·k·in]` in (ky, kx, ci) order.
+    /// `weight` viewed as `[out, in·k·k]` for the matrix-product paths (no copy).
     w_mat: Tensor,
 }
 
@@ -231,6 +231,32 @@ mod tests {
             assert_eq!(ours.dims(), reference.dims(), "k{k} s{s}");
             assert!(max_diff(&ours, &reference) < 1e-5, "k{k} s{s}");
             assert_eq!(ours.dtype(), DType::F32);
+        }
+    }
+}
+
+#[cfg(test)]
+mod speed {
+    use super::*;
+    use candle_core::Device;
+
+    /// `cargo test --release --lib model::conv::speed -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn conv_speed() {
+        let dev = Device::Cpu;
+        for &(b, c, o, h, k) in &[(1, 64, 64, 320, 3), (1, 256, 256, 80, 3), (36, 64, 64, 64, 3), (1, 64, 64, 320, 1), (1, 2048, 1024, 20, 3)] {
+            let x = Tensor::ones((b, c, h, h), candle_core::DType::F32, &dev).unwrap();
+            let w = Tensor::ones((o, c, k, k), candle_core::DType::F32, &dev).unwrap();
+            let conv = Conv2d::new(w.clone(), None, 1, k / 2).unwrap();
+            let t = std::time::Instant::now();
+            let _ = conv.forward(&x).unwrap();
+            let ours = t.elapsed();
+            let t = std::time::Instant::now();
+            let _ = x.conv2d(&w, k / 2, 1, 1, 1).unwrap();
+            let theirs = t.elapsed();
+            let gf = 2.0 * (b * o * c * k * k * h * h) as f64 / 1e9;
+            println!("b{b} {c}->{o} {h}² k{k}: ours {ours:?} ({:.1} GF/s), candle {theirs:?} ({:.1} GF/s)", gf / ours.as_secs_f64(), gf / theirs.as_secs_f64());
         }
     }
 }

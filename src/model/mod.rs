@@ -4,6 +4,7 @@
 
 pub mod blocks;
 pub mod conv;
+pub mod correlation;
 pub mod fusion;
 pub mod lingunet;
 pub mod norm;

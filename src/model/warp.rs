@@ -99,6 +99,15 @@ impl WarpTable {
         Self::new(&[rot], 0, rot.h, 0, rot.w)
     }
 
+    /// True when every output pixel reads exactly its own source pixel with weight 1 (the
+    /// table is then the identity and can be skipped).
+    pub fn is_identity(&self) -> bool {
+        let n = self.idx[0].len();
+        (0..n).all(|i| {
+            self.idx[0][i] as usize == i && self.w[0][i] == 1.0 && (1..4).all(|t| self.w[t][i] == 0.0)
+        })
+    }
+
     /// Warps `x [N, C, H, W]` (H, W the table's source size) → `[N, C, out_h, out_w]`.
     pub fn apply(&self, x: &Tensor) -> Result<Tensor> {
         let (n, c, h, w) = x.dims4()?;

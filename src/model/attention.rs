@@ -1,0 +1,77 @@
+//! The attention (pick) module `TwoStreamAttentionLangFusionLat` (spec §5).
+
+use super::config::ModelConfig;
+use super::fusion::StreamFusion;
+use super::norm::BnMode;
+use super::semantic::SemanticStream;
+use super::spatial::SpatialStream;
+use super::warp::{Rotation, WarpTable};
+use candle_core::{Result, Tensor};
+use candle_nn::VarBuilder;
+
+#[derive(Debug, Clone)]
+pub struct Attention {
+    spatial: SpatialStream,
+    semantic: SemanticStream,
+    fusion: StreamFusion,
+    in_shape: (usize, usize),
+    /// The angle-0 warp of the padded square input, `None` when it is exactly the identity
+    /// (it is for the closed-form warp; the reference's float32 grid differs by ≲ 1e-5).
+    warp: Option<WarpTable>,
+}
+
+impl Attention {
+    pub fn load(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
+        let spatial = SpatialStream::load(vb.pp("attn_stream_one"), 6, 1, &cfg.spatial_widths())?;
+        let semantic = SemanticStream::load(vb.pp("attn_stream_two"), &cfg.clip, &cfg.decoder_dims(), 1)?;
+        let fusion = StreamFusion::load(vb.pp("fusion"), cfg.attn_fusion, 1)?;
+        let side = cfg.in_shape.0.max(cfg.in_shape.1);
+        let rot = Rotation { angle_deg: 0.0, pivot: ((side / 2) as f64, (side / 2) as f64), h: side, w: side };
+        let table = WarpTable::full(rot);
+        let warp = if table.is_identity() { None } else { Some(table) };
+        Ok(Self { spatial, semantic, fusion, in_shape: cfg.in_shape, warp })
+    }
+
+    pub fn semantic(&self) -> &SemanticStream {
+        &self.semantic
+    }
+
+    pub fn spatial(&self) -> &SpatialStream {
+        &self.spatial
+    }
+
+    /// Zero padding (rows, cols) on each side that makes the input square.
+    pub fn padding(&self) -> (usize, usize) {
+        let (h, w) = self.in_shape;
+        let side = h.max(w);
+        ((side - h) / 2, (side - w) / 2)
+    }
+
+    /// The padded, angle-0-warped input `[1, 6, S, S]` both streams receive, from the raw
+    /// image `[1, 6, H, W]`.
+    pub fn stream_input(&self, img: &Tensor) -> Result<Tensor> {
+        let (pr, pc) = self.padding();
+        let x = img.pad_with_zeros(2, pr, pr)?.pad_with_zeros(3, pc, pc)?;
+        match &self.warp {
+            Some(t) => t.apply(&x),
+            None => Ok(x),
+        }
+    }
+
+    /// Pick logits `[H, W]` (before the softmax) for the raw image `[1, 6, H, W]` (RGB 0..255,
+    /// heights in m) and the sentence feature `l` of this module's CLIP.
+    pub fn forward(&self, img: &Tensor, l: &Tensor, bn: BnMode) -> Result<Tensor> {
+        let x = self.stream_input(img)?;
+        let (x1, lat) = self.spatial.forward(&x)?;
+        let x2 = self.semantic.forward(&x, &lat, l, bn)?;
+        drop(lat);
+        let logits = self.fusion.forward(&x1, &x2)?;
+        let logits = match &self.warp {
+            Some(t) => t.apply(&logits)?,
+            None => logits,
+        };
+        let (h, w) = self.in_shape;
+        let (pr, pc) = self.padding();
+        logits.narrow(2, pr, h)?.narrow(3, pc, w)?.squeeze(0)?.squeeze(0)
+    }
+}

@@ -1,0 +1,101 @@
+//! One configuration type for every CLIPort size: the original `cliport` and smaller presets of
+//! the same code (width multiplier, small CLIP) for training and tests.
+
+use super::correlation::CorrelationMethod;
+use super::fusion::StreamFusionKind;
+use super::lingunet::DecoderDims;
+use super::norm::BnMode;
+use super::spatial::SpatialWidths;
+use crate::clip::ClipConfig;
+use serde::{Deserialize, Serialize};
+
+/// Everything that fixes the network's shapes and its inference behaviour.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    /// Preset name (`cliport`, `small`, `tiny`) or a free label.
+    pub name: String,
+    /// Input image (rows, cols); channels are always 6 (RGB + height ×3).
+    pub in_shape: (usize, usize),
+    /// Place rotations (the pick network always uses one).
+    pub n_rotations: usize,
+    /// Side of the square place crop (pad = crop/2).
+    pub crop_size: usize,
+    /// Multiplier of the spatial-stream and decoder widths (1.0 = original).
+    pub width_mult: f64,
+    /// The frozen CLIP of each semantic stream.
+    pub clip: ClipConfig,
+    pub attn_fusion: StreamFusionKind,
+    pub trans_fusion: StreamFusionKind,
+    /// Output channels of the transport streams (the correlation's feature depth).
+    pub trans_out_dim: usize,
+    /// Statistics of the semantic streams' `Up` BatchNorms at inference.
+    pub bn_mode: BnMode,
+    /// How the transport correlation is computed.
+    pub correlation: CorrelationMethod,
+}
+
+impl ModelConfig {
+    /// The original CLIPort "cliport" configuration (spec `model.md` §0).
+    pub fn cliport() -> Self {
+        Self {
+            name: "cliport".into(),
+            in_shape: (320, 160),
+            n_rotations: 36,
+            crop_size: 64,
+            width_mult: 1.0,
+            clip: ClipConfig::rn50(),
+            attn_fusion: StreamFusionKind::Add,
+            trans_fusion: StreamFusionKind::Conv,
+            trans_out_dim: 3,
+            bn_mode: BnMode::Batch,
+            correlation: CorrelationMethod::Fft,
+        }
+    }
+
+    /// A quarter-width transporter on CLIP RN50: the same CLIP as the original (so released
+    /// CLIP weights fit), a network ~10× cheaper to train.
+    pub fn small() -> Self {
+        Self { name: "small".into(), width_mult: 0.25, ..Self::cliport() }
+    }
+
+    /// A tiny transporter on a tiny CLIP, for tests and smoke training.
+    pub fn tiny() -> Self {
+        Self { name: "tiny".into(), width_mult: 0.0625, clip: ClipConfig::tiny(), ..Self::cliport() }
+    }
+
+    /// The preset names [`Self::preset`] knows.
+    pub fn preset_names() -> &'static [&'static str] {
+        &["cliport", "small", "tiny"]
+    }
+
+    /// A preset by name; `None` for an unknown name (see [`Self::preset_names`]).
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "cliport" => Some(Self::cliport()),
+            "small" => Some(Self::small()),
+            "tiny" => Some(Self::tiny()),
+            _ => None,
+        }
+    }
+
+    pub fn spatial_widths(&self) -> SpatialWidths {
+        SpatialWidths::scaled(self.width_mult)
+    }
+
+    /// The decoder's channel counts for this CLIP and width.
+    pub fn decoder_dims(&self) -> DecoderDims {
+        let p = self.clip.prepool_channels();
+        let s = |c: usize| ((c as f64 * self.width_mult).round() as usize).max(1);
+        DecoderDims {
+            clip: [p[4], p[5], p[6], p[7]],
+            lang: self.clip.embed_dim,
+            dec: [512, 256, 128, 64, 32, 16].map(s),
+            lat: self.spatial_widths().laterals(),
+        }
+    }
+
+    /// Half the crop: the transport's padding on every side.
+    pub fn pad_size(&self) -> usize {
+        self.crop_size / 2
+    }
+}

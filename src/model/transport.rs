@@ -1,0 +1,135 @@
+//! The transport (place) module `TwoStreamTransportLangFusionLat` (spec §9).
+
+use super::config::ModelConfig;
+use super::correlation::{place_logits, CorrelationMethod};
+use super::fusion::StreamFusion;
+use super::norm::BnMode;
+use super::semantic::SemanticStream;
+use super::spatial::SpatialStream;
+use super::warp::{Rotation, WarpTable};
+use crate::render::Pixel;
+use candle_core::{Result, Tensor};
+use candle_nn::VarBuilder;
+
+#[derive(Debug, Clone)]
+pub struct Transport {
+    key_spatial: SpatialStream,
+    key_semantic: SemanticStream,
+    query_spatial: SpatialStream,
+    query_semantic: SemanticStream,
+    fusion_key: StreamFusion,
+    fusion_query: StreamFusion,
+    n_rotations: usize,
+    pad: usize,
+    in_shape: (usize, usize),
+    correlation: CorrelationMethod,
+}
+
+/// The transport's two feature maps before the correlation.
+#[derive(Debug, Clone)]
+pub struct TransportFeatures {
+    /// `fusion_key` output `[1, out, H+2p, W+2p]`.
+    pub key: Tensor,
+    /// `fusion_query` output: one kernel per rotation `[R, out, 2p, 2p]`.
+    pub kernel: Tensor,
+}
+
+impl Transport {
+    pub fn load(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
+        let (sw, dd, out) = (cfg.spatial_widths(), cfg.decoder_dims(), cfg.trans_out_dim);
+        Ok(Self {
+            key_spatial: SpatialStream::load(vb.pp("key_stream_one"), 6, out, &sw)?,
+            key_semantic: SemanticStream::load(vb.pp("key_stream_two"), &cfg.clip, &dd, out)?,
+            query_spatial: SpatialStream::load(vb.pp("query_stream_one"), 6, out, &sw)?,
+            query_semantic: SemanticStream::load(vb.pp("query_stream_two"), &cfg.clip, &dd, out)?,
+            fusion_key: StreamFusion::load(vb.pp("fusion_key"), cfg.trans_fusion, out)?,
+            fusion_query: StreamFusion::load(vb.pp("fusion_query"), cfg.trans_fusion, out)?,
+            n_rotations: cfg.n_rotations,
+            pad: cfg.pad_size(),
+            in_shape: cfg.in_shape,
+            correlation: cfg.correlation,
+        })
+    }
+
+    pub fn key_semantic(&self) -> &SemanticStream {
+        &self.key_semantic
+    }
+
+    pub fn query_semantic(&self) -> &SemanticStream {
+        &self.query_semantic
+    }
+
+    pub fn n_rotations(&self) -> usize {
+        self.n_rotations
+    }
+
+    /// The raw image `[1, 6, H, W]` zero-padded by `pad` on every side.
+    pub fn padded(&self, img: &Tensor) -> Result<Tensor> {
+        let p = self.pad;
+        img.pad_with_zeros(2, p, p)?.pad_with_zeros(3, p, p)
+    }
+
+    /// The query streams' input: crop `k` of the padded image rotated by `k·360/R` degrees
+    /// about the pick pixel → `[R, 6, 2p, 2p]` raw values.
+    pub fn crops(&self, padded: &Tensor, pick: Pixel) -> Result<Tensor> {
+        let (_, c, hp, wp) = padded.dims4()?;
+        let p = self.pad;
+        let pv = (pick.row + p, pick.col + p);
+        let rots: Vec<Rotation> = (0..self.n_rotations)
+            .map(|k| Rotation {
+                angle_deg: k as f64 * 360.0 / self.n_rotations as f64,
+                pivot: (pv.0 as f64, pv.1 as f64),
+                h: hp,
+                w: wp,
+            })
+            .collect();
+        let crops = WarpTable::new(&rots, pv.0 - p, 2 * p, pv.1 - p, 2 * p).apply(padded)?;
+        crops.reshape((c, self.n_rotations, 2 * p, 2 * p))?.transpose(0, 1)?.contiguous()
+    }
+
+    /// The key map (spatial + semantic on the padded image).
+    pub fn key(&self, padded: &Tensor, l_key: &Tensor, bn: BnMode) -> Result<Tensor> {
+        let (k1, lat) = self.key_spatial.forward(padded)?;
+        let k2 = self.key_semantic.forward(padded, &lat, l_key, bn)?;
+        drop(lat);
+        self.fusion_key.forward(&k1, &k2)
+    }
+
+    /// The correlation kernels (spatial + semantic on all crops at once: in batch-statistics
+    /// mode the crops share their `Up` BatchNorm statistics, as in the original).
+    pub fn kernel(&self, crops: &Tensor, l_query: &Tensor, bn: BnMode) -> Result<Tensor> {
+        let (q1, lat) = self.query_spatial.forward(crops)?;
+        let q2 = self.query_semantic.forward(crops, &lat, l_query, bn)?;
+        drop(lat);
+        self.fusion_query.forward(&q1, &q2)
+    }
+
+    /// Key map and kernels for the raw image `[1, 6, H, W]` and pick pixel.
+    pub fn features(&self, img: &Tensor, pick: Pixel, l_key: &Tensor, l_query: &Tensor, bn: BnMode) -> Result<TransportFeatures> {
+        self.check_pick(pick)?;
+        let padded = self.padded(img)?;
+        let crops = self.crops(&padded, pick)?;
+        let kernel = self.kernel(&crops, l_query, bn)?;
+        drop(crops);
+        let key = self.key(&padded, l_key, bn)?;
+        Ok(TransportFeatures { key, kernel })
+    }
+
+    /// Place logits `[R, H, W]` (rotation, row, col) from the two feature maps.
+    pub fn correlate(&self, f: &TransportFeatures) -> Result<Tensor> {
+        place_logits(&f.key, &f.kernel, self.pad, self.correlation)
+    }
+
+    /// Place logits `[R, H, W]` (before the softmax).
+    pub fn forward(&self, img: &Tensor, pick: Pixel, l_key: &Tensor, l_query: &Tensor, bn: BnMode) -> Result<Tensor> {
+        self.correlate(&self.features(img, pick, l_key, l_query, bn)?)
+    }
+
+    fn check_pick(&self, pick: Pixel) -> Result<()> {
+        let (h, w) = self.in_shape;
+        if pick.row >= h || pick.col >= w {
+            candle_core::bail!("pick pixel ({}, {}) outside the {h}×{w} image", pick.row, pick.col);
+        }
+        Ok(())
+    }
+}
