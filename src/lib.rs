@@ -5,5 +5,6 @@
 
 pub mod agent;
 pub mod checkpoint;
+pub mod clip;
 pub mod model;
 pub mod render;

@@ -2,7 +2,9 @@
 //! semantic stream, their fusions, the attention (pick) and transport (place) modules, the
 //! rotation warp and the correlation, and the presets.
 
+pub mod attention;
 pub mod blocks;
+pub mod config;
 pub mod conv;
 pub mod correlation;
 pub mod fusion;
@@ -10,7 +12,12 @@ pub mod lingunet;
 pub mod norm;
 pub mod preprocess;
 pub mod resample;
+pub mod semantic;
 pub mod spatial;
+pub mod transport;
 pub mod warp;
 
 pub use norm::BnMode;
+pub use attention::Attention;
+pub use config::ModelConfig;
+pub use transport::{Transport, TransportFeatures};
