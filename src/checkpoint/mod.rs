@@ -4,8 +4,5 @@
 mod error;
 mod formula;
 
-<<<<<<< HEAD
-=======
 pub use error::{CheckpointError, WrongShape};
->>>>>>> clip
 pub use formula::{fnv1a64, formula_tensor, formula_value, FormulaBackend};

@@ -9,7 +9,6 @@ use super::warp::{Rotation, WarpTable};
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-#[derive(Debug, Clone)]
 pub struct Attention {
     spatial: SpatialStream,
     semantic: SemanticStream,

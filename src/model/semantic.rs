@@ -8,7 +8,6 @@ use crate::clip::{Clip, ClipConfig};
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-#[derive(Debug, Clone)]
 pub struct SemanticStream {
     clip: Clip,
     decoder: LingUNetDecoder,

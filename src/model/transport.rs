@@ -11,7 +11,6 @@ use crate::render::Pixel;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-#[derive(Debug, Clone)]
 pub struct Transport {
     key_spatial: SpatialStream,
     key_semantic: SemanticStream,
