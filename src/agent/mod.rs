@@ -2,9 +2,11 @@
 
 mod action;
 mod affordance;
+mod cliport;
 
 pub use action::{Action, Pose};
 pub use affordance::Affordances;
+pub use cliport::{decision_to_action, CliportAgent};
 
 use crate::render::Observation;
 

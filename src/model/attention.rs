@@ -60,17 +60,41 @@ impl Attention {
     /// Pick logits `[H, W]` (before the softmax) for the raw image `[1, 6, H, W]` (RGB 0..255,
     /// heights in m) and the sentence feature `l` of this module's CLIP.
     pub fn forward(&self, img: &Tensor, l: &Tensor, bn: BnMode) -> Result<Tensor> {
+        let mut out = self.forward_modes(img, l, &[bn], &mut |_, _, _| {})?;
+        out.pop().ok_or_else(|| candle_core::Error::Msg("no attention output".into()))
+    }
+
+    /// Pick logits for several BatchNorm modes at once (the spatial stream and CLIP are
+    /// mode-independent and run once). `trace(mode, name, tensor)` sees the stream outputs
+    /// (`spatial_out`, `lat0`…`lat5`, `semantic_out`) and the decoder checkpoints.
+    pub fn forward_modes(
+        &self,
+        img: &Tensor,
+        l: &Tensor,
+        modes: &[BnMode],
+        trace: &mut dyn FnMut(Option<BnMode>, &str, &Tensor),
+    ) -> Result<Vec<Tensor>> {
         let x = self.stream_input(img)?;
+        let (_, _, sh, sw) = x.dims4()?;
         let (x1, lat) = self.spatial.forward(&x)?;
-        let x2 = self.semantic.forward(&x, &lat, l, bn)?;
-        drop(lat);
-        let logits = self.fusion.forward(&x1, &x2)?;
-        let logits = match &self.warp {
-            Some(t) => t.apply(&logits)?,
-            None => logits,
-        };
+        trace(None, "spatial_out", &x1);
+        for (i, t) in lat.iter().enumerate() {
+            trace(None, &format!("lat{i}"), t);
+        }
+        let v = self.semantic.visual(&x)?;
         let (h, w) = self.in_shape;
         let (pr, pc) = self.padding();
-        logits.narrow(2, pr, h)?.narrow(3, pc, w)?.squeeze(0)?.squeeze(0)
+        let mut outs = Vec::with_capacity(modes.len());
+        for &bn in modes {
+            let x2 = self.semantic.decode(&v, &lat, l, bn, sh, sw, &mut |n, t| trace(Some(bn), n, t))?;
+            trace(Some(bn), "semantic_out", &x2);
+            let logits = self.fusion.forward(&x1, &x2)?;
+            let logits = match &self.warp {
+                Some(t) => t.apply(&logits)?,
+                None => logits,
+            };
+            outs.push(logits.narrow(2, pr, h)?.narrow(3, pc, w)?.squeeze(0)?.squeeze(0)?);
+        }
+        Ok(outs)
     }
 }

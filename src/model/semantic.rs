@@ -55,4 +55,19 @@ impl SemanticStream {
         let v = self.visual(x)?;
         self.decoder.forward_traced(&v, lat, l, bn, h, w, trace)
     }
+
+    /// The decoder alone on precomputed CLIP features (output size `h × w`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn decode(
+        &self,
+        v: &VisualFeatures,
+        lat: &[Tensor],
+        l: &Tensor,
+        bn: BnMode,
+        h: usize,
+        w: usize,
+        trace: &mut dyn FnMut(&str, &Tensor),
+    ) -> Result<Tensor> {
+        self.decoder.forward_traced(v, lat, l, bn, h, w, trace)
+    }
 }

@@ -1,0 +1,98 @@
+//! `CliportAgent`: the CLIPort network behind the [`Agent`] trait (spec `model.md` §10,
+//! `tasks.md` §4): argmax pixels → world positions with the observed height, place yaw −θ.
+
+use super::{Action, Affordances, Agent, AgentError, Pose};
+use crate::clip::ClipTokenizer;
+use crate::model::{Cliport, Decision, EncodedInstruction, StageTimes};
+use crate::render::{pixel_to_world, Observation, Pixel, OBS_W};
+use candle_core::{Device, Tensor};
+
+/// A CLIPort policy: the network, the CLIP tokenizer and the last act's affordances.
+pub struct CliportAgent {
+    model: Cliport,
+    tokenizer: ClipTokenizer,
+    /// The last instruction and its encoding (instructions repeat across an episode).
+    cached: Option<(String, EncodedInstruction)>,
+    affordances: Option<Affordances>,
+    last_times: Option<StageTimes>,
+}
+
+impl CliportAgent {
+    pub fn new(model: Cliport, tokenizer: ClipTokenizer) -> Self {
+        Self { model, tokenizer, cached: None, affordances: None, last_times: None }
+    }
+
+    pub fn model(&self) -> &Cliport {
+        &self.model
+    }
+
+    /// Per-stage wall-clock times of the last act().
+    pub fn last_times(&self) -> Option<&StageTimes> {
+        self.last_times.as_ref()
+    }
+
+    /// The instruction's encoding, computed once per distinct instruction.
+    fn encoded(&mut self, instruction: &str) -> Result<(EncodedInstruction, std::time::Duration), AgentError> {
+        if let Some((s, e)) = &self.cached {
+            if s == instruction {
+                return Ok((e.clone(), std::time::Duration::ZERO));
+            }
+        }
+        let t = std::time::Instant::now();
+        let ids = self.tokenizer.encode(instruction).map_err(|e| AgentError::Instruction(e.to_string()))?;
+        let n = ids.len();
+        let tokens = Tensor::from_vec(ids, (1, n), &Device::Cpu).map_err(model_err)?;
+        let e = self.model.encode(&tokens).map_err(model_err)?;
+        self.cached = Some((instruction.to_string(), e.clone()));
+        Ok((e, t.elapsed()))
+    }
+}
+
+fn model_err(e: candle_core::Error) -> AgentError {
+    AgentError::Model(e.to_string())
+}
+
+/// The action of a decision: positions by the pixel → world rule with z = the observed height
+/// (channel 3 of the HWC input), pick yaw 0, place yaw −k·2π/R.
+pub fn decision_to_action(d: &Decision, hwc: &[f32], n_rotations: usize) -> Action {
+    let world = |p: Pixel| {
+        let (x, y) = pixel_to_world(p);
+        let z = hwc.get((p.row * OBS_W + p.col) * 6 + 3).copied().unwrap_or(0.0) as f64;
+        [x, y, z]
+    };
+    let theta = d.rot_index as f64 * std::f64::consts::TAU / n_rotations as f64;
+    Action {
+        pick: Pose::from_yaw(world(d.pick), -0.0),
+        place: Pose::from_yaw(world(d.place), -theta),
+        pick_px: d.pick,
+        place_px: d.place,
+        rot_index: d.rot_index,
+        pick_confidence: d.pick_confidence,
+        place_confidence: d.place_confidence,
+    }
+}
+
+impl Agent for CliportAgent {
+    fn name(&self) -> &str {
+        "cliport"
+    }
+
+    fn act(&mut self, obs: &Observation, instruction: &str) -> Result<Action, AgentError> {
+        let (l, encode_time) = self.encoded(instruction)?;
+        let hwc = obs.to_input_hwc();
+        let img = self.model.image_tensor(&hwc).map_err(model_err)?;
+        let times = StageTimes { encode_text: encode_time, total: encode_time, ..Default::default() };
+        let d = self.model.decide(&img, &l, times).map_err(model_err)?;
+        let r = self.model.config().n_rotations;
+        let action = decision_to_action(&d, &hwc, r);
+        let hw = d.pick_probs.len();
+        let place = d.place_probs[d.rot_index * hw..(d.rot_index + 1) * hw].to_vec();
+        self.last_times = Some(d.times.clone());
+        self.affordances = Some(Affordances { pick: d.pick_probs, place, place_rot: d.rot_index });
+        Ok(action)
+    }
+
+    fn affordances(&self) -> Option<&Affordances> {
+        self.affordances.as_ref()
+    }
+}
