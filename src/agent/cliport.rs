@@ -19,7 +19,13 @@ pub struct CliportAgent {
 
 impl CliportAgent {
     pub fn new(model: Cliport, tokenizer: ClipTokenizer) -> Self {
-        Self { model, tokenizer, cached: None, affordances: None, last_times: None }
+        Self {
+            model,
+            tokenizer,
+            cached: None,
+            affordances: None,
+            last_times: None,
+        }
     }
 
     pub fn model(&self) -> &Cliport {
@@ -32,14 +38,20 @@ impl CliportAgent {
     }
 
     /// The instruction's encoding, computed once per distinct instruction.
-    fn encoded(&mut self, instruction: &str) -> Result<(EncodedInstruction, std::time::Duration), AgentError> {
+    fn encoded(
+        &mut self,
+        instruction: &str,
+    ) -> Result<(EncodedInstruction, std::time::Duration), AgentError> {
         if let Some((s, e)) = &self.cached {
             if s == instruction {
                 return Ok((e.clone(), std::time::Duration::ZERO));
             }
         }
         let t = std::time::Instant::now();
-        let ids = self.tokenizer.encode(instruction).map_err(|e| AgentError::Instruction(e.to_string()))?;
+        let ids = self
+            .tokenizer
+            .encode(instruction)
+            .map_err(|e| AgentError::Instruction(e.to_string()))?;
         let n = ids.len();
         let tokens = Tensor::from_vec(ids, (1, n), &Device::Cpu).map_err(model_err)?;
         let e = self.model.encode(&tokens).map_err(model_err)?;
@@ -57,7 +69,10 @@ fn model_err(e: candle_core::Error) -> AgentError {
 pub fn decision_to_action(d: &Decision, hwc: &[f32], n_rotations: usize) -> Action {
     let world = |p: Pixel| {
         let (x, y) = pixel_to_world(p);
-        let z = hwc.get((p.row * OBS_W + p.col) * 6 + 3).copied().unwrap_or(0.0) as f64;
+        let z = hwc
+            .get((p.row * OBS_W + p.col) * 6 + 3)
+            .copied()
+            .unwrap_or(0.0) as f64;
         [x, y, z]
     };
     let theta = d.rot_index as f64 * std::f64::consts::TAU / n_rotations as f64;
@@ -81,14 +96,22 @@ impl Agent for CliportAgent {
         let (l, encode_time) = self.encoded(instruction)?;
         let hwc = obs.to_input_hwc();
         let img = self.model.image_tensor(&hwc).map_err(model_err)?;
-        let times = StageTimes { encode_text: encode_time, total: encode_time, ..Default::default() };
+        let times = StageTimes {
+            encode_text: encode_time,
+            total: encode_time,
+            ..Default::default()
+        };
         let d = self.model.decide(&img, &l, times).map_err(model_err)?;
         let r = self.model.config().n_rotations;
         let action = decision_to_action(&d, &hwc, r);
         let hw = d.pick_probs.len();
         let place = d.place_probs[d.rot_index * hw..(d.rot_index + 1) * hw].to_vec();
         self.last_times = Some(d.times.clone());
-        self.affordances = Some(Affordances { pick: d.pick_probs, place, place_rot: d.rot_index });
+        self.affordances = Some(Affordances {
+            pick: d.pick_probs,
+            place,
+            place_rot: d.rot_index,
+        });
         Ok(action)
     }
 

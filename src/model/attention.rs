@@ -22,13 +22,29 @@ pub struct Attention {
 impl Attention {
     pub fn load(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
         let spatial = SpatialStream::load(vb.pp("attn_stream_one"), 6, 1, &cfg.spatial_widths())?;
-        let semantic = SemanticStream::load(vb.pp("attn_stream_two"), &cfg.clip, &cfg.decoder_dims(), 1)?;
+        let semantic =
+            SemanticStream::load(vb.pp("attn_stream_two"), &cfg.clip, &cfg.decoder_dims(), 1)?;
         let fusion = StreamFusion::load(vb.pp("fusion"), cfg.attn_fusion, 1)?;
         let side = cfg.in_shape.0.max(cfg.in_shape.1);
-        let rot = Rotation { angle_deg: 0.0, pivot: ((side / 2) as f64, (side / 2) as f64), h: side, w: side };
+        let rot = Rotation {
+            angle_deg: 0.0,
+            pivot: ((side / 2) as f64, (side / 2) as f64),
+            h: side,
+            w: side,
+        };
         let table = WarpTable::full(rot);
-        let warp = if table.is_identity() { None } else { Some(table) };
-        Ok(Self { spatial, semantic, fusion, in_shape: cfg.in_shape, warp })
+        let warp = if table.is_identity() {
+            None
+        } else {
+            Some(table)
+        };
+        Ok(Self {
+            spatial,
+            semantic,
+            fusion,
+            in_shape: cfg.in_shape,
+            warp,
+        })
     }
 
     pub fn semantic(&self) -> &SemanticStream {
@@ -61,7 +77,8 @@ impl Attention {
     /// heights in m) and the sentence feature `l` of this module's CLIP.
     pub fn forward(&self, img: &Tensor, l: &Tensor, bn: BnMode) -> Result<Tensor> {
         let mut out = self.forward_modes(img, l, &[bn], &mut |_, _, _| {})?;
-        out.pop().ok_or_else(|| candle_core::Error::Msg("no attention output".into()))
+        out.pop()
+            .ok_or_else(|| candle_core::Error::Msg("no attention output".into()))
     }
 
     /// Pick logits for several BatchNorm modes at once (the spatial stream and CLIP are
@@ -86,14 +103,22 @@ impl Attention {
         let (pr, pc) = self.padding();
         let mut outs = Vec::with_capacity(modes.len());
         for &bn in modes {
-            let x2 = self.semantic.decode(&v, &lat, l, bn, sh, sw, &mut |n, t| trace(Some(bn), n, t))?;
+            let x2 = self
+                .semantic
+                .decode(&v, &lat, l, bn, sh, sw, &mut |n, t| trace(Some(bn), n, t))?;
             trace(Some(bn), "semantic_out", &x2);
             let logits = self.fusion.forward(&x1, &x2)?;
             let logits = match &self.warp {
                 Some(t) => t.apply(&logits)?,
                 None => logits,
             };
-            outs.push(logits.narrow(2, pr, h)?.narrow(3, pc, w)?.squeeze(0)?.squeeze(0)?);
+            outs.push(
+                logits
+                    .narrow(2, pr, h)?
+                    .narrow(3, pc, w)?
+                    .squeeze(0)?
+                    .squeeze(0)?,
+            );
         }
         Ok(outs)
     }

@@ -55,12 +55,21 @@ impl ModelConfig {
     /// A quarter-width transporter on CLIP RN50: the same CLIP as the original (so released
     /// CLIP weights fit), a network ~10× cheaper to train.
     pub fn small() -> Self {
-        Self { name: "small".into(), width_mult: 0.25, ..Self::cliport() }
+        Self {
+            name: "small".into(),
+            width_mult: 0.25,
+            ..Self::cliport()
+        }
     }
 
     /// A tiny transporter on a tiny CLIP, for tests and smoke training.
     pub fn tiny() -> Self {
-        Self { name: "tiny".into(), width_mult: 0.0625, clip: ClipConfig::tiny(), ..Self::cliport() }
+        Self {
+            name: "tiny".into(),
+            width_mult: 0.0625,
+            clip: ClipConfig::tiny(),
+            ..Self::cliport()
+        }
     }
 
     /// The preset names [`Self::preset`] knows.

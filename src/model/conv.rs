@@ -245,7 +245,13 @@ mod speed {
     #[ignore]
     fn conv_speed() {
         let dev = Device::Cpu;
-        for &(b, c, o, h, k) in &[(1, 64, 64, 320, 3), (1, 256, 256, 80, 3), (36, 64, 64, 64, 3), (1, 64, 64, 320, 1), (1, 2048, 1024, 20, 3)] {
+        for &(b, c, o, h, k) in &[
+            (1, 64, 64, 320, 3),
+            (1, 256, 256, 80, 3),
+            (36, 64, 64, 64, 3),
+            (1, 64, 64, 320, 1),
+            (1, 2048, 1024, 20, 3),
+        ] {
             let x = Tensor::ones((b, c, h, h), candle_core::DType::F32, &dev).unwrap();
             let w = Tensor::ones((o, c, k, k), candle_core::DType::F32, &dev).unwrap();
             let conv = Conv2d::new(w.clone(), None, 1, k / 2).unwrap();

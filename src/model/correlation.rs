@@ -22,14 +22,21 @@ pub enum CorrelationMethod {
 /// The transport's place logits from the key map `[1, C, H+2p, W+2p]` and the kernels
 /// `[R, C, 2p, 2p]` (spec §9 step 5): correlation with padding `p`, bilinear resize back to
 /// the key's size (align_corners=False), and the crop `p..−p` → `[R, H, W]`.
-pub fn place_logits(key: &Tensor, kernel: &Tensor, pad: usize, method: CorrelationMethod) -> Result<Tensor> {
+pub fn place_logits(
+    key: &Tensor,
+    kernel: &Tensor,
+    pad: usize,
+    method: CorrelationMethod,
+) -> Result<Tensor> {
     let (_, _, hk, wk) = key.dims4()?;
     let out = match method {
         CorrelationMethod::Fft => correlate_fft(key, kernel, pad)?,
         CorrelationMethod::Direct => key.conv2d(kernel, pad, 1, 1, 1)?,
     };
     let out = super::resample::resize_bilinear(&out, hk, wk, false)?;
-    out.narrow(2, pad, hk - 2 * pad)?.narrow(3, pad, wk - 2 * pad)?.squeeze(0)
+    out.narrow(2, pad, hk - 2 * pad)?
+        .narrow(3, pad, wk - 2 * pad)?
+        .squeeze(0)
 }
 
 /// `out[o, y, x] = Σ_c Σ_{i,j} keypad[c, y+i, x+j] · kernel[o, c, i, j]`, where `keypad` is
@@ -39,7 +46,11 @@ pub fn correlate_fft(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor
     let (b, c, h, w) = key.dims4()?;
     let (o, ck, kh, kw) = kernel.dims4()?;
     if b != 1 || c != ck || kh > h + 2 * pad || kw > w + 2 * pad {
-        candle_core::bail!("correlate_fft: key {:?} and kernel {:?} do not fit", key.dims(), kernel.dims());
+        candle_core::bail!(
+            "correlate_fft: key {:?} and kernel {:?} do not fit",
+            key.dims(),
+            kernel.dims()
+        );
     }
     let (n1, n2) = (h + 2 * pad, w + 2 * pad);
     let (ho, wo) = (n1 - kh + 1, n2 - kw + 1);
@@ -63,7 +74,10 @@ pub fn correlate_fft(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor
 
     // Per output channel: Σ_c conj(K̂[o,c]) · L̂[c]; two outputs share one inverse transform.
     let out_pairs: Vec<usize> = (0..o).step_by(2).collect();
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).clamp(1, 8);
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .clamp(1, 8);
     let chunk = out_pairs.len().div_ceil(threads).max(1);
     let mut out = vec![0f32; o * ho * wo];
     let results: Vec<(usize, Vec<f32>)> = std::thread::scope(|s| {
@@ -82,16 +96,22 @@ pub fn correlate_fft(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor
                                     let mut p = vec![0.0; n1 * n2];
                                     for y in 0..kh {
                                         let base = ((oi * c + ci) * kh + y) * kw;
-                                        p[y * n2..y * n2 + kw].copy_from_slice(&ker_v[base..base + kw]);
+                                        p[y * n2..y * n2 + kw]
+                                            .copy_from_slice(&ker_v[base..base + kw]);
                                     }
                                     p
                                 })
                                 .collect();
                             let spec = plan.real_spectra(&planes, kh);
                             // Output oi goes to the real part (slot 0) or the imaginary part (slot 1).
-                            let unit = if slot == 0 { Complex64::new(1.0, 0.0) } else { Complex64::new(0.0, 1.0) };
+                            let unit = if slot == 0 {
+                                Complex64::new(1.0, 0.0)
+                            } else {
+                                Complex64::new(0.0, 1.0)
+                            };
                             for ci in 0..c {
-                                for ((a, k), l) in acc.iter_mut().zip(&spec[ci]).zip(&key_spec[ci]) {
+                                for ((a, k), l) in acc.iter_mut().zip(&spec[ci]).zip(&key_spec[ci])
+                                {
                                     *a += unit * (k.conj() * l);
                                 }
                             }
@@ -103,7 +123,8 @@ pub fn correlate_fft(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor
                             for y in 0..ho {
                                 for x in 0..wo {
                                     let v = acc[y * n2 + x];
-                                    plane[y * wo + x] = ((if slot == 0 { v.re } else { v.im }) * scale) as f32;
+                                    plane[y * wo + x] =
+                                        ((if slot == 0 { v.re } else { v.im }) * scale) as f32;
                                 }
                             }
                             res.push((oi, plane));
@@ -113,7 +134,10 @@ pub fn correlate_fft(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor
                 })
             })
             .collect();
-        handles.into_iter().flat_map(|h| h.join().unwrap_or_default()).collect()
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_default())
+            .collect()
     });
     if results.len() != o {
         candle_core::bail!("correlate_fft: a worker thread failed");
@@ -182,7 +206,11 @@ impl Plan {
         let mut out = Vec::with_capacity(planes.len());
         for pair in planes.chunks(2) {
             let mut z: Vec<Complex64> = match pair {
-                [p, q] => p.iter().zip(q).map(|(&a, &b)| Complex64::new(a, b)).collect(),
+                [p, q] => p
+                    .iter()
+                    .zip(q)
+                    .map(|(&a, &b)| Complex64::new(a, b))
+                    .collect(),
                 [p] => p.iter().map(|&a| Complex64::new(a, 0.0)).collect(),
                 _ => unreachable!("chunks(2)"),
             };
@@ -217,15 +245,34 @@ mod tests {
     fn fft_correlation_equals_direct_conv2d() {
         let dev = Device::Cpu;
         let f = |n: usize, s: u64| -> Vec<f32> {
-            (0..n as u64).map(|i| crate::checkpoint::formula_value("x", &[3, 3], s * 7919 + i)).collect()
+            (0..n as u64)
+                .map(|i| crate::checkpoint::formula_value("x", &[3, 3], s * 7919 + i))
+                .collect()
         };
         let key = Tensor::from_vec(f(3 * 20 * 13, 1), (1, 3, 20, 13), &dev).unwrap();
         let ker = Tensor::from_vec(f(5 * 3 * 8 * 8, 2), (5, 3, 8, 8), &dev).unwrap();
         let ours = correlate_fft(&key, &ker, 4).unwrap();
         let direct = key.conv2d(&ker, 4, 1, 1, 1).unwrap();
         assert_eq!(ours.dims(), direct.dims());
-        let m = direct.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
-        let d = (ours - direct).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+        let m = direct
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        let d = (ours - direct)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         // The direct float32 sum itself carries ~1e-7 relative rounding.
         assert!(d / m < 2e-6, "{d} of {m}");
     }

@@ -10,7 +10,7 @@ use super::fusion::StreamFusionKind;
 pub fn state_dict_keys(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
     let mut keys = Vec::new();
     let (sw, dd) = (cfg.spatial_widths(), cfg.decoder_dims());
-    let mut spatial = |keys: &mut Vec<(String, Vec<usize>)>, p: &str, out: usize| {
+    let spatial = |keys: &mut Vec<(String, Vec<usize>)>, p: &str, out: usize| {
         keys.push((format!("{p}.conv1.0.weight"), vec![sw.conv1, 6, 3, 3]));
         keys.push((format!("{p}.conv1.0.bias"), vec![sw.conv1]));
         let mut c = sw.conv1;
@@ -18,7 +18,12 @@ pub fn state_dict_keys(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
             stage(keys, &format!("{p}.layer{}", i + 1), c, [o; 3]);
             c = o;
         }
-        stage(keys, &format!("{p}.conv2"), c, [sw.head_mid, sw.head_mid, out]);
+        stage(
+            keys,
+            &format!("{p}.conv2"),
+            c,
+            [sw.head_mid, sw.head_mid, out],
+        );
     };
     let semantic = |keys: &mut Vec<(String, Vec<usize>)>, p: &str, out: usize| {
         for (k, s) in cfg.clip.state_dict_keys() {
@@ -30,7 +35,11 @@ pub fn state_dict_keys(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
             keys.push((format!("{p}.lang_proj{}.bias", i + 1), vec![*c]));
         }
         keys.push((format!("{p}.conv1.0.weight"), vec![half, dd.clip[3], 3, 3]));
-        let ups = [(dd.clip[2] + half, dd.dec[0]), (dd.clip[1] + dd.dec[0], dd.dec[1]), (dd.clip[0] + dd.dec[1], dd.dec[2])];
+        let ups = [
+            (dd.clip[2] + half, dd.dec[0]),
+            (dd.clip[1] + dd.dec[0], dd.dec[1]),
+            (dd.clip[0] + dd.dec[1], dd.dec[2]),
+        ];
         for (i, &(cin, cout)) in ups.iter().enumerate() {
             let q = format!("{p}.up{}.conv.double_conv", i + 1);
             let mid = cin / 2;
@@ -40,11 +49,26 @@ pub fn state_dict_keys(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
             keys.push((format!("{q}.3.weight"), vec![cout, mid, 3, 3]));
             keys.push((format!("{q}.3.bias"), vec![cout]));
             batchnorm(keys, &format!("{q}.4"), cout);
-            lateral(keys, &format!("{p}.lat_fusion{}", i + 1), dd.dec[i] + dd.lat[i], dd.dec[i]);
+            lateral(
+                keys,
+                &format!("{p}.lat_fusion{}", i + 1),
+                dd.dec[i] + dd.lat[i],
+                dd.dec[i],
+            );
         }
         for i in 0..3 {
-            stage(keys, &format!("{p}.layer{}", i + 1), dd.dec[2 + i], [dd.dec[3 + i]; 3]);
-            lateral(keys, &format!("{p}.lat_fusion{}", i + 4), dd.dec[3 + i] + dd.lat[3 + i], dd.dec[3 + i]);
+            stage(
+                keys,
+                &format!("{p}.layer{}", i + 1),
+                dd.dec[2 + i],
+                [dd.dec[3 + i]; 3],
+            );
+            lateral(
+                keys,
+                &format!("{p}.lat_fusion{}", i + 4),
+                dd.dec[3 + i] + dd.lat[3 + i],
+                dd.dec[3 + i],
+            );
         }
         keys.push((format!("{p}.conv2.0.weight"), vec![out, dd.dec[5], 1, 1]));
         keys.push((format!("{p}.conv2.0.bias"), vec![out]));
@@ -102,10 +126,22 @@ mod tests {
     /// Shares one recording backend between the `VarBuilder` and the test.
     struct Shared(Arc<FormulaBackend>);
     impl candle_nn::var_builder::SimpleBackend for Shared {
-        fn get(&self, s: candle_core::Shape, n: &str, h: candle_nn::Init, d: DType, dev: &Device) -> candle_core::Result<candle_core::Tensor> {
+        fn get(
+            &self,
+            s: candle_core::Shape,
+            n: &str,
+            h: candle_nn::Init,
+            d: DType,
+            dev: &Device,
+        ) -> candle_core::Result<candle_core::Tensor> {
             self.0.get(s, n, h, d, dev)
         }
-        fn get_unchecked(&self, n: &str, d: DType, dev: &Device) -> candle_core::Result<candle_core::Tensor> {
+        fn get_unchecked(
+            &self,
+            n: &str,
+            d: DType,
+            dev: &Device,
+        ) -> candle_core::Result<candle_core::Tensor> {
             self.0.get_unchecked(n, d, dev)
         }
         fn contains_tensor(&self, n: &str) -> bool {
@@ -117,11 +153,17 @@ mod tests {
     fn listing_equals_what_the_tiny_model_requests() {
         let cfg = ModelConfig::tiny();
         let backend = Arc::new(FormulaBackend::new());
-        let vb = candle_nn::VarBuilder::from_backend(Box::new(Shared(backend.clone())), DType::F32, Device::Cpu);
+        let vb = candle_nn::VarBuilder::from_backend(
+            Box::new(Shared(backend.clone())),
+            DType::F32,
+            Device::Cpu,
+        );
         crate::model::Cliport::new(&cfg, vb).unwrap();
         let requested: BTreeMap<String, Vec<usize>> = backend.requested().into_iter().collect();
-        let listed: BTreeMap<String, Vec<usize>> =
-            state_dict_keys(&cfg).into_iter().filter(|(k, _)| !k.ends_with("num_batches_tracked")).collect();
+        let listed: BTreeMap<String, Vec<usize>> = state_dict_keys(&cfg)
+            .into_iter()
+            .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+            .collect();
         assert_eq!(requested, listed);
     }
 }

@@ -10,6 +10,7 @@ pub mod correlation;
 pub mod fusion;
 pub mod keys;
 pub mod lingunet;
+pub mod load;
 pub mod norm;
 pub mod preprocess;
 pub mod resample;
@@ -19,8 +20,9 @@ pub mod transport;
 pub mod two_stream;
 pub mod warp;
 
-pub use norm::BnMode;
 pub use attention::Attention;
 pub use config::ModelConfig;
+pub use load::{load_cliport, LoadError, LoadReport};
+pub use norm::BnMode;
 pub use transport::{Transport, TransportFeatures};
 pub use two_stream::{Cliport, Decision, EncodedInstruction, StageTimes};

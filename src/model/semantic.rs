@@ -14,8 +14,16 @@ pub struct SemanticStream {
 }
 
 impl SemanticStream {
-    pub fn load(vb: VarBuilder, clip: &ClipConfig, dims: &DecoderDims, out_dim: usize) -> Result<Self> {
-        Ok(Self { clip: Clip::new(clip, vb.pp("clip_rn50"))?, decoder: LingUNetDecoder::load(vb, dims, out_dim)? })
+    pub fn load(
+        vb: VarBuilder,
+        clip: &ClipConfig,
+        dims: &DecoderDims,
+        out_dim: usize,
+    ) -> Result<Self> {
+        Ok(Self {
+            clip: Clip::new(clip, vb.pp("clip_rn50"))?,
+            decoder: LingUNetDecoder::load(vb, dims, out_dim)?,
+        })
     }
 
     pub fn clip(&self) -> &Clip {
@@ -33,7 +41,12 @@ impl SemanticStream {
         if im.len() < 8 {
             candle_core::bail!("CLIP prepool returned {} maps, expected 8", im.len());
         }
-        Ok(VisualFeatures { layer1: im[4].clone(), layer2: im[5].clone(), layer3: im[6].clone(), layer4 })
+        Ok(VisualFeatures {
+            layer1: im[4].clone(),
+            layer2: im[5].clone(),
+            layer3: im[6].clone(),
+            layer4,
+        })
     }
 
     /// The stream output `[N, out, H, W]` for raw input `x`, spatial laterals and sentence

@@ -83,7 +83,10 @@ impl Transport {
             })
             .collect();
         let crops = WarpTable::new(&rots, pv.0 - p, 2 * p, pv.1 - p, 2 * p).apply(padded)?;
-        crops.reshape((c, self.n_rotations, 2 * p, 2 * p))?.transpose(0, 1)?.contiguous()
+        crops
+            .reshape((c, self.n_rotations, 2 * p, 2 * p))?
+            .transpose(0, 1)?
+            .contiguous()
     }
 
     /// The key map (spatial + semantic on the padded image).
@@ -104,7 +107,14 @@ impl Transport {
     }
 
     /// Key map and kernels for the raw image `[1, 6, H, W]` and pick pixel.
-    pub fn features(&self, img: &Tensor, pick: Pixel, l_key: &Tensor, l_query: &Tensor, bn: BnMode) -> Result<TransportFeatures> {
+    pub fn features(
+        &self,
+        img: &Tensor,
+        pick: Pixel,
+        l_key: &Tensor,
+        l_query: &Tensor,
+        bn: BnMode,
+    ) -> Result<TransportFeatures> {
         self.check_pick(pick)?;
         let padded = self.padded(img)?;
         let crops = self.crops(&padded, pick)?;
@@ -120,14 +130,25 @@ impl Transport {
     }
 
     /// Place logits `[R, H, W]` (before the softmax).
-    pub fn forward(&self, img: &Tensor, pick: Pixel, l_key: &Tensor, l_query: &Tensor, bn: BnMode) -> Result<Tensor> {
+    pub fn forward(
+        &self,
+        img: &Tensor,
+        pick: Pixel,
+        l_key: &Tensor,
+        l_query: &Tensor,
+        bn: BnMode,
+    ) -> Result<Tensor> {
         self.correlate(&self.features(img, pick, l_key, l_query, bn)?)
     }
 
     fn check_pick(&self, pick: Pixel) -> Result<()> {
         let (h, w) = self.in_shape;
         if pick.row >= h || pick.col >= w {
-            candle_core::bail!("pick pixel ({}, {}) outside the {h}×{w} image", pick.row, pick.col);
+            candle_core::bail!(
+                "pick pixel ({}, {}) outside the {h}×{w} image",
+                pick.row,
+                pick.col
+            );
         }
         Ok(())
     }

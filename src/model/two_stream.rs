@@ -60,13 +60,21 @@ impl Cliport {
     pub fn new(cfg: &ModelConfig, vb: VarBuilder) -> Result<Self> {
         let attention = Attention::load(vb.pp("attention"), cfg)?;
         let transport = Transport::load(vb.pp("transport"), cfg)?;
-        Ok(Self { cfg: cfg.clone(), attention, transport, shared_text: [false; 2] })
+        Ok(Self {
+            cfg: cfg.clone(),
+            attention,
+            transport,
+            shared_text: [false; 2],
+        })
     }
 
     /// The network on the parity fixtures' formula weights.
     pub fn formula(cfg: &ModelConfig) -> Result<Self> {
         let backend = crate::checkpoint::FormulaBackend::new();
-        Self::new(cfg, VarBuilder::from_backend(Box::new(backend), DType::F32, Device::Cpu))
+        Self::new(
+            cfg,
+            VarBuilder::from_backend(Box::new(backend), DType::F32, Device::Cpu),
+        )
     }
 
     pub fn config(&self) -> &ModelConfig {
@@ -92,16 +100,27 @@ impl Cliport {
         } else {
             self.transport.query_semantic().encode_text(tokens)?
         };
-        Ok(EncodedInstruction { attention, key, query })
+        Ok(EncodedInstruction {
+            attention,
+            key,
+            query,
+        })
     }
 
     /// Raw HWC image (`[H][W][6]` f32, RGB 0..255 + heights) → `[1, 6, H, W]`.
     pub fn image_tensor(&self, hwc: &[f32]) -> Result<Tensor> {
         let (h, w) = self.cfg.in_shape;
         if hwc.len() != h * w * 6 {
-            candle_core::bail!("image has {} values, expected {h}×{w}×6 = {}", hwc.len(), h * w * 6);
+            candle_core::bail!(
+                "image has {} values, expected {h}×{w}×6 = {}",
+                hwc.len(),
+                h * w * 6
+            );
         }
-        Tensor::from_slice(hwc, (h, w, 6), &Device::Cpu)?.permute((2, 0, 1))?.unsqueeze(0)?.contiguous()
+        Tensor::from_slice(hwc, (h, w, 6), &Device::Cpu)?
+            .permute((2, 0, 1))?
+            .unsqueeze(0)?
+            .contiguous()
     }
 
     /// Pick logits `[H, W]`.
@@ -110,13 +129,24 @@ impl Cliport {
     }
 
     /// Place logits `[R, H, W]` for a pick pixel.
-    pub fn place_logits(&self, img: &Tensor, pick: Pixel, l: &EncodedInstruction) -> Result<Tensor> {
-        self.transport.forward(img, pick, &l.key, &l.query, self.cfg.bn_mode)
+    pub fn place_logits(
+        &self,
+        img: &Tensor,
+        pick: Pixel,
+        l: &EncodedInstruction,
+    ) -> Result<Tensor> {
+        self.transport
+            .forward(img, pick, &l.key, &l.query, self.cfg.bn_mode)
     }
 
     /// One act(): pick = argmax of the pick softmax, place = argmax over (row, col, rotation)
     /// of the place softmax, first maximum in that order on ties.
-    pub fn decide(&self, img: &Tensor, l: &EncodedInstruction, mut times: StageTimes) -> Result<Decision> {
+    pub fn decide(
+        &self,
+        img: &Tensor,
+        l: &EncodedInstruction,
+        mut times: StageTimes,
+    ) -> Result<Decision> {
         let start = Instant::now();
         let (h, w) = self.cfg.in_shape;
         let t = Instant::now();
@@ -171,7 +201,11 @@ impl Cliport {
     pub fn act(&self, hwc: &[f32], tokens: &Tensor) -> Result<Decision> {
         let start = Instant::now();
         let l = self.encode(tokens)?;
-        let times = StageTimes { encode_text: start.elapsed(), total: start.elapsed(), ..Default::default() };
+        let times = StageTimes {
+            encode_text: start.elapsed(),
+            total: start.elapsed(),
+            ..Default::default()
+        };
         let img = self.image_tensor(hwc)?;
         self.decide(&img, &l, times)
     }

@@ -104,7 +104,9 @@ impl WarpTable {
     pub fn is_identity(&self) -> bool {
         let n = self.idx[0].len();
         (0..n).all(|i| {
-            self.idx[0][i] as usize == i && self.w[0][i] == 1.0 && (1..4).all(|t| self.w[t][i] == 0.0)
+            self.idx[0][i] as usize == i
+                && self.w[0][i] == 1.0
+                && (1..4).all(|t| self.w[t][i] == 0.0)
         })
     }
 

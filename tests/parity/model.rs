@@ -5,9 +5,9 @@
 use crate::common::{fixture_dir, rel_err};
 use candle_core::{DType, Device, Tensor};
 use cliport::model::two_stream::{argmax_first, softmax};
+use cliport::model::warp::{Rotation, WarpTable};
 use cliport::model::{BnMode, Cliport, EncodedInstruction, ModelConfig, TransportFeatures};
 use cliport::render::Pixel;
-use cliport::model::warp::{Rotation, WarpTable};
 use std::collections::HashMap;
 use std::sync::OnceLock;
 
@@ -75,7 +75,6 @@ fn padded_attention_image() -> Tensor {
         .pad_with_zeros(3, 80, 80)
         .unwrap()
 }
-
 
 #[test]
 fn angle_zero_warp_matches_stream_input() {
@@ -146,7 +145,9 @@ fn model() -> &'static Cliport {
 }
 
 fn tokens() -> Tensor {
-    get("attention.safetensors", "lang_tokens").to_dtype(DType::U32).unwrap()
+    get("attention.safetensors", "lang_tokens")
+        .to_dtype(DType::U32)
+        .unwrap()
 }
 
 fn instruction() -> &'static EncodedInstruction {
@@ -155,7 +156,13 @@ fn instruction() -> &'static EncodedInstruction {
 }
 
 fn image_nchw() -> Tensor {
-    get("attention.safetensors", "image").permute((2, 0, 1)).unwrap().unsqueeze(0).unwrap().contiguous().unwrap()
+    get("attention.safetensors", "image")
+        .permute((2, 0, 1))
+        .unwrap()
+        .unsqueeze(0)
+        .unwrap()
+        .contiguous()
+        .unwrap()
 }
 
 /// Everything the attention fixtures check, from one forward in both BatchNorm modes.
@@ -172,33 +179,63 @@ fn attention_run() -> &'static AttnRun {
         let t = std::time::Instant::now();
         let mut out = m
             .attention
-            .forward_modes(&image_nchw(), &instruction().attention, &[BnMode::Batch, BnMode::Running], &mut |mode, n, t| {
-                let tag = match mode {
-                    None => String::new(),
-                    Some(BnMode::Batch) => "_modeA".into(),
-                    Some(BnMode::Running) => "_modeB".into(),
-                };
-                traces.insert(format!("{n}{tag}"), t.clone());
-            })
+            .forward_modes(
+                &image_nchw(),
+                &instruction().attention,
+                &[BnMode::Batch, BnMode::Running],
+                &mut |mode, n, t| {
+                    let tag = match mode {
+                        None => String::new(),
+                        Some(BnMode::Batch) => "_modeA".into(),
+                        Some(BnMode::Running) => "_modeB".into(),
+                    };
+                    traces.insert(format!("{n}{tag}"), t.clone());
+                },
+            )
             .unwrap();
         println!("attention forward (both modes): {:?}", t.elapsed());
         let b = out.pop().unwrap();
         let a = out.pop().unwrap();
-        AttnRun { traces, logits: [a, b] }
+        AttnRun {
+            traces,
+            logits: [a, b],
+        }
     })
 }
 
 #[test]
 fn spatial_stream_matches() {
     let r = attention_run();
-    check("spatial_out", &r.traces["spatial_out"], &get("streams.safetensors", "spatial_out"), 1e-4);
-    let names = ["lat0_in_layer6", "lat1_in_layer7", "lat2_in_layer8", "lat3_in_layer9", "lat4_in_layer10", "lat5_in_conv2"];
+    check(
+        "spatial_out",
+        &r.traces["spatial_out"],
+        &get("streams.safetensors", "spatial_out"),
+        1e-4,
+    );
+    let names = [
+        "lat0_in_layer6",
+        "lat1_in_layer7",
+        "lat2_in_layer8",
+        "lat3_in_layer9",
+        "lat4_in_layer10",
+        "lat5_in_conv2",
+    ];
     for (i, n) in names.iter().enumerate() {
         let ours = &r.traces[&format!("lat{i}")];
         let rf = get("streams.safetensors", &format!("spatial_{n}"));
         let k = rf.dim(1).unwrap();
-        check(&format!("spatial_{n}"), &ours.narrow(1, 0, k).unwrap(), &rf, 1e-4);
-        check(&format!("spatial_{n}_chmean"), &chmean(ours), &get("streams.safetensors", &format!("spatial_{n}_chmean")), 1e-4);
+        check(
+            &format!("spatial_{n}"),
+            &ours.narrow(1, 0, k).unwrap(),
+            &rf,
+            1e-4,
+        );
+        check(
+            &format!("spatial_{n}_chmean"),
+            &chmean(ours),
+            &get("streams.safetensors", &format!("spatial_{n}_chmean")),
+            1e-4,
+        );
     }
 }
 
@@ -209,31 +246,56 @@ fn semantic_stream_matches_in_both_modes() {
         let k = format!("semantic_out_{mode}");
         check(&k, &r.traces[&k], &get("streams.safetensors", &k), 1e-4);
     }
-    for n in ["conv1", "lat_fusion1", "lat_fusion2", "lat_fusion3", "lat_fusion4", "lat_fusion5"] {
+    for n in [
+        "conv1",
+        "lat_fusion1",
+        "lat_fusion2",
+        "lat_fusion3",
+        "lat_fusion4",
+        "lat_fusion5",
+    ] {
         let k = format!("sem_{n}_modeA");
         let ours = &r.traces[&format!("{n}_modeA")];
         let rf = get("streams.safetensors", &k);
         let c = rf.dim(1).unwrap();
         check(&k, &ours.narrow(1, 0, c).unwrap(), &rf, 1e-4);
-        check(&format!("{k}_chmean"), &chmean(ours), &get("streams.safetensors", &format!("{k}_chmean")), 1e-4);
+        check(
+            &format!("{k}_chmean"),
+            &chmean(ours),
+            &get("streams.safetensors", &format!("{k}_chmean")),
+            1e-4,
+        );
     }
 }
 
 /// Argmax equality with the README's near-tie rule: a different argmax is accepted when the
 /// reference value there is within 1e-5·max|ref| of the reference maximum.
-fn check_argmax(what: &str, ours: [usize; 3], reference: &Tensor, ref_values_at: impl Fn([usize; 3]) -> f32, ref_max: f32, ref_absmax: f32) {
+fn check_argmax(
+    what: &str,
+    ours: [usize; 3],
+    reference: &Tensor,
+    ref_values_at: impl Fn([usize; 3]) -> f32,
+    ref_max: f32,
+    ref_absmax: f32,
+) {
     let r: Vec<i64> = reference.to_dtype(DType::I64).unwrap().to_vec1().unwrap();
     let r = [r[0] as usize, r[1] as usize, r[2] as usize];
     println!("{what}: ours {ours:?}, reference {r:?}");
     if ours != r {
         let v = ref_values_at(ours);
-        assert!(v >= ref_max - 1e-5 * ref_absmax, "{what}: argmax {ours:?} ≠ reference {r:?} (ref value there {v}, max {ref_max})");
+        assert!(
+            v >= ref_max - 1e-5 * ref_absmax,
+            "{what}: argmax {ours:?} ≠ reference {r:?} (ref value there {v}, max {ref_max})"
+        );
         println!("{what}: near-tie accepted");
     }
 }
 
 fn max_abs(v: &[f32]) -> (f32, f32) {
-    (v.iter().copied().fold(f32::MIN, f32::max), v.iter().fold(0f32, |m, x| m.max(x.abs())))
+    (
+        v.iter().copied().fold(f32::MIN, f32::max),
+        v.iter().fold(0f32, |m, x| m.max(x.abs())),
+    )
 }
 
 #[test]
@@ -241,20 +303,41 @@ fn attention_logits_probs_and_argmax_match() {
     let r = attention_run();
     for (i, mode) in ["modeA", "modeB"].iter().enumerate() {
         let logits = r.logits[i].flatten_all().unwrap().unsqueeze(0).unwrap();
-        check(&format!("attention logits_{mode}"), &logits, &get("attention.safetensors", &format!("logits_{mode}")), 5e-4);
+        check(
+            &format!("attention logits_{mode}"),
+            &logits,
+            &get("attention.safetensors", &format!("logits_{mode}")),
+            5e-4,
+        );
         let lv = vec_f32(&logits);
         let probs = softmax(&lv);
         let pt = Tensor::from_vec(probs.clone(), (320, 160, 1), &Device::Cpu).unwrap();
-        check(&format!("attention probs_{mode}"), &pt, &get("attention.safetensors", &format!("probs_{mode}")), 5e-4);
+        check(
+            &format!("attention probs_{mode}"),
+            &pt,
+            &get("attention.safetensors", &format!("probs_{mode}")),
+            5e-4,
+        );
         let a = argmax_first(probs.iter().copied());
         let rl = vec_f32(&get("attention.safetensors", &format!("logits_{mode}")));
         let (m, am) = max_abs(&rl);
-        check_argmax(&format!("attention argmax_{mode}"), [a / 160, a % 160, 0], &get("attention.safetensors", &format!("argmax_{mode}")), |p| rl[p[0] * 160 + p[1]], m, am);
+        check_argmax(
+            &format!("attention argmax_{mode}"),
+            [a / 160, a % 160, 0],
+            &get("attention.safetensors", &format!("argmax_{mode}")),
+            |p| rl[p[0] * 160 + p[1]],
+            m,
+            am,
+        );
     }
 }
 
 fn pick_pixel() -> Pixel {
-    let p0: Vec<i64> = get("transport.safetensors", "p0").to_dtype(DType::I64).unwrap().to_vec1().unwrap();
+    let p0: Vec<i64> = get("transport.safetensors", "p0")
+        .to_dtype(DType::I64)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
     Pixel::new(p0[0] as usize, p0[1] as usize)
 }
 
@@ -265,7 +348,10 @@ fn transport_run_a() -> &'static (TransportFeatures, Tensor) {
         let m = model();
         let l = instruction();
         let t = std::time::Instant::now();
-        let f = m.transport.features(&image_nchw(), pick_pixel(), &l.key, &l.query, BnMode::Batch).unwrap();
+        let f = m
+            .transport
+            .features(&image_nchw(), pick_pixel(), &l.key, &l.query, BnMode::Batch)
+            .unwrap();
         let logits = m.transport.correlate(&f).unwrap();
         println!("transport forward (mode A): {:?}", t.elapsed());
         (f, logits)
@@ -284,14 +370,36 @@ fn place_argmax(v: &[f32], r: usize, h: usize, w: usize) -> [usize; 3] {
 #[test]
 fn transport_mode_a_matches() {
     let (f, logits) = transport_run_a();
-    check("key_logits_modeA", &f.key, &get("transport.safetensors", "key_logits_modeA"), 1e-4);
-    check("query_kernel_modeA", &f.kernel, &get("transport.safetensors", "query_kernel_modeA"), 1e-4);
+    check(
+        "key_logits_modeA",
+        &f.key,
+        &get("transport.safetensors", "key_logits_modeA"),
+        1e-4,
+    );
+    check(
+        "query_kernel_modeA",
+        &f.kernel,
+        &get("transport.safetensors", "query_kernel_modeA"),
+        1e-4,
+    );
     let rf = get("transport.safetensors", "logits_modeA");
-    check("transport logits_modeA", &logits.unsqueeze(0).unwrap(), &rf, 5e-4);
+    check(
+        "transport logits_modeA",
+        &logits.unsqueeze(0).unwrap(),
+        &rf,
+        5e-4,
+    );
     let rv = vec_f32(&rf);
     let (m, am) = max_abs(&rv);
     let ours = place_argmax(&vec_f32(logits), 36, 320, 160);
-    check_argmax("transport argmax_modeA", ours, &get("transport.safetensors", "argmax_modeA"), |p| rv[p[2] * 320 * 160 + p[0] * 160 + p[1]], m, am);
+    check_argmax(
+        "transport argmax_modeA",
+        ours,
+        &get("transport.safetensors", "argmax_modeA"),
+        |p| rv[p[2] * 320 * 160 + p[0] * 160 + p[1]],
+        m,
+        am,
+    );
 }
 
 #[test]
@@ -299,49 +407,116 @@ fn transport_mode_b_matches_selected_rotations() {
     let m = model();
     let l = instruction();
     let t = std::time::Instant::now();
-    let logits = m.transport.forward(&image_nchw(), pick_pixel(), &l.key, &l.query, BnMode::Running).unwrap();
+    let logits = m
+        .transport
+        .forward(
+            &image_nchw(),
+            pick_pixel(),
+            &l.key,
+            &l.query,
+            BnMode::Running,
+        )
+        .unwrap();
     println!("transport forward (mode B): {:?}", t.elapsed());
-    let sel: Vec<i64> = get("transport.safetensors", "selected_rotations").to_dtype(DType::I64).unwrap().to_vec1().unwrap();
-    let parts: Vec<Tensor> = sel.iter().map(|&k| logits.narrow(0, k as usize, 1).unwrap()).collect();
+    let sel: Vec<i64> = get("transport.safetensors", "selected_rotations")
+        .to_dtype(DType::I64)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let parts: Vec<Tensor> = sel
+        .iter()
+        .map(|&k| logits.narrow(0, k as usize, 1).unwrap())
+        .collect();
     let ours = Tensor::cat(&parts, 0).unwrap().unsqueeze(0).unwrap();
     let rf = get("transport.safetensors", "logits_modeB_selected_rotations");
-    check("transport logits_modeB (selected rotations)", &ours, &rf, 5e-4);
+    check(
+        "transport logits_modeB (selected rotations)",
+        &ours,
+        &rf,
+        5e-4,
+    );
     let a = place_argmax(&vec_f32(&logits), 36, 320, 160);
-    let r: Vec<i64> = get("transport.safetensors", "argmax_modeB").to_dtype(DType::I64).unwrap().to_vec1().unwrap();
+    let r: Vec<i64> = get("transport.safetensors", "argmax_modeB")
+        .to_dtype(DType::I64)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
     println!("transport argmax_modeB: ours {a:?}, reference {r:?}");
     // Only 5 rotations of the reference map are stored: a mismatch is judged on them when the
     // reference argmax rotation is among them, else it must be exact.
     if a != [r[0] as usize, r[1] as usize, r[2] as usize] {
         let rv = vec_f32(&rf);
-        let j = sel.iter().position(|&k| k as usize == a[2]).expect("argmax_modeB differs on a rotation not in the fixture");
-        let jr = sel.iter().position(|&k| k == r[2]).expect("reference rotation not stored");
-        let at = |j: usize, row: i64, col: i64| rv[j * 320 * 160 + row as usize * 160 + col as usize];
+        let j = sel
+            .iter()
+            .position(|&k| k as usize == a[2])
+            .expect("argmax_modeB differs on a rotation not in the fixture");
+        let jr = sel
+            .iter()
+            .position(|&k| k == r[2])
+            .expect("reference rotation not stored");
+        let at =
+            |j: usize, row: i64, col: i64| rv[j * 320 * 160 + row as usize * 160 + col as usize];
         let (rm, am) = (at(jr, r[0], r[1]), max_abs(&rv).1);
-        assert!(at(j, a[0] as i64, a[1] as i64) >= rm - 1e-5 * am, "argmax_modeB {a:?} vs {r:?}");
+        assert!(
+            at(j, a[0] as i64, a[1] as i64) >= rm - 1e-5 * am,
+            "argmax_modeB {a:?} vs {r:?}"
+        );
     }
 }
 
 #[test]
 fn act_matches_the_reference_poses() {
     let m = model();
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixture_dir().join("transport.json")).unwrap()).unwrap();
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixture_dir().join("transport.json")).unwrap(),
+    )
+    .unwrap();
     let act = &json["act_modeA"];
     let img = get("attention.safetensors", "image");
     let hwc = vec_f32(&img);
     let d = m.act(&hwc, &tokens()).unwrap();
-    println!("act(): pick {:?} place {:?} rot {} times {:?}", d.pick, d.place, d.rot_index, d.times);
-    let pick = [act["pick"][0].as_u64().unwrap() as usize, act["pick"][1].as_u64().unwrap() as usize];
-    let place = [act["place"][0].as_u64().unwrap() as usize, act["place"][1].as_u64().unwrap() as usize];
+    println!(
+        "act(): pick {:?} place {:?} rot {} times {:?}",
+        d.pick, d.place, d.rot_index, d.times
+    );
+    let pick = [
+        act["pick"][0].as_u64().unwrap() as usize,
+        act["pick"][1].as_u64().unwrap() as usize,
+    ];
+    let place = [
+        act["place"][0].as_u64().unwrap() as usize,
+        act["place"][1].as_u64().unwrap() as usize,
+    ];
     assert_eq!([d.pick.row, d.pick.col], pick);
     assert_eq!([d.place.row, d.place.col], place);
     let theta = act["place"][2].as_f64().unwrap();
     assert!((d.rot_index as f64 * std::f64::consts::TAU / 36.0 - theta).abs() < 1e-9);
     let agent_action = cliport::agent::decision_to_action(&d, &hwc, 36);
-    let close = |a: &[f64], b: &serde_json::Value| a.iter().enumerate().all(|(i, v)| (v - b[i].as_f64().unwrap()).abs() < 1e-9);
-    assert!(close(&agent_action.pick.position, &act["pose0_xyz"]), "{:?}", agent_action.pick);
-    assert!(close(&agent_action.pick.rotation, &act["pose0_quat_xyzw"]), "{:?}", agent_action.pick);
-    assert!(close(&agent_action.place.position, &act["pose1_xyz"]), "{:?}", agent_action.place);
-    assert!(close(&agent_action.place.rotation, &act["pose1_quat_xyzw"]), "{:?}", agent_action.place);
+    let close = |a: &[f64], b: &serde_json::Value| {
+        a.iter()
+            .enumerate()
+            .all(|(i, v)| (v - b[i].as_f64().unwrap()).abs() < 1e-9)
+    };
+    assert!(
+        close(&agent_action.pick.position, &act["pose0_xyz"]),
+        "{:?}",
+        agent_action.pick
+    );
+    assert!(
+        close(&agent_action.pick.rotation, &act["pose0_quat_xyzw"]),
+        "{:?}",
+        agent_action.pick
+    );
+    assert!(
+        close(&agent_action.place.position, &act["pose1_xyz"]),
+        "{:?}",
+        agent_action.place
+    );
+    assert!(
+        close(&agent_action.place.rotation, &act["pose1_quat_xyzw"]),
+        "{:?}",
+        agent_action.place
+    );
 }
 
 #[test]
@@ -352,6 +527,13 @@ fn correlation_of_fixture_features_matches_logits() {
     let t = std::time::Instant::now();
     let ours = place_logits(&key, &kernel, 32, CorrelationMethod::Fft).unwrap();
     println!("FFT correlation + resize + crop: {:?}", t.elapsed());
-    let reference = get("transport.safetensors", "logits_modeA").squeeze(0).unwrap();
-    check("transport logits from fixture key/kernel", &ours, &reference, 5e-4);
+    let reference = get("transport.safetensors", "logits_modeA")
+        .squeeze(0)
+        .unwrap();
+    check(
+        "transport logits from fixture key/kernel",
+        &ours,
+        &reference,
+        5e-4,
+    );
 }

@@ -1,0 +1,317 @@
+//! Loading CLIPort weights: an original Lightning checkpoint (`.ckpt`, torch zip) or our own
+//! safetensors file, checked key by key against a configuration (every problem reported at
+//! once), with the three CLIP copies' identical tensors shared in memory.
+
+use super::config::ModelConfig;
+use super::keys::state_dict_keys;
+use super::two_stream::Cliport;
+use crate::checkpoint::{read_torch_zip, CheckpointError, StateDict};
+use candle_core::{DType, Device, Tensor};
+use std::collections::{BTreeMap, HashMap};
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+
+/// Why weights could not become a model.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error("{path}: the tensors fit no preset ({presets}); closest is `{closest}`:\n{detail}")]
+    NoPreset {
+        path: PathBuf,
+        presets: String,
+        closest: String,
+        detail: String,
+    },
+    #[error("building the model from {path}: {source}")]
+    Build {
+        path: PathBuf,
+        source: candle_core::Error,
+    },
+}
+
+/// What loading found and did.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct LoadReport {
+    pub tensors: usize,
+    /// Tensors of the key/query CLIP copies equal to the attention copy's, shared in memory.
+    pub shared_tensors: usize,
+    pub shared_bytes: u64,
+    /// Whether the key / query text towers equal the attention's (one text encoding serves all).
+    pub shared_text: [bool; 2],
+    /// Stored dtype → tensor count.
+    pub dtypes: BTreeMap<String, usize>,
+}
+
+const CLIP_PREFIXES: [&str; 3] = [
+    "attention.attn_stream_two.clip_rn50.",
+    "transport.key_stream_two.clip_rn50.",
+    "transport.query_stream_two.clip_rn50.",
+];
+
+/// The expected (key, shape) list without the integer `num_batches_tracked` counters (which a
+/// file may or may not hold; they are never read).
+pub fn expected_keys(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
+    state_dict_keys(cfg)
+        .into_iter()
+        .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+        .collect()
+}
+
+/// Reads a weight file with its stored dtypes: a torch zip (starts with `PK`) or safetensors.
+pub fn read_raw(path: &Path) -> Result<StateDict, CheckpointError> {
+    let mut head = [0u8; 4];
+    let n = std::fs::File::open(path)
+        .and_then(|mut f| f.read(&mut head))
+        .map_err(|e| CheckpointError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+    if n == 4 && &head == b"PK\x03\x04" {
+        read_torch_zip(path)
+    } else {
+        read_safetensors_streaming(path)
+    }
+}
+
+/// safetensors, one tensor at a time (the whole file is never in memory twice).
+fn read_safetensors_streaming(path: &Path) -> Result<StateDict, CheckpointError> {
+    let io = |e: std::io::Error| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    };
+    let bad = |what: String| CheckpointError::Format {
+        path: path.to_path_buf(),
+        expected: "safetensors file",
+        what,
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let len = f.metadata().map_err(io)?.len();
+    let mut n8 = [0u8; 8];
+    f.read_exact(&mut n8).map_err(|_| {
+        bad(format!(
+            "only {len} bytes, no header (is the file complete?)"
+        ))
+    })?;
+    let n = u64::from_le_bytes(n8);
+    if n > len.saturating_sub(8) || n > 100 << 20 {
+        return Err(bad(format!(
+            "header length {n} does not fit the {len}-byte file (truncated or not safetensors)"
+        )));
+    }
+    let mut header = vec![0u8; n as usize];
+    f.read_exact(&mut header).map_err(io)?;
+    let header: serde_json::Value =
+        serde_json::from_slice(&header).map_err(|e| bad(format!("header is not JSON ({e})")))?;
+    let obj = header
+        .as_object()
+        .ok_or_else(|| bad("header is not a JSON object".into()))?;
+    let data_len = len - 8 - n;
+    let mut items = Vec::new();
+    for (name, info) in obj {
+        if name == "__metadata__" {
+            continue;
+        }
+        let dtype = match info["dtype"].as_str() {
+            Some("F32") => DType::F32,
+            Some("F16") => DType::F16,
+            Some("BF16") => DType::BF16,
+            Some("F64") => DType::F64,
+            Some("I64") => DType::I64,
+            Some("I32") => DType::I32,
+            Some("U32") => DType::U32,
+            Some("U8") => DType::U8,
+            other => return Err(bad(format!("{name}: unsupported dtype {other:?}"))),
+        };
+        let shape: Vec<usize> = info["shape"]
+            .as_array()
+            .ok_or_else(|| bad(format!("{name}: no shape")))?
+            .iter()
+            .map(|v| {
+                v.as_u64()
+                    .map(|x| x as usize)
+                    .ok_or_else(|| bad(format!("{name}: bad shape")))
+            })
+            .collect::<Result<_, _>>()?;
+        let off = info["data_offsets"]
+            .as_array()
+            .ok_or_else(|| bad(format!("{name}: no data_offsets")))?;
+        let (b, e) = match (
+            off.first().and_then(|v| v.as_u64()),
+            off.get(1).and_then(|v| v.as_u64()),
+        ) {
+            (Some(b), Some(e)) if b <= e => (b, e),
+            _ => return Err(bad(format!("{name}: bad data_offsets"))),
+        };
+        let numel: usize = shape.iter().product();
+        if (e - b) as usize != numel * dtype.size_in_bytes() {
+            return Err(bad(format!(
+                "{name}: {} data bytes for shape {shape:?} of {dtype:?}",
+                e - b
+            )));
+        }
+        if e > data_len {
+            return Err(bad(format!(
+                "{name}: data ends at byte {e} of a {data_len}-byte data section (the file is truncated)"
+            )));
+        }
+        items.push((b, name.clone(), dtype, shape));
+    }
+    items.sort_by_key(|i| i.0);
+    let mut entries = Vec::with_capacity(items.len());
+    let mut buf = Vec::new();
+    for (b, name, dtype, shape) in items {
+        let numel: usize = shape.iter().product();
+        buf.resize(numel * dtype.size_in_bytes(), 0);
+        f.seek(SeekFrom::Start(8 + n + b)).map_err(io)?;
+        f.read_exact(&mut buf).map_err(io)?;
+        let t = Tensor::from_raw_buffer(&buf, dtype, &shape, &Device::Cpu)
+            .map_err(CheckpointError::Candle)?;
+        entries.push((name, t));
+    }
+    Ok(StateDict::new(entries, path.display().to_string()))
+}
+
+fn same(a: &Tensor, b: &Tensor) -> candle_core::Result<bool> {
+    if a.dims() != b.dims() || a.dtype() != b.dtype() {
+        return Ok(false);
+    }
+    let ne = a
+        .ne(b)?
+        .to_dtype(DType::F32)?
+        .sum_all()?
+        .to_scalar::<f32>()?;
+    Ok(ne == 0.0)
+}
+
+/// Drops the `num_batches_tracked` counters, checks keys and shapes against `cfg` (one error
+/// listing every problem), shares the CLIP tensors that are equal across the three copies and
+/// upcasts floating tensors to f32 (each shared tensor once).
+pub fn prepare(
+    sd: StateDict,
+    cfg: &ModelConfig,
+) -> Result<(StateDict, LoadReport), CheckpointError> {
+    let origin = sd.origin().to_string();
+    let mut report = LoadReport::default();
+    for (_, t) in sd.iter() {
+        *report
+            .dtypes
+            .entry(format!("{:?}", t.dtype()).to_lowercase())
+            .or_default() += 1;
+    }
+    let kept: Vec<(String, Tensor)> = sd
+        .iter()
+        .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+        .map(|(k, t)| (k.to_string(), t.clone()))
+        .collect();
+    let sd = StateDict::new(kept, origin.clone());
+    sd.check(&expected_keys(cfg))?;
+    report.tensors = sd.len();
+
+    // Share: a key/query CLIP tensor equal to the attention copy's becomes that tensor.
+    let mut text_equal = [true, true];
+    let mut entries: Vec<(String, Tensor)> = Vec::with_capacity(sd.len());
+    for (k, t) in sd.iter() {
+        let mut t = t.clone();
+        for (copy, prefix) in CLIP_PREFIXES.iter().enumerate().skip(1) {
+            if let Some(suffix) = k.strip_prefix(prefix) {
+                let is_text = !suffix.starts_with("visual.") && suffix != "logit_scale";
+                let base = sd.get(&format!("{}{suffix}", CLIP_PREFIXES[0]));
+                match base {
+                    Some(b) if same(b, &t)? => {
+                        report.shared_tensors += 1;
+                        report.shared_bytes += (t.elem_count() * t.dtype().size_in_bytes()) as u64;
+                        t = b.clone();
+                    }
+                    _ if is_text => text_equal[copy - 1] = false,
+                    _ => {}
+                }
+            }
+        }
+        entries.push((k.to_string(), t));
+    }
+    report.shared_text = text_equal;
+
+    // Upcast, converting each distinct storage once.
+    let mut converted: HashMap<candle_core::TensorId, Tensor> = HashMap::new();
+    let mut out = Vec::with_capacity(entries.len());
+    for (k, t) in entries {
+        let t = if t.dtype().is_float() && t.dtype() != DType::F32 {
+            match converted.get(&t.id()) {
+                Some(c) => c.clone(),
+                None => {
+                    let c = t.to_dtype(DType::F32)?;
+                    converted.insert(t.id(), c.clone());
+                    c
+                }
+            }
+        } else {
+            t
+        };
+        out.push((k, t));
+    }
+    Ok((StateDict::new(out, origin), report))
+}
+
+/// The preset whose keys and shapes the state dict matches, or the closest one and why not.
+pub fn detect_preset(sd: &StateDict) -> Result<ModelConfig, (String, String)> {
+    let mut best: Option<(usize, String, String)> = None;
+    for name in ModelConfig::preset_names() {
+        let cfg = ModelConfig::preset(name).unwrap_or_else(ModelConfig::cliport);
+        let kept: Vec<(String, Tensor)> = sd
+            .iter()
+            .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+            .map(|(k, t)| (k.to_string(), t.clone()))
+            .collect();
+        match StateDict::new(kept, sd.origin()).check(&expected_keys(&cfg)) {
+            Ok(()) => return Ok(cfg),
+            Err(CheckpointError::Mismatch {
+                missing,
+                unexpected,
+                wrong_shape,
+                ..
+            }) => {
+                let n = missing.len() + unexpected.len() + wrong_shape.len();
+                let msg = CheckpointError::Mismatch {
+                    source_name: sd.origin().into(),
+                    missing,
+                    unexpected,
+                    wrong_shape,
+                }
+                .to_string();
+                if best.as_ref().is_none_or(|b| n < b.0) {
+                    best = Some((n, name.to_string(), msg));
+                }
+            }
+            Err(e) => return Err((name.to_string(), e.to_string())),
+        }
+    }
+    let (_, name, msg) = best.unwrap_or_default();
+    Err((name, msg))
+}
+
+/// Loads a model from a weight file: with `cfg` given, checks against it; else detects the
+/// preset from the keys and shapes.
+pub fn load_cliport(
+    path: &Path,
+    cfg: Option<&ModelConfig>,
+) -> Result<(Cliport, LoadReport), LoadError> {
+    let sd = read_raw(path)?;
+    let cfg = match cfg {
+        Some(c) => c.clone(),
+        None => detect_preset(&sd).map_err(|(closest, detail)| LoadError::NoPreset {
+            path: path.to_path_buf(),
+            presets: ModelConfig::preset_names().join(", "),
+            closest,
+            detail,
+        })?,
+    };
+    let (sd, report) = prepare(sd, &cfg)?;
+    let vb = sd.into_var_builder(DType::F32, &Device::Cpu);
+    let mut model = Cliport::new(&cfg, vb).map_err(|e| LoadError::Build {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    model.set_shared_text(report.shared_text[0], report.shared_text[1]);
+    Ok((model, report))
+}
