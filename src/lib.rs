@@ -9,6 +9,8 @@ pub mod checkpoint;
 pub mod data;
 pub mod episode;
 pub mod eval;
+pub mod clip;
+pub mod model;
 pub mod render;
 pub mod sim;
 pub mod tasks;
