@@ -1,5 +1,8 @@
 //! Command-line interface: one file per subcommand.
 
+mod eval;
+mod merge;
+
 use clap::{Parser, Subcommand};
 
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
@@ -14,6 +17,8 @@ struct Cli {
 enum Command {
     /// Print the version and the modules this build contains.
     Version,
+    Eval(eval::EvalArgs),
+    Merge(merge::MergeArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -23,6 +28,8 @@ pub fn main() -> std::process::ExitCode {
             println!("cliport {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Eval(args) => eval::run(args),
+        Command::Merge(args) => merge::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -65,6 +65,38 @@ impl EpisodeRecorder {
         }
     }
 
+    /// Adds the scene after the last action (`final.png`, and the GIF's last frame, padded to
+    /// the size of the step frames). `steps` and `reward` are the episode's totals.
+    pub fn on_final(&mut self, obs: &Observation, instruction: &str, steps: usize, reward: f64) {
+        if self.error.is_some() {
+            return;
+        }
+        let caption = StepCaption {
+            instruction,
+            step: steps,
+            reward,
+        };
+        let result = step_picture(obs, None, None, Some(&caption)).and_then(|img| {
+            write_png(&self.dir.join("final.png"), &img)?;
+            Ok(img)
+        });
+        match result {
+            Ok(img) => {
+                let frame = match self.frames.first() {
+                    Some(f) if f.dimensions() != img.dimensions() => {
+                        let mut padded =
+                            RgbImage::from_pixel(f.width(), f.height(), image::Rgb([28, 28, 32]));
+                        image::imageops::replace(&mut padded, &img, 0, 0);
+                        padded
+                    }
+                    _ => img,
+                };
+                self.frames.push(frame);
+            }
+            Err(e) => self.error = Some(e),
+        }
+    }
+
     /// Writes `episode.gif` (when there was at least one step) and returns the first error.
     pub fn finish(self) -> Result<Option<PathBuf>, VizError> {
         if let Some(e) = self.error {
@@ -102,8 +134,10 @@ mod tests {
         let obs = Observation::empty();
         rec.on_step(0, &obs, "pack the red blocks", &action, None, 0.5);
         rec.on_step(1, &obs, "pack the red blocks", &action, None, 1.0);
+        rec.on_final(&obs, "pack the red blocks", 2, 1.0);
         let gif = rec.finish().unwrap().unwrap();
         assert!(ep.join("step-000.png").is_file() && ep.join("step-001.png").is_file());
+        assert!(ep.join("final.png").is_file());
         assert!(std::fs::read(gif).unwrap().starts_with(b"GIF89a"));
     }
 

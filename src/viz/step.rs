@@ -55,7 +55,11 @@ fn blit(canvas: &mut RgbImage, panel: &[u8], off_x: u32, off_y: u32) {
     }
 }
 
-fn draw_caption(canvas: &mut RgbImage, caption: &StepCaption) -> Result<(), VizError> {
+fn draw_caption(
+    canvas: &mut RgbImage,
+    caption: &StepCaption,
+    acting: bool,
+) -> Result<(), VizError> {
     let err = |e: &dyn std::fmt::Display| VizError::Draw {
         what: "caption",
         detail: e.to_string(),
@@ -70,7 +74,17 @@ fn draw_caption(canvas: &mut RgbImage, caption: &StepCaption) -> Result<(), VizE
     let style = (font::FAMILY, 15).into_font().color(&WHITE);
     root.draw(&Text::new(line, (6, 4), style.clone()))
         .map_err(|e| err(&e))?;
-    let info = format!("step {} · reward {:.3}", caption.step, caption.reward);
+    let info = if acting {
+        format!(
+            "step {} · reward after it {:.3}",
+            caption.step, caption.reward
+        )
+    } else {
+        format!(
+            "after {} steps · reward {:.3}",
+            caption.step, caption.reward
+        )
+    };
     let style2 = (font::FAMILY, 13)
         .into_font()
         .color(&RGBColor(180, 180, 190));
@@ -149,7 +163,7 @@ pub fn step_picture(
         }
     }
     if let (Some(c), true) = (caption, top > 0) {
-        draw_caption(&mut canvas, c)?;
+        draw_caption(&mut canvas, c, action.is_some())?;
     }
     Ok(canvas)
 }

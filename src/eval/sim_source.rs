@@ -1,0 +1,99 @@
+//! The real episode source: the simulator, a task per job and the chosen agent, through the
+//! one episode loop (`crate::episode`). Optionally saves pictures of every episode.
+
+use super::error::EvalError;
+use super::record::EpisodeOutcome;
+use super::runner::EpisodeSource;
+use super::sweep::Job;
+use crate::agent::Agent;
+use crate::episode::{run_episode, EpisodeOptions, Policy};
+use crate::tasks::{make_task_in, Split, Task};
+use crate::viz::EpisodeRecorder;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Plays sweep jobs in the simulator.
+pub struct SimEpisodes {
+    split: Split,
+    tasks: BTreeMap<String, Box<dyn Task>>,
+    agent: Option<Box<dyn Agent>>,
+    save_dir: Option<PathBuf>,
+}
+
+impl SimEpisodes {
+    /// `agent: None` = the scripted expert. With `save_dir`, each episode's pictures go to
+    /// `save_dir/<task>/t<template>-s<seed>/`.
+    pub fn new(split: Split, agent: Option<Box<dyn Agent>>, save_dir: Option<&Path>) -> Self {
+        Self {
+            split,
+            tasks: BTreeMap::new(),
+            agent,
+            save_dir: save_dir.map(Path::to_path_buf),
+        }
+    }
+
+    /// Where the pictures of `job` go (when saving).
+    pub fn picture_dir(save_dir: &Path, job: &Job) -> PathBuf {
+        save_dir
+            .join(&job.task)
+            .join(format!("t{:02}-s{}", job.template_index, job.seed))
+    }
+}
+
+impl EpisodeSource for SimEpisodes {
+    fn run(&mut self, job: &Job) -> Result<EpisodeOutcome, EvalError> {
+        let fail = |message: String| EvalError::Episode {
+            task: job.task.clone(),
+            seed: job.seed,
+            message,
+        };
+        if !self.tasks.contains_key(&job.task) {
+            let task = make_task_in(&job.task, self.split).map_err(|e| fail(e.to_string()))?;
+            self.tasks.insert(job.task.clone(), task);
+        }
+        let Some(task) = self.tasks.get_mut(&job.task) else {
+            return Err(fail("task could not be created".into()));
+        };
+        let opts = EpisodeOptions {
+            max_steps: None,
+            template: job.from_prompts.then(|| job.template.clone()),
+        };
+        let policy = match self.agent.as_mut() {
+            Some(a) => Policy::Agent(a.as_mut()),
+            None => Policy::Oracle,
+        };
+        let mut recorder = self
+            .save_dir
+            .as_deref()
+            .map(|d| EpisodeRecorder::new(&Self::picture_dir(d, job)));
+        let result = run_episode(task.as_mut(), job.seed, policy, &opts, &mut |step, aff| {
+            if let Some(r) = recorder.as_mut() {
+                r.on_step(
+                    step.index,
+                    &step.obs,
+                    &step.instruction,
+                    &step.action,
+                    aff,
+                    step.reward,
+                );
+            }
+        })
+        .map_err(|e| fail(e.to_string()))?;
+        if let Some(mut r) = recorder {
+            r.on_final(
+                &result.final_observation,
+                &result.instruction,
+                result.steps,
+                result.total_reward,
+            );
+            r.finish().map_err(|e| EvalError::Viz(e.to_string()))?;
+        }
+        Ok(EpisodeOutcome {
+            instruction: result.instruction,
+            rewards: result.rewards,
+            total_reward: result.total_reward,
+            steps: result.steps,
+            success: result.success,
+        })
+    }
+}
