@@ -2,8 +2,8 @@
 //! resume after an interruption, shards + merge, and the JSON schema.
 
 use cliport::eval::{
-    merge_reports, plan_sweep, run_sweep, AgentSpec, EpisodeStore, EvalError, PromptError,
-    RunOptions, Shard, SimEpisodes, SweepDef, SweepReport, SweepRequest,
+    eval_throughput, merge_reports, plan_sweep, run_sweep, AgentSpec, EpisodeStore, EvalError,
+    PromptError, RunOptions, Shard, SimEpisodes, SweepDef, SweepReport, SweepRequest,
 };
 use cliport::tasks::{task_names, Split};
 use indicatif::ProgressBar;
@@ -364,6 +364,31 @@ fn json_report_has_the_documented_schema() {
         .sum::<f64>()
         / 2.0;
     assert!((summary[0]["mean_reward"].as_f64().unwrap() - mean).abs() < 1e-5);
+}
+
+#[test]
+fn throughput_counts_whole_episodes() {
+    let rows = eval_throughput(&["packing-shapes".to_string()], 2, &AgentSpec::Oracle).unwrap();
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    assert_eq!(
+        (r.task.as_str(), r.agent.as_str(), r.episodes),
+        ("packing-shapes", "oracle", 2)
+    );
+    assert!(
+        r.wall_s > 0.0
+            && (r.episodes_per_minute - 120.0 / r.wall_s).abs() < 1e-6 * r.episodes_per_minute
+    );
+    assert!((0.0..=1.0).contains(&r.mean_reward));
+    assert!(eval_throughput(&["packing-shapes".to_string()], 0, &AgentSpec::Oracle).is_err());
+    let model = AgentSpec::Cliport {
+        weights: None,
+        checkpoint: None,
+    };
+    assert!(matches!(
+        eval_throughput(&["packing-shapes".to_string()], 1, &model),
+        Err(EvalError::ModelUnavailable { .. })
+    ));
 }
 
 fn json_kind(v: &serde_json::Value) -> &'static str {

@@ -74,7 +74,7 @@ pub struct EvalArgs {
     /// Write the summary table as CSV.
     #[arg(long, value_name = "PATH")]
     csv: Option<PathBuf>,
-    /// Write a bar chart (SVG) of mean reward per task and template.
+    /// Write a bar chart of mean reward per task and template (SVG, or PNG for a .png path).
     #[arg(long, value_name = "PATH")]
     chart: Option<PathBuf>,
     /// Keep one record per finished episode here and skip episodes already there (resume).

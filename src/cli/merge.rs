@@ -25,7 +25,7 @@ pub struct MergeArgs {
     /// Also write the merged summary as CSV.
     #[arg(long, value_name = "PATH")]
     csv: Option<PathBuf>,
-    /// Also write the bar chart (SVG).
+    /// Also write the bar chart (SVG, or PNG for a .png path).
     #[arg(long, value_name = "PATH")]
     chart: Option<PathBuf>,
 }

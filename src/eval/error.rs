@@ -24,6 +24,8 @@ pub enum EvalError {
     NoTasks { valid: String },
     #[error("--episodes must be at least 1 (found {0})")]
     NoEpisodes(usize),
+    #[error("--first-seed {first} with {episodes} episodes runs past the largest seed; choose a smaller first seed")]
+    SeedOverflow { first: u64, episodes: usize },
     #[error("the CLIPort model is not available in this build{detail}; use --agent oracle, or a build that includes the model")]
     ModelUnavailable { detail: String },
     #[error("task {task}, seed {seed}: {message}")]

@@ -96,3 +96,89 @@ pub fn merge_reports(inputs: &[(String, SweepReport)]) -> Result<SweepReport, Me
     };
     Ok(SweepReport::new(episodes, meta))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::meta::Meta;
+    use super::super::record::{EpisodeOutcome, EpisodeRecord};
+    use super::super::shard::Shard;
+    use super::super::sweep::tests::def;
+    use super::*;
+
+    fn shard_report(index: usize, count: usize) -> SweepReport {
+        let d = def();
+        let shard = Shard { index, count };
+        let eps: Vec<EpisodeRecord> = d
+            .jobs()
+            .iter()
+            .filter(|j| shard.owns(j.index))
+            .map(|j| {
+                let out = EpisodeOutcome {
+                    instruction: String::new(),
+                    rewards: vec![0.5],
+                    total_reward: 0.5,
+                    steps: 1,
+                    success: false,
+                };
+                EpisodeRecord::new(j, out)
+            })
+            .collect();
+        let meta = Meta {
+            weights: None,
+            version: "v".into(),
+            git_revision: "r".into(),
+            machine: format!("m{index}"),
+            wall_time_s: 1.5,
+            agent: d.agent.clone(),
+            split: d.split.clone(),
+            sweep_id: d.id(),
+            shard: Some(shard),
+            planned_episodes: d.len(),
+            finished_episodes: eps.len(),
+            complete: true,
+            sweep: d,
+        };
+        SweepReport::new(eps, meta)
+    }
+
+    #[test]
+    fn merges_in_sweep_order_and_sums_provenance() {
+        let m = merge_reports(&[
+            ("b".into(), shard_report(2, 2)),
+            ("a".into(), shard_report(1, 2)),
+        ])
+        .unwrap();
+        assert!(m.meta.complete);
+        assert_eq!(
+            m.episodes.iter().map(|e| e.job).collect::<Vec<_>>(),
+            (0..9).collect::<Vec<_>>()
+        );
+        assert_eq!(m.meta.wall_time_s, 3.0);
+        assert_eq!(m.meta.machine, "m2; m1");
+        assert_eq!(m.meta.version, "v");
+        assert_eq!(m.summary.len(), 3);
+    }
+
+    #[test]
+    fn refuses_duplicates_foreign_and_empty() {
+        assert_eq!(merge_reports(&[]).unwrap_err(), MergeError::NoInputs);
+        let a = shard_report(1, 2);
+        assert!(matches!(
+            merge_reports(&[("x".into(), a.clone()), ("y".into(), a.clone())]),
+            Err(MergeError::Duplicate { .. })
+        ));
+        let mut edited = a.clone();
+        edited.episodes[0].seed = 1;
+        assert!(matches!(
+            merge_reports(&[("e".into(), edited)]),
+            Err(MergeError::Foreign { .. })
+        ));
+        let mut other = shard_report(2, 2);
+        other.meta.sweep.seeds.push(5);
+        other.meta.sweep_id = other.meta.sweep.id();
+        assert!(matches!(
+            merge_reports(&[("a".into(), a), ("o".into(), other)]),
+            Err(MergeError::DifferentSweeps { .. })
+        ));
+    }
+}

@@ -56,6 +56,13 @@ pub fn plan_sweep(req: &SweepRequest) -> Result<SweepDef, EvalError> {
     if req.episodes == 0 {
         return Err(EvalError::NoEpisodes(0));
     }
+    let first = req.first_seed.unwrap_or_else(|| req.split.first_seed());
+    if first.checked_add(2 * (req.episodes as u64 - 1)).is_none() {
+        return Err(EvalError::SeedOverflow {
+            first,
+            episodes: req.episodes,
+        });
+    }
     let seeds = split_seeds(req.split, req.episodes, req.first_seed);
     let prompts = req.prompts.as_deref().map(PromptSet::load).transpose()?;
     let mut tasks = Vec::new();

@@ -116,3 +116,100 @@ fn mean_text(sum: f64, n: usize) -> String {
         format!("{:.3}", sum / n as f64)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::sweep::tests::def;
+    use super::*;
+
+    /// Scores each job by its position, counting the episodes it is asked to play.
+    struct Fake {
+        played: Vec<usize>,
+    }
+
+    impl EpisodeSource for Fake {
+        fn run(&mut self, job: &Job) -> Result<EpisodeOutcome, EvalError> {
+            self.played.push(job.index);
+            let r = (job.index % 4) as f64 / 3.0;
+            Ok(EpisodeOutcome {
+                instruction: job.template.clone(),
+                rewards: vec![r],
+                total_reward: r,
+                steps: 1,
+                success: r >= 1.0,
+            })
+        }
+    }
+
+    #[test]
+    fn resumed_run_plays_only_missing_episodes() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = EpisodeStore::open(dir.path(), &def()).unwrap();
+        let bar = ProgressBar::hidden();
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            store: Some(&store),
+            max_new_episodes: Some(4),
+            ..Default::default()
+        };
+        let part = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert_eq!(fake.played, vec![0, 1, 2, 3]);
+        assert!(!part.meta.complete);
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            store: Some(&store),
+            ..Default::default()
+        };
+        let rest = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert_eq!(fake.played, (4..9).collect::<Vec<_>>());
+        assert!(rest.meta.complete);
+        let whole = run_sweep(
+            &def(),
+            &mut Fake { played: vec![] },
+            &RunOptions::default(),
+            &bar,
+        )
+        .unwrap();
+        assert_eq!(
+            (&rest.summary, &rest.episodes),
+            (&whole.summary, &whole.episodes)
+        );
+    }
+
+    #[test]
+    fn shard_plays_its_slice() {
+        let bar = ProgressBar::hidden();
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            shard: Some(Shard { index: 2, count: 3 }),
+            ..Default::default()
+        };
+        let r = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert_eq!(fake.played, vec![1, 4, 7]);
+        assert_eq!(r.meta.finished_episodes, 3);
+        assert_eq!(r.meta.planned_episodes, 9);
+        assert!(r.meta.complete);
+    }
+
+    #[test]
+    fn failing_episode_stops_the_sweep_with_its_error() {
+        struct Broken;
+        impl EpisodeSource for Broken {
+            fn run(&mut self, job: &Job) -> Result<EpisodeOutcome, EvalError> {
+                Err(EvalError::Episode {
+                    task: job.task.clone(),
+                    seed: job.seed,
+                    message: "boom".into(),
+                })
+            }
+        }
+        let err = run_sweep(
+            &def(),
+            &mut Broken,
+            &RunOptions::default(),
+            &ProgressBar::hidden(),
+        )
+        .unwrap_err();
+        assert_eq!(err.to_string(), "task a, seed 10001: boom");
+    }
+}

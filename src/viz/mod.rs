@@ -10,7 +10,7 @@ mod marks;
 mod recorder;
 mod step;
 
-pub use chart::{reward_chart_svg, write_reward_chart, Bar};
+pub use chart::{reward_chart_image, reward_chart_svg, write_reward_chart, Bar};
 pub use error::VizError;
 pub use gif::{encode_gif, write_gif};
 pub use heatmap::{heat_color, overlay_heatmap};
