@@ -15,4 +15,3 @@ pub mod render;
 pub mod sim;
 pub mod tasks;
 pub mod viz;
-pub mod clip;

@@ -3,6 +3,8 @@
 mod bench;
 mod demos;
 mod run;
+mod eval;
+mod merge;
 
 use clap::{Parser, Subcommand};
 
@@ -28,6 +30,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
     Tokenizer(tokenizer::TokenizerArgs),
+    Eval(eval::EvalArgs),
+    Merge(merge::MergeArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -41,6 +45,8 @@ pub fn main() -> std::process::ExitCode {
         Command::Run(args) => run::main(args),
         Command::Bench(args) => bench::main(args),
         Command::Tokenizer(args) => tokenizer::run(&args),
+        Command::Eval(args) => eval::run(args),
+        Command::Merge(args) => merge::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
