@@ -626,3 +626,24 @@ fn a_box_released_over_a_wall_edge_tips_over() {
         p.position[2]
     );
 }
+
+#[test]
+fn the_object_turns_by_place_yaw_minus_pick_yaw() {
+    let mut w = World::new();
+    let id = w.add_block(
+        [0.06, 0.04, 0.05],
+        Pose::from_yaw([0.4, 0.0, 0.025], 0.2),
+        RED,
+        0.1,
+    );
+    w.settle();
+    // Picked at its centre with the tool at yaw 0.5, placed with the tool at yaw 1.2.
+    let out = w.pick_place(
+        &Pose::from_yaw([0.4, 0.0, 0.05], 0.5),
+        &Pose::from_yaw([0.6, 0.2, 0.05], 1.2),
+    );
+    assert_eq!(out.picked, Some(id));
+    let p = w.pose(id);
+    assert!(yaw_diff(p.yaw(), 0.2 + 1.2 - 0.5) < 1e-3, "yaw {}", p.yaw());
+    assert!(planar(&p, &Pose::from_yaw([0.6, 0.2, 0.0], 0.0)) < 1e-3);
+}
