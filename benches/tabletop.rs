@@ -27,6 +27,32 @@ fn packing_scene() -> (World, Vec<ObjectId>) {
     (w, boxes)
 }
 
+/// A put-block-in-bowl-like scene: six bowls (three fixed) and three blocks.
+fn bowl_scene() -> World {
+    let mut w = World::new();
+    for i in 0..6 {
+        let pose = Pose::from_yaw(
+            [
+                0.33 + 0.17 * (i % 3) as f64,
+                -0.3 + 0.3 * (i / 3) as f64,
+                0.0,
+            ],
+            i as f64,
+        );
+        if i < 3 {
+            w.add_fixed_bowl(pose, COLORS[i % 4]);
+        } else {
+            w.add_bowl(pose, COLORS[i % 4]);
+        }
+    }
+    for i in 0..3 {
+        let pose = Pose::from_yaw([0.35 + 0.15 * i as f64, 0.35, 0.02], 0.3 * i as f64);
+        w.add_block([0.04; 3], pose, COLORS[i], 0.01);
+    }
+    w.settle();
+    w
+}
+
 fn bench(c: &mut Criterion) {
     c.bench_function("reset: build + settle packing scene", |b| {
         b.iter(packing_scene)
@@ -37,6 +63,8 @@ fn bench(c: &mut Criterion) {
         b.iter(|| w.observe())
     });
     c.bench_function("segmentation", |b| b.iter(|| w.segmentation()));
+    let bowls = bowl_scene();
+    c.bench_function("observe: bowl scene", |b| b.iter(|| bowls.observe()));
 
     c.bench_function("pick_place: box into container (incl. settle)", |b| {
         b.iter_batched(

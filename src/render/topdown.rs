@@ -5,7 +5,7 @@
 //! unless something is above it; the table (z = 0, the whole map) is the default surface.
 
 use super::pixel::{BOUNDS, OBS_H, OBS_W, PIXEL_SIZE};
-use super::visual::{VisualPart, VisualShape};
+use super::visual::VisualPart;
 use super::Observation;
 use rapier3d::math::{Pose, Vector};
 use rapier3d::parry::query::Ray;
@@ -161,13 +161,8 @@ pub fn top_down_with<'a>(
             // An upright part is only hit by rays whose local xy lies over its local bounds:
             // cells farther than half a cell diagonal (+ the rays' reach) are skipped.
             let upright = local_dir.z < -0.9999;
-            let flat_top = match (&part.shape, upright) {
-                (VisualShape::Cuboid { half }, true) => {
-                    Some((*half, (pose.translation.z + half[2]).min(z_top)))
-                }
-                _ => None,
-            };
             let slack = ps * std::f32::consts::FRAC_1_SQRT_2 + reach;
+            let z_base = pose.translation.z;
             for row in row_lo..=row_hi {
                 for col in col_lo..=col_hi {
                     let cell = row * OBS_W + col;
@@ -185,17 +180,18 @@ pub fn top_down_with<'a>(
                     }
                     let mut best = out.height[cell];
                     let mut hit = false;
-                    if let Some((half, top)) = flat_top {
-                        // Upright cuboid: a vertical ray hits its top face iff it passes over it.
-                        if top > best {
-                            for &(dx, dy) in &offsets {
-                                let x = x0 + col as f32 * ps + dx;
-                                let y = y0 + row as f32 * ps + dy;
-                                let l = inv.transform_point(Vector::new(x, y, 0.0));
-                                if l.x.abs() <= half[0] && l.y.abs() <= half[1] {
-                                    best = top;
+                    if upright {
+                        // A vertical ray meets an upright part at its top surface over the
+                        // ray's local (x, y): no ray cast needed.
+                        for &(dx, dy) in &offsets {
+                            let x = x0 + col as f32 * ps + dx;
+                            let y = y0 + row as f32 * ps + dy;
+                            let l = inv.transform_point(Vector::new(x, y, 0.0));
+                            if let Some(top) = part.upright_top(l.x, l.y) {
+                                let z = (z_base + top).min(z_top);
+                                if z > best {
+                                    best = z;
                                     hit = true;
-                                    break;
                                 }
                             }
                         }
@@ -256,6 +252,7 @@ impl TopDown {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::VisualShape;
     use rapier3d::math::Rotation;
 
     #[test]

@@ -111,6 +111,31 @@ impl VisualPart {
         }
     }
 
+    /// For a part whose z axis points straight up: the height (in the part frame) of its top
+    /// surface above the local point (x, y), if it covers that point. This is where a vertical
+    /// ray first meets it.
+    pub fn upright_top(&self, x: f32, y: f32) -> Option<f32> {
+        match &self.shape {
+            VisualShape::Cuboid { half } => {
+                (x.abs() <= half[0] && y.abs() <= half[1]).then_some(half[2])
+            }
+            VisualShape::Prism {
+                outer,
+                holes,
+                z0,
+                z1,
+            } => inside_loops(outer, holes, x, y).then_some(z0.max(*z1)),
+            VisualShape::Dish { profile } => {
+                let r_max = profile.last()?[0];
+                let r2 = x * x + y * y;
+                if r2 > r_max * r_max {
+                    return None;
+                }
+                dish_height(profile, r2.sqrt())
+            }
+        }
+    }
+
     /// Like [`Self::cast_local_ray`] with the ray in the frame where the part's object sits at
     /// `object_pose`.
     pub fn cast_ray(&self, object_pose: &Pose, ray: &Ray, max_toi: f32) -> Option<f32> {
@@ -273,6 +298,8 @@ mod tests {
         assert!((t - 0.98).abs() < 1e-6);
         assert!(part.cast_local_ray(&down(0.0, 0.0), 10.0).is_none());
         assert!(part.cast_local_ray(&down(0.04, 0.0), 10.0).is_none());
+        assert_eq!(part.upright_top(0.02, 0.0), Some(0.02));
+        assert_eq!(part.upright_top(0.0, 0.0), None);
         // A horizontal ray enters through the side wall.
         let side = Ray::new(Vector::new(-1.0, 0.02, 0.01), Vector::new(1.0, 0.0, 0.0));
         let t = part.cast_local_ray(&side, 10.0).unwrap();
@@ -292,5 +319,14 @@ mod tests {
         assert!((z(0.0).unwrap() - 0.01).abs() < 1e-6);
         assert!((z(0.045).unwrap() - 0.02).abs() < 1e-5);
         assert!(z(0.051).is_none());
+        // The upright shortcut agrees with the ray cast.
+        for x in [0.0f32, 0.02, 0.045, 0.0499, 0.051] {
+            let a = part.upright_top(x, 0.0);
+            match (a, z(x)) {
+                (Some(a), Some(b)) => assert!((a - b).abs() < 1e-5, "x {x}: {a} vs {b}"),
+                (None, None) => {}
+                other => panic!("x {x}: {other:?}"),
+            }
+        }
     }
 }
