@@ -45,9 +45,9 @@ fn bowl_scene() -> World {
             w.add_bowl(pose, COLORS[i % 4]);
         }
     }
-    for i in 0..3 {
+    for (i, color) in COLORS.iter().take(3).enumerate() {
         let pose = Pose::from_yaw([0.35 + 0.15 * i as f64, 0.35, 0.02], 0.3 * i as f64);
-        w.add_block([0.04; 3], pose, COLORS[i], 0.01);
+        w.add_block([0.04; 3], pose, *color, 0.01);
     }
     w.settle();
     w
