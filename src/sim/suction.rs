@@ -80,7 +80,13 @@ impl World {
                 settle,
             };
         };
-        let Some((body, collider)) = self.object(id).map(|o| (o.body, o.collider)) else {
+        let body_pose = self.object(id).and_then(|o| {
+            self.physics
+                .bodies
+                .get(o.body)
+                .map(|b| (o.body, *b.position()))
+        });
+        let Some((body, obj_pose)) = body_pose else {
             let settle = self.settle();
             return PrimitiveOutcome {
                 touched,
@@ -92,7 +98,6 @@ impl World {
         // Attach: the object's pose relative to the tip at contact.
         let mut tip_pick = to_rapier(pick);
         tip_pick.translation.z = contact_z;
-        let obj_pose = *self.physics.bodies[body].position();
         let grasp = tip_pick.inverse() * obj_pose;
 
         // Carry to preplace and descend until the held object touches something.
@@ -110,7 +115,6 @@ impl World {
             b.set_linvel(Vector::ZERO, true);
             b.set_angvel(Vector::ZERO, true);
         }
-        let _ = collider;
         self.dirty = true;
         // Retreat to postplace and settle.
         self.tool = to_rapier(place) * RPose::translation(0.0, 0.0, LIFT_HEIGHT as f32);
