@@ -119,7 +119,14 @@ mod tests {
         );
         // Along the zone's short axis (world direction (-sin45, cos45)), 9 cm out: the nearest
         // points (2.5 cm nearer) are still 1.5 cm outside the 5 cm half-width.
-        let out = Pose::from_yaw([0.5 - 0.09 * 0.7071, 0.09 * 0.7071, 0.026], 0.0);
+        let out = Pose::from_yaw(
+            [
+                0.5 - 0.09 * std::f64::consts::FRAC_1_SQRT_2,
+                0.09 * std::f64::consts::FRAC_1_SQRT_2,
+                0.026,
+            ],
+            0.0,
+        );
         assert_eq!(points_in_zone(&pts, &out, &zone, size, 0.0525), 0);
         // Stacked on another box: the top layer of points is above zmax.
         let stacked = Pose::from_yaw([0.5, 0.0, 0.076], 0.0);

@@ -54,8 +54,8 @@ mod tests {
                 assert!(c[1] >= 0.01 - 1e-12 && c[4] <= sy - 0.01 + 1e-12);
                 assert_eq!((c[2], c[5]), (0.0, 0.05), "z never splits");
                 let (dx, dy) = (c[3] - c[0], c[4] - c[1]);
-                assert!(dx >= 0.03 - 1e-9 && dx <= 0.1 + 1e-9, "{dx}");
-                assert!(dy >= 0.03 - 1e-9 && dy <= 0.1 + 1e-9, "{dy}");
+                assert!((0.03 - 1e-9..=0.1 + 1e-9).contains(&dx), "{dx}");
+                assert!((0.03 - 1e-9..=0.1 + 1e-9).contains(&dy), "{dy}");
             }
             // No two cells overlap.
             for (i, a) in cells.iter().enumerate() {

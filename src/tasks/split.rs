@@ -27,7 +27,7 @@ impl Split {
     /// The split a seed belongs to when nothing else says: even → train, odd below 10001 → val,
     /// odd from 10001 → test.
     pub fn of_seed(seed: u64) -> Split {
-        if seed % 2 == 0 {
+        if seed.is_multiple_of(2) {
             Split::Train
         } else if seed < FIRST_TEST_SEED {
             Split::Val
