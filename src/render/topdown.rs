@@ -5,7 +5,7 @@
 //! unless something is above it; the table (z = 0, the whole map) is the default surface.
 
 use super::pixel::{BOUNDS, OBS_H, OBS_W, PIXEL_SIZE};
-use super::visual::VisualPart;
+use super::visual::{VisualPart, VisualShape};
 use super::Observation;
 use rapier3d::math::{Pose, Vector};
 use rapier3d::parry::query::Ray;
@@ -20,7 +20,60 @@ pub const SHADING: f32 = 0.9375;
 
 /// Rays per cell along each axis; a cell takes the highest of its `SUBSAMPLES²` hits, as the
 /// original keeps the highest of the camera points falling in a cell.
-pub const SUBSAMPLES: usize = 2;
+pub const SUBSAMPLES: usize = 3;
+
+/// How far beyond a cell its rays reach, in metres: (low x, high x, low y, high y). The original's
+/// fused maps show objects slightly grown (its point clouds are displaced by about a millimetre:
+/// spec §3.1 back-projects pixel indices without the half-pixel centre offset, and §3.3 keeps the
+/// highest point of three cameras); objects grow most towards +x, where the front camera looks
+/// from. Fitted on `tests/fixtures/fidelity` (see `tests/render.rs`).
+pub const SAMPLE_REACH: [f32; 4] = [0.001, 0.0005, 0.0005, 0.0005];
+
+/// Where in each cell the rays go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RaySampling {
+    /// The policy observation: [`SUBSAMPLES`]² rays spread over the cell and [`SAMPLE_REACH`]
+    /// beyond it (objects look as grown as in the original's fused maps).
+    Observation,
+    /// `n × n` rays evenly inside the cell (no reach).
+    Grid(usize),
+    /// One ray at the cell's lower corner, the point [`super::pixel_to_world`] returns: a cell
+    /// owned by an object in this sampling is a pick point on that object (oracle masks).
+    Corner,
+}
+
+impl RaySampling {
+    /// Offsets of the rays from the cell's lower corner.
+    pub fn offsets(self) -> Vec<(f32, f32)> {
+        match self {
+            RaySampling::Observation => sample_offsets(SUBSAMPLES, SAMPLE_REACH),
+            RaySampling::Grid(n) => sample_offsets(n.max(1), [0.0; 4]),
+            RaySampling::Corner => vec![(0.0, 0.0)],
+        }
+    }
+
+    /// How far the rays reach beyond the cell.
+    fn reach(self) -> f32 {
+        match self {
+            RaySampling::Observation => SAMPLE_REACH.iter().fold(0.0f32, |a, &b| a.max(b)),
+            _ => 0.0,
+        }
+    }
+}
+
+/// Offsets from a cell's lower corner of its `n × n` rays spread over the cell grown by `reach`.
+fn sample_offsets(n: usize, reach: [f32; 4]) -> Vec<(f32, f32)> {
+    let ps = PIXEL_SIZE as f32;
+    let [xl, xh, yl, yh] = reach;
+    let at = |k: usize, lo: f32, hi: f32| -lo + (k as f32 + 0.5) / n as f32 * (ps + lo + hi);
+    let mut out = Vec::with_capacity(n * n);
+    for sy in 0..n {
+        for sx in 0..n {
+            out.push((at(sx, xl, xh), at(sy, yl, yh)));
+        }
+    }
+    out
+}
 
 /// One object as the renderer needs it.
 pub struct SceneItem<'a> {
@@ -32,21 +85,45 @@ pub struct SceneItem<'a> {
 }
 
 /// Raw top-down maps: height (m above z = 0), albedo and owner per cell, row-major
-/// `[OBS_H][OBS_W]`. Cells showing the table have height 0, [`TABLE_ALBEDO`] and owner `None`.
+/// `[OBS_H][OBS_W]`. Cells with no object have height 0 and owner `None` (and show the
+/// `background`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TopDown {
     pub height: Vec<f32>,
     pub albedo: Vec<[u8; 3]>,
     pub owner: Vec<Option<usize>>,
+    pub background: Background,
 }
 
-/// Casts the rays. Surfaces at or above `z_max` are cut (the map keeps z < `z_max`).
+/// What a cell shows where no object is above it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Background {
+    /// The visible table (spec §1: it covers exactly the map): height 0, table colour.
+    Table,
+    /// Nothing: the cell is unseen, black with height 0 (spec §3.2).
+    Empty,
+}
+
+/// Casts the rays of the observation ([`RaySampling::Observation`]) over the table. Surfaces
+/// at or above `z_max` are cut (the map keeps z < `z_max`).
 pub fn top_down<'a>(items: impl IntoIterator<Item = SceneItem<'a>>, z_max: f32) -> TopDown {
+    top_down_with(items, z_max, Background::Table, RaySampling::Observation)
+}
+
+/// [`top_down`] with a chosen background and ray sampling.
+pub fn top_down_with<'a>(
+    items: impl IntoIterator<Item = SceneItem<'a>>,
+    z_max: f32,
+    background: Background,
+    sampling: RaySampling,
+) -> TopDown {
     let n = OBS_H * OBS_W;
+    let offsets = sampling.offsets();
     let mut out = TopDown {
         height: vec![0.0; n],
         albedo: vec![TABLE_ALBEDO; n],
         owner: vec![None; n],
+        background,
     };
     let (x0, y0, ps) = (BOUNDS[0][0] as f32, BOUNDS[1][0] as f32, PIXEL_SIZE as f32);
     let z_top = z_max - 1e-5;
@@ -54,39 +131,91 @@ pub fn top_down<'a>(items: impl IntoIterator<Item = SceneItem<'a>>, z_max: f32) 
     for item in items {
         for part in item.parts {
             let pose = item.pose * part.local;
-            let r = part.bounding_radius();
-            let c = pose.translation;
-            if c.z - r >= z_max || c.z + r <= 0.0 {
+            let (lo, hi) = part.local_bounds();
+            // World bounds from the eight corners of the local box.
+            let (mut wlo, mut whi) = (Vector::splat(f32::MAX), Vector::splat(f32::MIN));
+            for k in 0..8 {
+                let corner = Vector::new(
+                    if k & 1 == 0 { lo.x } else { hi.x },
+                    if k & 2 == 0 { lo.y } else { hi.y },
+                    if k & 4 == 0 { lo.z } else { hi.z },
+                );
+                let w = pose.transform_point(corner);
+                wlo = wlo.min(w);
+                whi = whi.max(w);
+            }
+            if wlo.z >= z_max || whi.z <= 0.0 {
                 continue;
             }
-            let col_lo = (((c.x - r - x0) / ps).floor().max(0.0)) as usize;
-            let col_hi = (((c.x + r - x0) / ps).ceil().min(OBS_W as f32 - 1.0)).max(-1.0);
-            let row_lo = (((c.y - r - y0) / ps).floor().max(0.0)) as usize;
-            let row_hi = (((c.y + r - y0) / ps).ceil().min(OBS_H as f32 - 1.0)).max(-1.0);
+            let reach = sampling.reach();
+            let col_lo = ((wlo.x - reach - x0) / ps).floor().max(0.0) as usize;
+            let col_hi = ((whi.x + reach - x0) / ps).floor().min(OBS_W as f32 - 1.0);
+            let row_lo = ((wlo.y - reach - y0) / ps).floor().max(0.0) as usize;
+            let row_hi = ((whi.y + reach - y0) / ps).floor().min(OBS_H as f32 - 1.0);
             if col_hi < 0.0 || row_hi < 0.0 {
                 continue;
             }
             let (col_hi, row_hi) = (col_hi as usize, row_hi as usize);
             let inv = pose.inverse();
             let local_dir = inv.transform_vector(dir);
+            // An upright part is only hit by rays whose local xy lies over its local bounds:
+            // cells farther than half a cell diagonal (+ the rays' reach) are skipped.
+            let upright = local_dir.z < -0.9999;
+            let flat_top = match (&part.shape, upright) {
+                (VisualShape::Cuboid { half }, true) => {
+                    Some((*half, (pose.translation.z + half[2]).min(z_top)))
+                }
+                _ => None,
+            };
+            let slack = ps * std::f32::consts::FRAC_1_SQRT_2 + reach;
             for row in row_lo..=row_hi {
                 for col in col_lo..=col_hi {
                     let cell = row * OBS_W + col;
+                    if upright {
+                        let cx = x0 + (col as f32 + 0.5) * ps;
+                        let cy = y0 + (row as f32 + 0.5) * ps;
+                        let l = inv.transform_point(Vector::new(cx, cy, 0.0));
+                        if l.x < lo.x - slack
+                            || l.x > hi.x + slack
+                            || l.y < lo.y - slack
+                            || l.y > hi.y + slack
+                        {
+                            continue;
+                        }
+                    }
                     let mut best = out.height[cell];
                     let mut hit = false;
-                    for sy in 0..SUBSAMPLES {
-                        for sx in 0..SUBSAMPLES {
-                            let f = |k: usize| (k as f32 + 0.5) / SUBSAMPLES as f32;
-                            let x = x0 + (col as f32 + f(sx)) * ps;
-                            let y = y0 + (row as f32 + f(sy)) * ps;
-                            let origin = inv.transform_point(Vector::new(x, y, z_top));
-                            let ray = Ray::new(origin, local_dir);
-                            if let Some(t) = part.cast_local_ray(&ray, z_top) {
-                                let z = z_top - t;
-                                if z > best {
-                                    best = z;
+                    if let Some((half, top)) = flat_top {
+                        // Upright cuboid: a vertical ray hits its top face iff it passes over it.
+                        if top > best {
+                            for &(dx, dy) in &offsets {
+                                let x = x0 + col as f32 * ps + dx;
+                                let y = y0 + row as f32 * ps + dy;
+                                let l = inv.transform_point(Vector::new(x, y, 0.0));
+                                if l.x.abs() <= half[0] && l.y.abs() <= half[1] {
+                                    best = top;
                                     hit = true;
+                                    break;
                                 }
+                            }
+                        }
+                        if hit {
+                            out.height[cell] = best;
+                            out.albedo[cell] = part.color;
+                            out.owner[cell] = Some(item.key);
+                        }
+                        continue;
+                    }
+                    for &(dx, dy) in &offsets {
+                        let x = x0 + col as f32 * ps + dx;
+                        let y = y0 + row as f32 * ps + dy;
+                        let origin = inv.transform_point(Vector::new(x, y, z_top));
+                        let ray = Ray::new(origin, local_dir);
+                        if let Some(t) = part.cast_local_ray(&ray, z_top) {
+                            let z = z_top - t;
+                            if z > best {
+                                best = z;
+                                hit = true;
                             }
                         }
                     }
@@ -112,9 +241,10 @@ impl TopDown {
     pub fn to_observation(&self) -> Observation {
         let mut obs = Observation::empty();
         for (i, (&h, owner)) in self.height.iter().zip(&self.owner).enumerate() {
-            let rgb = match owner {
-                Some(_) => shade(self.albedo[i]),
-                None => TABLE_RENDERED,
+            let rgb = match (owner, self.background) {
+                (Some(_), _) => shade(self.albedo[i]),
+                (None, Background::Table) => TABLE_RENDERED,
+                (None, Background::Empty) => [0, 0, 0],
             };
             obs.color[3 * i..3 * i + 3].copy_from_slice(&rgb);
             obs.height[i] = h;
@@ -126,7 +256,6 @@ impl TopDown {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::render::visual::VisualShape;
     use rapier3d::math::Rotation;
 
     #[test]
@@ -136,6 +265,15 @@ mod tests {
         assert!(td.owner.iter().all(|o| o.is_none()));
         let obs = td.to_observation();
         assert!(obs.color.iter().all(|&c| c == TABLE_RENDERED[0]));
+        let obs = top_down_with(
+            std::iter::empty(),
+            0.28,
+            Background::Empty,
+            RaySampling::Corner,
+        )
+        .to_observation();
+        assert!(obs.color.iter().all(|&c| c == 0));
+        assert!(obs.height.iter().all(|&h| h == 0.0));
     }
 
     #[test]
