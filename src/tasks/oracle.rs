@@ -3,8 +3,8 @@
 use super::frames::{compose, distance, invert, yaw_only};
 use super::goal::Goal;
 use crate::agent::{Action, Pose};
-use crate::render::{pixel_to_world, world_to_pixel, Pixel, OBS_H, OBS_W};
-use crate::sim::{ObjectId, World};
+use crate::render::{pixel_to_world, world_to_pixel, Pixel, OBS_W};
+use crate::sim::World;
 use rand::Rng;
 
 /// Number of discrete place rotations of the action interface (§4).
@@ -43,18 +43,21 @@ pub fn expert_action<R: Rng>(goal: &Goal, world: &World, rng: &mut R) -> Option<
     let mut order: Vec<usize> = (0..n).filter(|&i| nearest[i].0 > 0.0).collect();
     order.sort_by(|&a, &b| nearest[b].0.total_cmp(&nearest[a].0));
 
-    let seg = world.segmentation();
-    let obs = world.observe();
+    // Exact top-down map sampled at each cell's lower corner (= pixel_to_world of the cell), so
+    // a pick at any cell of an object's mask lands on that object.
+    let map = world.oracle_map();
     for i in order {
         let id = goal.objects[i].id;
-        let cells = pick_cells(&seg, id);
+        let cells: Vec<usize> = (0..map.owner.len())
+            .filter(|&k| map.owner[k] == Some(id.0))
+            .collect();
         if cells.is_empty() {
             continue;
         }
         let k = cells[rng.random_range(0..cells.len())];
         let pick_px = Pixel::new(k / OBS_W, k % OBS_W);
         let (x, y) = pixel_to_world(pick_px);
-        let pick = Pose::from_yaw([x, y, obs.height[k] as f64], 0.0);
+        let pick = Pose::from_yaw([x, y, map.height[k] as f64], 0.0);
         let target = goal.targets[nearest[i].1?];
         // Tool pose that brings the (yaw-only) object onto the target, keeping the grasp offset.
         let obj_to_pick = compose(&invert(&yaw_only(&poses[i])), &pick);
@@ -74,34 +77,6 @@ pub fn expert_action<R: Rng>(goal: &Goal, world: &World, rng: &mut R) -> Option<
         });
     }
     None
-}
-
-/// Cells of the object's top-down mask to pick from: the mask eroded by a 3×3 square, so that
-/// the cell's corner (where `pixel_to_world` puts the pick) lies on the object and not just
-/// beside it (a mask cell only needs part of its area covered); the whole mask when erosion
-/// leaves nothing (very thin objects).
-fn pick_cells(seg: &[Option<ObjectId>], id: ObjectId) -> Vec<usize> {
-    let owned = |r: isize, c: isize| {
-        r >= 0
-            && c >= 0
-            && (r as usize) < OBS_H
-            && (c as usize) < OBS_W
-            && seg[r as usize * OBS_W + c as usize] == Some(id)
-    };
-    let mask: Vec<usize> = (0..seg.len()).filter(|&k| seg[k] == Some(id)).collect();
-    let inner: Vec<usize> = mask
-        .iter()
-        .copied()
-        .filter(|&k| {
-            let (r, c) = ((k / OBS_W) as isize, (k % OBS_W) as isize);
-            (-1..=1).all(|dr| (-1..=1).all(|dc| owned(r + dr, c + dc)))
-        })
-        .collect();
-    if inner.is_empty() {
-        mask
-    } else {
-        inner
-    }
 }
 
 /// Discrete rotation label of an expert action (§4): θ = yaw(pick) − yaw(place), rounded to
