@@ -17,7 +17,9 @@ use std::path::Path;
 /// Output pixels per heightmap cell.
 pub const PANEL_SCALE: u32 = 2;
 const GAP: u32 = 6;
-const CAPTION_H: u32 = 40;
+const CAPTION_H: u32 = 58;
+/// Instruction lines shown in the caption before it is cut with an ellipsis.
+const CAPTION_LINES: usize = 2;
 const BACKGROUND: [u8; 3] = [28, 28, 32];
 
 /// Text under which a step is shown.
@@ -55,6 +57,43 @@ fn blit(canvas: &mut RgbImage, panel: &[u8], off_x: u32, off_y: u32) {
     }
 }
 
+/// Word-wraps `text` into at most `max_lines` lines of at most `width` characters; what does
+/// not fit ends in an ellipsis.
+fn wrap(text: &str, width: usize, max_lines: usize) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    let mut current = String::new();
+    for word in text.split_whitespace() {
+        let candidate = if current.is_empty() {
+            word.to_string()
+        } else {
+            format!("{current} {word}")
+        };
+        if candidate.chars().count() <= width || current.is_empty() {
+            current = candidate;
+        } else {
+            lines.push(std::mem::replace(&mut current, word.to_string()));
+        }
+    }
+    if !current.is_empty() {
+        lines.push(current);
+    }
+    let cut = lines.len() > max_lines;
+    lines.truncate(max_lines);
+    for line in lines.iter_mut() {
+        if line.chars().count() > width {
+            *line = line.chars().take(width.saturating_sub(1)).collect();
+            line.push('…');
+        }
+    }
+    if cut {
+        if let Some(last) = lines.last_mut() {
+            let keep = width.saturating_sub(1).min(last.chars().count());
+            *last = last.chars().take(keep).collect::<String>() + "…";
+        }
+    }
+    lines
+}
+
 fn draw_caption(
     canvas: &mut RgbImage,
     caption: &StepCaption,
@@ -66,14 +105,13 @@ fn draw_caption(
     };
     let (w, h) = canvas.dimensions();
     let max_chars = (w / 8).max(8) as usize;
-    let mut line = caption.instruction.to_string();
-    if line.chars().count() > max_chars {
-        line = line.chars().take(max_chars - 1).collect::<String>() + "…";
-    }
+    let lines = wrap(caption.instruction, max_chars, CAPTION_LINES);
     let root = BitMapBackend::with_buffer(canvas.as_mut(), (w, h)).into_drawing_area();
     let style = (font::FAMILY, 15).into_font().color(&WHITE);
-    root.draw(&Text::new(line, (6, 4), style.clone()))
-        .map_err(|e| err(&e))?;
+    for (i, line) in lines.into_iter().enumerate() {
+        root.draw(&Text::new(line, (6, 4 + 18 * i as i32), style.clone()))
+            .map_err(|e| err(&e))?;
+    }
     let info = if acting {
         format!(
             "step {} · reward after it {:.3}",
@@ -88,7 +126,7 @@ fn draw_caption(
     let style2 = (font::FAMILY, 13)
         .into_font()
         .color(&RGBColor(180, 180, 190));
-    root.draw(&Text::new(info, (6, 22), style2))
+    root.draw(&Text::new(info, (6, 4 + 18 * CAPTION_LINES as i32), style2))
         .map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
@@ -263,6 +301,17 @@ mod tests {
             height: vec![],
         };
         assert!(step_picture(&bad, None, None, None).is_err());
+    }
+
+    #[test]
+    fn captions_wrap_on_words_and_cut_with_an_ellipsis() {
+        assert_eq!(
+            wrap("pack all the red blocks", 12, 2),
+            ["pack all the", "red blocks"]
+        );
+        assert_eq!(wrap("a b c d e f", 3, 2), ["a b", "c …"]);
+        assert_eq!(wrap("abcdefghij", 4, 2), ["abc…"]);
+        assert!(wrap("", 10, 2).is_empty());
     }
 
     #[test]
