@@ -401,3 +401,86 @@ fn json_kind(v: &serde_json::Value) -> &'static str {
         serde_json::Value::Object(_) => "object",
     }
 }
+
+/// A stand-in learned agent: always the same action, a peaked pick map, and it remembers
+/// every instruction it was given.
+struct Listener {
+    heard: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+    maps: cliport::agent::Affordances,
+}
+
+impl cliport::agent::Agent for Listener {
+    fn name(&self) -> &str {
+        "listener"
+    }
+    fn act(
+        &mut self,
+        _obs: &cliport::render::Observation,
+        instruction: &str,
+    ) -> Result<cliport::agent::Action, cliport::agent::AgentError> {
+        self.heard.lock().unwrap().push(instruction.to_string());
+        let px = cliport::render::Pixel::new(160, 80);
+        let (x, y) = cliport::render::pixel_to_world(px);
+        let pose = cliport::agent::Pose::from_yaw([x, y, 0.0], 0.0);
+        Ok(cliport::agent::Action {
+            pick: pose,
+            place: pose,
+            pick_px: px,
+            place_px: px,
+            rot_index: 0,
+            pick_confidence: 1.0,
+            place_confidence: 1.0,
+        })
+    }
+    fn affordances(&self) -> Option<&cliport::agent::Affordances> {
+        Some(&self.maps)
+    }
+}
+
+#[test]
+fn agent_hears_only_the_filled_template_and_pictures_show_its_maps() {
+    use cliport::eval::{EpisodeSource, Job};
+    use cliport::render::{OBS_H, OBS_W};
+    let heard = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let cells = OBS_H * OBS_W;
+    let mut pick = vec![0.0f32; cells];
+    pick[160 * OBS_W + 80] = 1.0;
+    let maps = cliport::agent::Affordances {
+        pick,
+        place: vec![1.0 / cells as f32; cells],
+        place_rot: 0,
+    };
+    let agent = Listener {
+        heard: heard.clone(),
+        maps,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut source = SimEpisodes::new(Split::Test, Some(Box::new(agent)), Some(dir.path()));
+    let job = Job {
+        index: 0,
+        task: "put-block-in-bowl-seen-colors".into(),
+        template_index: 1,
+        template: "{pick_color} to {bowl_color}".into(),
+        from_prompts: true,
+        seed: 10001,
+    };
+    let out = source.run(&job).unwrap();
+    let heard = heard.lock().unwrap().clone();
+    assert_eq!(heard.len(), out.steps);
+    assert!(!heard.is_empty());
+    for h in &heard {
+        let words: Vec<&str> = h.split(' ').collect();
+        assert_eq!((words.len(), words[1]), (3, "to"), "{h}");
+    }
+    assert_eq!(out.instruction, heard[0]);
+    let pics = SimEpisodes::picture_dir(dir.path(), &job);
+    let step = image::open(pics.join("step-000.png")).unwrap().to_rgb8();
+    let fin = image::open(pics.join("final.png")).unwrap().to_rgb8();
+    assert!(
+        step.width() > 2 * fin.width(),
+        "three panels with the agent's maps: {} vs {}",
+        step.width(),
+        fin.width()
+    );
+    assert!(pics.join("episode.gif").is_file());
+}
