@@ -2,6 +2,8 @@
 
 mod bench;
 mod demos;
+mod eval;
+mod merge;
 mod run;
 
 use clap::{Parser, Subcommand};
@@ -24,6 +26,8 @@ enum Command {
     Run(run::RunArgs),
     /// Time reset, render, one pick-and-place and whole expert episodes per task.
     Bench(bench::BenchArgs),
+    Eval(eval::EvalArgs),
+    Merge(merge::MergeArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -36,6 +40,8 @@ pub fn main() -> std::process::ExitCode {
         Command::Demos(args) => demos::main(args),
         Command::Run(args) => run::main(args),
         Command::Bench(args) => bench::main(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Merge(args) => merge::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
