@@ -267,3 +267,28 @@ fn episode_files_round_trip_from_a_real_episode() {
         .to_string()
         .contains("cliport demos"));
 }
+
+#[test]
+fn expert_gives_up_when_nothing_is_visible() {
+    let mut t = make_task("put-block-in-bowl-seen-colors").unwrap();
+    let mut w = World::new();
+    t.reset(&mut w, 10001).unwrap();
+    let pick = palette().rgb(&t.slots()["pick_color"]).unwrap();
+    for id in w.objects() {
+        if w.color(id) == Some(pick) && !w.is_fixed(id) {
+            w.remove(id);
+        }
+    }
+    assert!(t.oracle(&w).is_none());
+    assert!(t.done(), "goals are dropped once the expert gives up");
+    let r = cliport::episode::run_prepared_episode(
+        t.as_mut(),
+        &mut w,
+        10001,
+        Policy::Oracle,
+        &EpisodeOptions::default(),
+        &mut |_, _| {},
+    )
+    .unwrap();
+    assert_eq!((r.steps, r.success), (0, false));
+}
