@@ -36,10 +36,19 @@ fn run_grounds_the_instruction_and_prints_each_step() {
 
 #[test]
 fn run_warns_but_still_runs() {
-    let (ok, out, err) = cliport(&["run", "--seed", "4", "sing me a song"]);
+    let pics = tempfile::tempdir().unwrap();
+    let (ok, out, err) = cliport(&[
+        "run",
+        "--seed",
+        "4",
+        "--save-dir",
+        pics.path().to_str().unwrap(),
+        "sing me a song",
+    ]);
     assert!(ok, "{err}");
     assert!(err.contains("warning: no task template matches"), "{err}");
     assert!(out.contains("final score:"), "{out}");
+    assert!(pics.path().join("final.png").exists() && pics.path().join("step-000.png").exists());
     let (ok, out, err) = cliport(&["run", "put the gold blocks in a red bowl"]);
     assert!(ok, "{err}");
     assert!(err.contains("`gold` is not a colour"), "{err}");

@@ -8,6 +8,7 @@ use cliport::episode::{run_prepared_episode, EpisodeOptions, Policy, StepRecord}
 use cliport::eval::{build_agent, AgentSpec};
 use cliport::sim::World;
 use cliport::tasks::{ground_instruction, make_task, FIRST_TEST_SEED};
+use cliport::viz::EpisodeRecorder;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -34,6 +35,10 @@ pub struct RunArgs {
     /// Step budget instead of the task's own.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     max_steps: Option<u64>,
+    /// Save a picture of every step (`step-NNN.png`), the final scene (`final.png`) and an
+    /// animation (`episode.gif`) in this folder.
+    #[arg(long)]
+    save_dir: Option<PathBuf>,
 }
 
 /// The agent named on the command line; `None` = the scripted expert.
@@ -98,6 +103,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
         Some(a) => Policy::Agent(a),
         None => Policy::Oracle,
     };
+    let mut recorder = args.save_dir.as_deref().map(EpisodeRecorder::new);
     let mut last = 0.0;
     let result = run_prepared_episode(
         task.as_mut(),
@@ -105,7 +111,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
         args.seed,
         policy,
         &opts,
-        &mut |s: &StepRecord, _| {
+        &mut |s: &StepRecord, aff| {
             println!("step {}: {}", s.index + 1, describe(&s.action));
             println!(
                 "        reward {:+.3} (total {:.3})",
@@ -113,8 +119,23 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
                 s.reward
             );
             last = s.reward;
+            if let Some(r) = recorder.as_mut() {
+                r.on_step(s.index, &s.obs, &s.instruction, &s.action, aff, s.reward);
+            }
         },
     )?;
+    if let Some(mut r) = recorder {
+        r.on_final(
+            &result.final_observation,
+            &task.instruction(),
+            result.steps,
+            result.total_reward,
+        );
+        let dir = r.dir().to_path_buf();
+        r.finish()
+            .with_context(|| format!("saving pictures in `{}`", dir.display()))?;
+        eprintln!("pictures saved in `{}`", dir.display());
+    }
     if result.oracle_gave_up {
         eprintln!("warning: the expert found nothing visible to pick and stopped");
     }
