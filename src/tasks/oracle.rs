@@ -114,4 +114,88 @@ mod tests {
         assert!((place.position[1] - (-0.21)).abs() < 1e-9);
         assert!((place.yaw() + std::f64::consts::FRAC_PI_2).abs() < 1e-9);
     }
+
+    fn goal_for(ids: &[crate::sim::ObjectId], targets: Vec<Pose>, replace: bool) -> Goal {
+        use crate::tasks::goal::{GoalObject, Metric, DEFAULT_ROT_EPS};
+        Goal {
+            objects: ids
+                .iter()
+                .map(|&id| GoalObject {
+                    id,
+                    symmetry: std::f64::consts::FRAC_PI_2,
+                    points: vec![],
+                })
+                .collect(),
+            matches: vec![vec![true; targets.len()]; ids.len()],
+            targets,
+            replace,
+            rotations: true,
+            metric: Metric::Pose {
+                pos_eps: 0.01,
+                rot_eps: DEFAULT_ROT_EPS,
+            },
+            weight: 1.0,
+            instruction: String::new(),
+        }
+    }
+
+    #[test]
+    fn expert_moves_the_farthest_object_onto_its_target() {
+        use rand::SeedableRng;
+        let mut w = World::new();
+        let near = w.add_block(
+            [0.04; 3],
+            Pose::from_yaw([0.45, 0.0, 0.02], 0.4),
+            [255, 0, 0],
+            0.01,
+        );
+        let far = w.add_block(
+            [0.04; 3],
+            Pose::from_yaw([0.7, -0.4, 0.02], -1.0),
+            [0, 255, 0],
+            0.01,
+        );
+        w.settle();
+        let target = Pose::from_yaw([0.5, 0.2, 0.02], 0.3);
+        let goal = goal_for(&[near, far], vec![target], true);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let a = expert_action(&goal, &w, &mut rng).unwrap();
+        assert_eq!(
+            w.segmentation()[a.pick_px.row * OBS_W + a.pick_px.col],
+            Some(far),
+            "farthest first"
+        );
+        assert_eq!(a.rot_index, rotation_index(&a.pick, &a.place));
+        let out = w.pick_place(&a.pick, &a.place);
+        assert_eq!(out.picked, Some(far));
+        assert!(goal.object_matches(1, &w.pose(far), 0), "{:?}", w.pose(far));
+    }
+
+    #[test]
+    fn without_replacement_matched_objects_and_targets_are_skipped() {
+        use rand::SeedableRng;
+        let mut w = World::new();
+        let t0 = Pose::from_yaw([0.4, 0.0, 0.02], 0.0);
+        let t1 = Pose::from_yaw([0.6, 0.3, 0.02], 0.0);
+        let done = w.add_block([0.04; 3], t0, [255, 0, 0], 0.01);
+        let todo = w.add_block(
+            [0.04; 3],
+            Pose::from_yaw([0.42, -0.3, 0.02], 0.0),
+            [0, 0, 255],
+            0.01,
+        );
+        w.settle();
+        let goal = goal_for(&[done, todo], vec![t0, t1], false);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let a = expert_action(&goal, &w, &mut rng).unwrap();
+        // t0 is taken by `done`, so `todo` goes to t1 although t0 is nearer.
+        w.pick_place(&a.pick, &a.place);
+        assert!(
+            goal.object_matches(1, &w.pose(todo), 1),
+            "{:?}",
+            w.pose(todo)
+        );
+        // Everything matched: nothing left to do.
+        assert!(expert_action(&goal, &w, &mut rng).is_none());
+    }
 }
