@@ -98,6 +98,7 @@ fn draw_caption(
     canvas: &mut RgbImage,
     caption: &StepCaption,
     acting: bool,
+    panel_labels: &[(i32, String)],
 ) -> Result<(), VizError> {
     let err = |e: &dyn std::fmt::Display| VizError::Draw {
         what: "caption",
@@ -126,8 +127,13 @@ fn draw_caption(
     let style2 = (font::FAMILY, 13)
         .into_font()
         .color(&RGBColor(180, 180, 190));
-    root.draw(&Text::new(info, (6, 4 + 18 * CAPTION_LINES as i32), style2))
+    let y = 4 + 18 * CAPTION_LINES as i32;
+    root.draw(&Text::new(info, (6, y), style2.clone()))
         .map_err(|e| err(&e))?;
+    for (x, label) in panel_labels {
+        root.draw(&Text::new(label.as_str(), (*x + 6, y), style2.clone()))
+            .map_err(|e| err(&e))?;
+    }
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
@@ -201,7 +207,17 @@ pub fn step_picture(
         }
     }
     if let (Some(c), true) = (caption, top > 0) {
-        draw_caption(&mut canvas, c, action.is_some())?;
+        let labels = match aff {
+            Some(a) => vec![
+                ((pw + GAP) as i32, "pick heatmap".to_string()),
+                (
+                    (2 * (pw + GAP)) as i32,
+                    format!("place heatmap, rotation {}", a.place_rot),
+                ),
+            ],
+            None => Vec::new(),
+        };
+        draw_caption(&mut canvas, c, action.is_some(), &labels)?;
     }
     Ok(canvas)
 }
