@@ -1,7 +1,10 @@
 //! Command-line interface: one file per subcommand.
 
+mod bench;
+mod demos;
 mod eval;
 mod merge;
+mod run;
 
 use clap::{Parser, Subcommand};
 
@@ -17,6 +20,12 @@ struct Cli {
 enum Command {
     /// Print the version and the modules this build contains.
     Version,
+    /// Record scripted-expert demonstrations: one file per successful episode.
+    Demos(demos::DemosArgs),
+    /// Run one episode from a free instruction and print every pick and place.
+    Run(run::RunArgs),
+    /// Time reset, render, one pick-and-place and whole expert episodes per task.
+    Bench(bench::BenchArgs),
     Eval(eval::EvalArgs),
     Merge(merge::MergeArgs),
 }
@@ -28,6 +37,9 @@ pub fn main() -> std::process::ExitCode {
             println!("cliport {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Demos(args) => demos::main(args),
+        Command::Run(args) => run::main(args),
+        Command::Bench(args) => bench::main(args),
         Command::Eval(args) => eval::run(args),
         Command::Merge(args) => merge::run(args),
     };

@@ -3,7 +3,10 @@
 
 use super::assets::{self, AssetGeometry};
 use crate::agent::Pose;
-use crate::render::{top_down, Observation, SceneItem, TopDown, VisualPart, OBS_H, OBS_W};
+use crate::render::{
+    top_down, top_down_with, Background, Observation, RaySampling, SceneItem, TopDown, VisualPart,
+    OBS_H, OBS_W,
+};
 use rapier3d::math::{Pose as RPose, Rotation, Vector};
 use rapier3d::prelude::{
     CoefficientCombineRule, ColliderBuilder, ColliderHandle, PhysicsWorld, RigidBodyBuilder,
@@ -21,6 +24,9 @@ pub const REST_SPEED: f32 = 0.005;
 pub const SETTLE_BUDGET: usize = 1200;
 /// Settling takes at least this many steps, so that objects placed at rest start falling first.
 pub const SETTLE_MIN_STEPS: usize = 3;
+/// After a release, physics runs at least this long (0.25 s) before the rest check, as the
+/// original's tool retreat does; an object released over an edge has begun to tip by then.
+pub const RELEASE_MIN_STEPS: usize = 60;
 /// Top of the oracle / task workspace (spec §1), used by [`World::segmentation`].
 pub const TASK_Z_MAX: f32 = 0.30;
 /// Top of the observation workspace (spec §1).
@@ -53,6 +59,18 @@ pub(super) struct Object {
     pub fixed: bool,
     pub color: [u8; 3],
     pub visuals: Vec<VisualPart>,
+}
+
+/// Requests the simulator cannot carry out.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error(
+        "unknown kitting shape {index}: shapes are numbered 0..{}",
+        super::KIT_SHAPE_COUNT
+    )]
+    UnknownShape { index: usize },
+    #[error("kitting shape scale {scale:?} must be positive on every axis (default [0.003, 0.003, 0.001])")]
+    BadScale { scale: [f64; 3] },
 }
 
 /// How a settle ended.
@@ -215,10 +233,28 @@ impl World {
         self.insert(ObjectKind::Bowl, assets::bowl(color), pose, color, None)
     }
 
+    /// [`Self::add_kit_shape`] that refuses a shape index outside 0..20 or a non-positive scale.
+    pub fn try_add_kit_shape(
+        &mut self,
+        shape: usize,
+        scale: [f64; 3],
+        pose: Pose,
+        color: [u8; 3],
+        fixed: bool,
+    ) -> Result<ObjectId, SimError> {
+        if shape >= super::KIT_SHAPE_COUNT {
+            return Err(SimError::UnknownShape { index: shape });
+        }
+        if scale.iter().any(|s| s.is_nan() || *s <= 0.0) {
+            return Err(SimError::BadScale { scale });
+        }
+        Ok(self.add_kit_shape(shape, scale, pose, color, fixed))
+    }
+
     /// A kitting piece of outline `shape` (0..20, Appendix B) at the original's mesh `scale`
     /// ([`assets::KIT_DEFAULT_SCALE`] = Appendix sizes, 2 cm thick); origin at the bottom face.
-    /// Rigid (mass 0.1) unless `fixed`. A shape index out of range is clamped to 19 — callers
-    /// pick indices from [`super::KIT_SHAPE_COUNT`].
+    /// Rigid (mass 0.1) unless `fixed`. A shape index out of range is clamped to 19 and a
+    /// non-positive scale made tiny; [`Self::try_add_kit_shape`] reports them instead.
     pub fn add_kit_shape(
         &mut self,
         shape: usize,
@@ -329,11 +365,16 @@ impl World {
 
     /// [`Self::settle`] with a custom step budget.
     pub fn settle_with_budget(&mut self, budget: usize) -> SettleOutcome {
+        self.settle_between(SETTLE_MIN_STEPS, budget)
+    }
+
+    /// Settles taking at least `min_steps` and at most `budget` steps.
+    pub fn settle_between(&mut self, min_steps: usize, budget: usize) -> SettleOutcome {
         let mut steps = 0;
         while steps < budget {
             self.step();
             steps += 1;
-            if steps >= SETTLE_MIN_STEPS && self.at_rest() {
+            if steps >= min_steps && self.at_rest() {
                 return SettleOutcome {
                     steps,
                     settled: true,
@@ -380,16 +421,34 @@ impl World {
         top_down(self.scene_items(), z_max)
     }
 
+    /// [`Self::top_down`] with a chosen background and ray sampling.
+    pub fn top_down_with(
+        &self,
+        z_max: f32,
+        background: Background,
+        sampling: RaySampling,
+    ) -> TopDown {
+        top_down_with(self.scene_items(), z_max, background, sampling)
+    }
+
+    /// The scripted expert's exact top-down map (spec §2.2) over the task bounds (z < 0.30):
+    /// one ray per cell at the cell's lower corner, so every cell an object owns is a point on
+    /// that object's top ([`crate::render::pixel_to_world`] of the cell, at its height).
+    pub fn oracle_map(&self) -> TopDown {
+        self.top_down_with(TASK_Z_MAX, Background::Table, RaySampling::Corner)
+    }
+
     /// The policy observation (spec §3): colour (shaded albedo, table 47) and height maps over
     /// the observation bounds, by vertical ray casts.
     pub fn observe(&self) -> Observation {
         self.top_down(OBS_Z_MAX).to_observation()
     }
 
-    /// Per heightmap cell (row-major `[OBS_H][OBS_W]`), the topmost object below z = 0.30
-    /// (`None` = table).
+    /// Per heightmap cell (row-major `[OBS_H][OBS_W]`), the topmost object below z = 0.30 at
+    /// the cell's lower corner (`None` = table), as in [`Self::oracle_map`]: picking at
+    /// `pixel_to_world(cell)` of a cell owned by an object touches that object.
     pub fn segmentation(&self) -> Vec<Option<ObjectId>> {
-        let td = self.top_down(TASK_Z_MAX);
+        let td = self.oracle_map();
         debug_assert_eq!(td.owner.len(), OBS_H * OBS_W);
         td.owner.into_iter().map(|o| o.map(ObjectId)).collect()
     }
@@ -400,5 +459,30 @@ impl World {
             .iter()
             .position(|o| o.as_ref().is_some_and(|o| o.collider == c))
             .map(ObjectId)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn world_can_move_between_threads() {
+        fn assert_send<T: Send>() {}
+        assert_send::<World>();
+    }
+
+    #[test]
+    fn bad_kit_shapes_are_reported() {
+        let mut w = World::new();
+        let pose = Pose::from_yaw([0.5, 0.0, 0.0], 0.0);
+        let e = w.try_add_kit_shape(20, assets::KIT_DEFAULT_SCALE, pose, [0; 3], false);
+        assert_eq!(e, Err(SimError::UnknownShape { index: 20 }));
+        let e = w.try_add_kit_shape(3, [0.003, 0.0, 0.001], pose, [0; 3], false);
+        assert!(matches!(e, Err(SimError::BadScale { .. })));
+        assert!(w
+            .try_add_kit_shape(3, assets::KIT_DEFAULT_SCALE, pose, [0; 3], true)
+            .is_ok());
+        assert!(w.is_fixed(ObjectId(0)));
     }
 }
