@@ -57,16 +57,25 @@ pub fn run_sweep(
     let mut records = Vec::with_capacity(jobs.len());
     let mut reward_sum = 0.0;
     let mut new_episodes = 0usize;
+    let mut resumed_since_new = false;
     for job in &jobs {
         let stored = match opts.store {
             Some(store) => store.get(job)?,
             None => None,
         };
         let rec = match stored {
-            Some(rec) => rec,
+            Some(rec) => {
+                resumed_since_new = true;
+                rec
+            }
             None => {
                 if opts.max_new_episodes.is_some_and(|m| new_episodes >= m) {
                     break;
+                }
+                if resumed_since_new {
+                    // Episodes read back from --out took no time: estimate from new ones only.
+                    progress.reset_eta();
+                    resumed_since_new = false;
                 }
                 progress.set_message(format!(
                     "mean reward {} · {} seed {}",
