@@ -21,7 +21,7 @@ mod variant_task;
 
 use std::collections::BTreeMap;
 
-pub use config::{variant, variants, MaxSteps, VariantConfig};
+pub use config::{variant, variants, Family, MaxSteps, PerSplit, VariantConfig};
 pub use error::TaskError;
 pub use goal::{Goal, GoalObject, Metric, Progress};
 pub use language::{fill_template, ground_instruction, Grounding};
