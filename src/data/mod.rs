@@ -1,4 +1,4 @@
-//! Demonstration episodes on disk: one safetensors file per episode ([`episode_file`]) and a
+//! Demonstration episodes on disk: one safetensors file per episode ([`write_episode`], [`read_episode`]) and a
 //! folder of them ([`Dataset`]). The format is described in the README ("Episode files").
 
 mod dataset;
