@@ -3,8 +3,8 @@
 use super::frames::{compose, distance, invert, yaw_only};
 use super::goal::Goal;
 use crate::agent::{Action, Pose};
-use crate::render::{pixel_to_world, world_to_pixel, Pixel, OBS_H, OBS_W};
-use crate::sim::{ObjectId, World};
+use crate::render::{pixel_to_world, world_to_pixel, Pixel, OBS_W};
+use crate::sim::World;
 use rand::Rng;
 
 /// Number of discrete place rotations of the action interface (§4).
@@ -43,18 +43,21 @@ pub fn expert_action<R: Rng>(goal: &Goal, world: &World, rng: &mut R) -> Option<
     let mut order: Vec<usize> = (0..n).filter(|&i| nearest[i].0 > 0.0).collect();
     order.sort_by(|&a, &b| nearest[b].0.total_cmp(&nearest[a].0));
 
-    let seg = world.segmentation();
-    let obs = world.observe();
+    // Exact top-down map sampled at each cell's lower corner (= pixel_to_world of the cell), so
+    // a pick at any cell of an object's mask lands on that object.
+    let map = world.oracle_map();
     for i in order {
         let id = goal.objects[i].id;
-        let cells = pick_cells(&seg, id);
+        let cells: Vec<usize> = (0..map.owner.len())
+            .filter(|&k| map.owner[k] == Some(id.0))
+            .collect();
         if cells.is_empty() {
             continue;
         }
         let k = cells[rng.random_range(0..cells.len())];
         let pick_px = Pixel::new(k / OBS_W, k % OBS_W);
         let (x, y) = pixel_to_world(pick_px);
-        let pick = Pose::from_yaw([x, y, obs.height[k] as f64], 0.0);
+        let pick = Pose::from_yaw([x, y, map.height[k] as f64], 0.0);
         let target = goal.targets[nearest[i].1?];
         // Tool pose that brings the (yaw-only) object onto the target, keeping the grasp offset.
         let obj_to_pick = compose(&invert(&yaw_only(&poses[i])), &pick);
@@ -74,34 +77,6 @@ pub fn expert_action<R: Rng>(goal: &Goal, world: &World, rng: &mut R) -> Option<
         });
     }
     None
-}
-
-/// Cells of the object's top-down mask to pick from: the mask eroded by a 3×3 square, so that
-/// the cell's corner (where `pixel_to_world` puts the pick) lies on the object and not just
-/// beside it (a mask cell only needs part of its area covered); the whole mask when erosion
-/// leaves nothing (very thin objects).
-fn pick_cells(seg: &[Option<ObjectId>], id: ObjectId) -> Vec<usize> {
-    let owned = |r: isize, c: isize| {
-        r >= 0
-            && c >= 0
-            && (r as usize) < OBS_H
-            && (c as usize) < OBS_W
-            && seg[r as usize * OBS_W + c as usize] == Some(id)
-    };
-    let mask: Vec<usize> = (0..seg.len()).filter(|&k| seg[k] == Some(id)).collect();
-    let inner: Vec<usize> = mask
-        .iter()
-        .copied()
-        .filter(|&k| {
-            let (r, c) = ((k / OBS_W) as isize, (k % OBS_W) as isize);
-            (-1..=1).all(|dr| (-1..=1).all(|dc| owned(r + dr, c + dc)))
-        })
-        .collect();
-    if inner.is_empty() {
-        mask
-    } else {
-        inner
-    }
 }
 
 /// Discrete rotation label of an expert action (§4): θ = yaw(pick) − yaw(place), rounded to
@@ -138,5 +113,89 @@ mod tests {
         assert!((place.position[0] - 0.6).abs() < 1e-9);
         assert!((place.position[1] - (-0.21)).abs() < 1e-9);
         assert!((place.yaw() + std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+    }
+
+    fn goal_for(ids: &[crate::sim::ObjectId], targets: Vec<Pose>, replace: bool) -> Goal {
+        use crate::tasks::goal::{GoalObject, Metric, DEFAULT_ROT_EPS};
+        Goal {
+            objects: ids
+                .iter()
+                .map(|&id| GoalObject {
+                    id,
+                    symmetry: std::f64::consts::FRAC_PI_2,
+                    points: vec![],
+                })
+                .collect(),
+            matches: vec![vec![true; targets.len()]; ids.len()],
+            targets,
+            replace,
+            rotations: true,
+            metric: Metric::Pose {
+                pos_eps: 0.01,
+                rot_eps: DEFAULT_ROT_EPS,
+            },
+            weight: 1.0,
+            instruction: String::new(),
+        }
+    }
+
+    #[test]
+    fn expert_moves_the_farthest_object_onto_its_target() {
+        use rand::SeedableRng;
+        let mut w = World::new();
+        let near = w.add_block(
+            [0.04; 3],
+            Pose::from_yaw([0.45, 0.0, 0.02], 0.4),
+            [255, 0, 0],
+            0.01,
+        );
+        let far = w.add_block(
+            [0.04; 3],
+            Pose::from_yaw([0.7, -0.4, 0.02], -1.0),
+            [0, 255, 0],
+            0.01,
+        );
+        w.settle();
+        let target = Pose::from_yaw([0.5, 0.2, 0.02], 0.3);
+        let goal = goal_for(&[near, far], vec![target], true);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let a = expert_action(&goal, &w, &mut rng).unwrap();
+        assert_eq!(
+            w.segmentation()[a.pick_px.row * OBS_W + a.pick_px.col],
+            Some(far),
+            "farthest first"
+        );
+        assert_eq!(a.rot_index, rotation_index(&a.pick, &a.place));
+        let out = w.pick_place(&a.pick, &a.place);
+        assert_eq!(out.picked, Some(far));
+        assert!(goal.object_matches(1, &w.pose(far), 0), "{:?}", w.pose(far));
+    }
+
+    #[test]
+    fn without_replacement_matched_objects_and_targets_are_skipped() {
+        use rand::SeedableRng;
+        let mut w = World::new();
+        let t0 = Pose::from_yaw([0.4, 0.0, 0.02], 0.0);
+        let t1 = Pose::from_yaw([0.6, 0.3, 0.02], 0.0);
+        let done = w.add_block([0.04; 3], t0, [255, 0, 0], 0.01);
+        let todo = w.add_block(
+            [0.04; 3],
+            Pose::from_yaw([0.42, -0.3, 0.02], 0.0),
+            [0, 0, 255],
+            0.01,
+        );
+        w.settle();
+        let goal = goal_for(&[done, todo], vec![t0, t1], false);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let a = expert_action(&goal, &w, &mut rng).unwrap();
+        // t0 is taken by `done`, so `todo` goes to t1 although t0 is nearer.
+        w.pick_place(&a.pick, &a.place);
+        assert!(
+            goal.object_matches(1, &w.pose(todo), 1),
+            "{:?}",
+            w.pose(todo)
+        );
+        // Everything matched: nothing left to do.
+        assert!(expert_action(&goal, &w, &mut rng).is_none());
     }
 }
