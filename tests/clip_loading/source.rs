@@ -289,3 +289,78 @@ fn tokenizer_json_is_reproducible() {
         "weights/clip-tokenizer/tokenizer.json differs from a fresh build; see its MANIFEST"
     );
 }
+
+#[test]
+fn hugging_face_vit_dir() {
+    let cfg_json = serde_json::json!({
+        "projection_dim": 8,
+        "vision_config": {
+            "hidden_size": 16, "intermediate_size": 32, "num_hidden_layers": 2,
+            "num_attention_heads": 2, "image_size": 32, "patch_size": 8, "hidden_act": "quick_gelu"
+        }
+    });
+    let mut keys: Vec<(String, Vec<usize>)> = vec![
+        (
+            "embeddings.patch_embedding.weight".into(),
+            vec![16, 3, 8, 8],
+        ),
+        ("embeddings.class_embedding".into(), vec![16]),
+        ("embeddings.position_embedding.weight".into(), vec![17, 16]),
+        ("pre_layrnorm.weight".into(), vec![16]),
+        ("pre_layrnorm.bias".into(), vec![16]),
+        ("post_layernorm.weight".into(), vec![16]),
+        ("post_layernorm.bias".into(), vec![16]),
+    ];
+    for l in 0..2 {
+        let p = format!("encoder.layers.{l}");
+        for n in ["q_proj", "k_proj", "v_proj", "out_proj"] {
+            keys.push((format!("{p}.self_attn.{n}.weight"), vec![16, 16]));
+            keys.push((format!("{p}.self_attn.{n}.bias"), vec![16]));
+        }
+        for n in ["layer_norm1", "layer_norm2"] {
+            keys.push((format!("{p}.{n}.weight"), vec![16]));
+            keys.push((format!("{p}.{n}.bias"), vec![16]));
+        }
+        keys.push((format!("{p}.mlp.fc1.weight"), vec![32, 16]));
+        keys.push((format!("{p}.mlp.fc1.bias"), vec![32]));
+        keys.push((format!("{p}.mlp.fc2.weight"), vec![16, 32]));
+        keys.push((format!("{p}.mlp.fc2.bias"), vec![16]));
+    }
+    let entries = keys
+        .iter()
+        .map(|(k, s)| {
+            let name = format!("vision_model.{k}");
+            let t = Tensor::from_vec(formula_tensor(&name, s), s.as_slice(), &Device::Cpu)
+                .expect("tensor");
+            (name, t)
+        })
+        .collect();
+    let tmp = tempfile::tempdir().expect("tempdir");
+    std::fs::write(tmp.path().join("config.json"), cfg_json.to_string()).expect("config");
+    StateDict::new(entries, "vit")
+        .save_safetensors(&tmp.path().join("model.safetensors"))
+        .expect("save");
+    let vit = cliport::clip::ClipVit::from_hf_dir(tmp.path(), &Device::Cpu).expect("load ViT");
+    assert_eq!(vit.config().patch_size, 8);
+    // Same numbers as building it on formula weights directly.
+    let vb = candle_nn::VarBuilder::from_backend(
+        Box::new(cliport::checkpoint::FormulaBackend::new()),
+        DType::F32,
+        Device::Cpu,
+    );
+    let direct = cliport::clip::ClipVit::new(vit.config(), vb.pp("vision_model")).expect("vit");
+    let img = Tensor::ones((1, 3, 40, 24), DType::F32, &Device::Cpu).expect("img");
+    let a = vit.feature_maps(&img, &[1]).expect("maps");
+    let b = direct.feature_maps(&img, &[1]).expect("maps");
+    assert_eq!(a[0].dims(), &[1, 16, 5, 3]);
+    let d = (&a[0] - &b[0])
+        .and_then(|t| t.abs())
+        .and_then(|t| t.flatten_all())
+        .and_then(|t| t.max(0))
+        .and_then(|t| t.to_scalar::<f32>())
+        .expect("diff");
+    assert_eq!(d, 0.0);
+    // The RN50 loader refuses this directory with a pointer to ClipVit.
+    std::fs::copy(tokenizer_json(), tmp.path().join("tokenizer.json")).expect("tok");
+    assert!(load_err(tmp.path()).to_string().contains("ClipVit"));
+}
