@@ -1,16 +1,19 @@
 //! CLIP's prompt clean-up before BPE: `basic_clean` (ftfy, HTML unescape twice, strip),
 //! `whitespace_clean` and Python's `str.lower`, written out in Rust.
 //!
-//! `ftfy.fix_text` is approximated by the fixes that matter for instructions: UTF-8 read as
-//! Windows-1252/Latin-1 ("mojibake", `cafÃ©` → `café`), stray C1 controls, curly quotes, Latin
-//! ligatures, full-width ASCII, `\r\n` line breaks, and NFC normalisation. ftfy's statistical
+//! `ftfy.fix_text` (default settings) is approximated by the fixes that matter for instructions,
+//! in ftfy's order: HTML unescape when the text has no `<`, UTF-8 read as Windows-1252/Latin-1
+//! ("mojibake", `cafÃ©` → `café`), stray C1 controls, Latin ligatures, full/half-width forms
+//! (NFKC of U+3000 and U+FF01..U+FFEF), curly quotes, `\r\n` line breaks, removal of control
+//! and format characters ftfy drops, and NFC normalisation. Not done: terminal escapes,
+//! surrogate repair, lossy-sequence replacement. ftfy's statistical
 //! "badness" heuristic is not reproduced: every well-formed UTF-8 sequence spelled in
 //! Windows-1252 characters is decoded (text that really means `Ã©` is rare in instructions).
 //! HTML references: numeric ones as Python decodes them, named ones from the HTML 4 set
 //! (`html_entities.rs`), including the legacy forms without `;`.
 
 use super::html_entities::ENTITIES;
-use tokenizers::normalizers::unicode::NFC;
+use tokenizers::normalizers::unicode::{NFC, NFKC};
 use tokenizers::{NormalizedString, Normalizer};
 
 /// The full clean-up CLIP applies: `whitespace_clean(basic_clean(text)).lower()`.
@@ -47,18 +50,50 @@ pub fn whitespace_clean(text: &str) -> String {
 
 /// The subset of `ftfy.fix_text` described in the module docs.
 pub fn fix_text(text: &str) -> String {
-    let t = text.replace("\r\n", "\n");
+    let t = if text.contains('<') {
+        text.to_string()
+    } else {
+        unescape(text, false)
+    };
     let t = fix_mojibake(&t);
-    let t: String = t.chars().map(fix_c1).flat_map(simple_fixes).collect();
-    nfc(&t)
+    let mut out = String::with_capacity(t.len());
+    for c in t.chars().map(fix_c1) {
+        if is_ftfy_control(c) {
+            continue;
+        }
+        if is_ligature(c) || c == '\u{3000}' || ('\u{FF01}'..='\u{FFEF}').contains(&c) {
+            out.push_str(&normalize(&c.to_string(), &NFKC));
+        } else {
+            out.push(match c {
+                '‘' | '’' | '‚' | '‛' => '\'',
+                '“' | '”' | '„' | '‟' => '"',
+                _ => c,
+            });
+        }
+    }
+    let out = out.replace("\r\n", "\n");
+    normalize(&out, &NFC)
 }
 
-fn nfc(text: &str) -> String {
+fn normalize(text: &str, form: &dyn Normalizer) -> String {
     let mut n = NormalizedString::from(text);
-    match NFC.normalize(&mut n) {
+    match form.normalize(&mut n) {
         Ok(()) => n.get().to_string(),
         Err(_) => text.to_string(),
     }
+}
+
+/// ftfy's `remove_control_chars` set (tab, line feed, form feed, carriage return are kept).
+fn is_ftfy_control(c: char) -> bool {
+    matches!(c,
+        '\u{0}'..='\u{8}' | '\u{b}' | '\u{e}'..='\u{1f}' | '\u{7f}'
+        | '\u{206a}'..='\u{206f}' | '\u{feff}' | '\u{fff9}'..='\u{fffc}'
+        | '\u{1d173}'..='\u{1d17a}' | '\u{e0000}'..='\u{e007f}')
+}
+
+/// ftfy's `fix_latin_ligatures` characters (replaced by their NFKC letters).
+fn is_ligature(c: char) -> bool {
+    matches!(c, 'Ĳ' | 'ĳ' | 'ŉ' | 'Ǳ'..='ǳ' | 'Ǆ'..='ǌ' | 'ﬀ'..='ﬆ')
 }
 
 /// Windows-1252 bytes 0x80..0x9F (None = undefined; ftfy's "sloppy" codec maps those to the
@@ -162,30 +197,15 @@ fn fix_c1(c: char) -> char {
     }
 }
 
-/// Curly quotes → straight, Latin ligatures → letters, full-width ASCII → ASCII.
-fn simple_fixes(c: char) -> Vec<char> {
-    match c {
-        '‘' | '’' | '‚' | '‛' => vec!['\''],
-        '“' | '”' | '„' | '‟' => vec!['"'],
-        'ﬀ' => vec!['f', 'f'],
-        'ﬁ' => vec!['f', 'i'],
-        'ﬂ' => vec!['f', 'l'],
-        'ﬃ' => vec!['f', 'f', 'i'],
-        'ﬄ' => vec!['f', 'f', 'l'],
-        'ﬅ' | 'ﬆ' => vec!['s', 't'],
-        'Ĳ' => vec!['I', 'J'],
-        'ĳ' => vec!['i', 'j'],
-        '\u{3000}' => vec![' '],
-        '\u{FF01}'..='\u{FF5E}' => {
-            vec![char::from_u32(c as u32 - 0xFF01 + 0x21).unwrap_or(c)]
-        }
-        _ => vec![c],
-    }
-}
-
 /// Python's `html.unescape`: numeric references (with Windows-1252 fix-ups of 0x80..0x9F,
 /// U+FFFD for invalid code points) and the named references of [`ENTITIES`].
 pub fn html_unescape(text: &str) -> String {
+    unescape(text, true)
+}
+
+/// `legacy`: also the forms without `;` (Python's `html.unescape`); ftfy's own unescape step
+/// only replaces complete `&name;` / `&#N;` references.
+fn unescape(text: &str, legacy: bool) -> String {
     if !text.contains('&') {
         return text.to_string();
     }
@@ -194,7 +214,7 @@ pub fn html_unescape(text: &str) -> String {
     while let Some(pos) = rest.find('&') {
         out.push_str(&rest[..pos]);
         let after = &rest[pos + 1..];
-        match decode_reference(after) {
+        match decode_reference(after, legacy) {
             Some((decoded, used)) => {
                 out.push_str(&decoded);
                 rest = &after[used..];
@@ -210,7 +230,7 @@ pub fn html_unescape(text: &str) -> String {
 }
 
 /// Decode the reference after an `&`; returns the replacement and how many bytes it used.
-fn decode_reference(s: &str) -> Option<(String, usize)> {
+fn decode_reference(s: &str, legacy: bool) -> Option<(String, usize)> {
     if let Some(num) = s.strip_prefix('#') {
         let (digits, radix, skip) = match num.strip_prefix(['x', 'X']) {
             Some(hex) => (hex, 16, 2),
@@ -221,8 +241,11 @@ fn decode_reference(s: &str) -> Option<(String, usize)> {
             return None;
         }
         let value = u64::from_str_radix(&digits[..n_digits], radix).unwrap_or(u64::MAX);
-        let semi = digits[n_digits..].starts_with(';') as usize;
-        return Some((numeric_char(value), skip + n_digits + semi));
+        let semi = digits[n_digits..].starts_with(';');
+        if !semi && !legacy {
+            return None;
+        }
+        return Some((numeric_char(value), skip + n_digits + semi as usize));
     }
     // Named: the longest name accepted, as Python tries `name;` first, then legacy prefixes.
     let name_len = s
@@ -236,6 +259,9 @@ fn decode_reference(s: &str) -> Option<(String, usize)> {
         if let Ok(i) = ENTITIES.binary_search_by(|e| e.0.cmp(name)) {
             return Some((ENTITIES[i].1.to_string(), name_len + 1));
         }
+    }
+    if !legacy {
+        return None;
     }
     for len in (1..=name_len.min(32)).rev() {
         if !name.is_char_boundary(len) {
@@ -316,5 +342,13 @@ mod tests {
         assert_eq!(fix_text("ＡＢ１"), "AB1");
         // "â€™" is the mojibake of the right single quote, which then gets straightened.
         assert_eq!(fix_text("donâ€™t"), "don't");
+        // Half-width katakana (NFKC, then NFC joins the voiced mark), controls dropped.
+        assert_eq!(fix_text("ｶﾞ a\u{b}b\u{feff}"), "ガ ab");
+        assert_eq!(fix_text("Ǆ"), "DŽ");
+        // ftfy unescapes once more when the text has no '<'.
+        assert_eq!(clean_prompt("&amp;amp;lt;"), "<");
+        assert_eq!(clean_prompt("<&amp;amp;lt;"), "<&lt;");
+        // ... but only complete references: "&ampamp;" → (ftfy) same → "&amp;" → "&".
+        assert_eq!(clean_prompt("&ampamp;"), "&");
     }
 }
