@@ -97,8 +97,8 @@ impl ClipSource {
         match self {
             Self::Dir(dir) => load_dir(dir, device, &dir.display().to_string()),
             Self::Hub { id, .. } => {
-                let dir = self.hub_snapshot()?;
-                load_dir(&dir, device, &format!("hf:{id}"))
+                let [config, model, tokenizer] = self.hub_files()?;
+                load_files(&config, &model, &tokenizer, device, &format!("hf:{id}"))
             }
             Self::Checkpoint {
                 path,
@@ -117,9 +117,9 @@ impl ClipSource {
         }
     }
 
-    /// For [`ClipSource::Hub`]: the local snapshot directory holding the three files (fetched
-    /// into the cache if needed and allowed).
-    pub fn hub_snapshot(&self) -> Result<PathBuf, ClipError> {
+    /// For [`ClipSource::Hub`]: local paths of `config.json`, `model.safetensors` and
+    /// `tokenizer.json` (fetched into the cache if needed and allowed).
+    pub fn hub_files(&self) -> Result<[PathBuf; 3], ClipError> {
         let Self::Hub {
             id,
             revision,
@@ -132,7 +132,7 @@ impl ClipSource {
                 why: "not a hub source".into(),
             });
         };
-        hub::snapshot(id, revision, cache_dir.as_deref(), *offline)
+        hub::files(id, revision, cache_dir.as_deref(), *offline)
     }
 }
 
@@ -200,9 +200,25 @@ fn load_dir(dir: &Path, device: &Device, origin: &str) -> Result<LoadedClip, Cli
             });
         }
     }
-    let config = read_config(&dir.join("config.json"))?;
-    let tokenizer = ClipTokenizer::from_file(dir.join("tokenizer.json"))?;
-    let sd = read_weights(&dir.join("model.safetensors"))?;
+    load_files(
+        &dir.join("config.json"),
+        &dir.join("model.safetensors"),
+        &dir.join("tokenizer.json"),
+        device,
+        origin,
+    )
+}
+
+fn load_files(
+    config: &Path,
+    model: &Path,
+    tokenizer: &Path,
+    device: &Device,
+    origin: &str,
+) -> Result<LoadedClip, ClipError> {
+    let config = read_config(config)?;
+    let tokenizer = ClipTokenizer::from_file(tokenizer)?;
+    let sd = read_weights(model)?;
     let clip = build(&config, sd, device)?;
     Ok(LoadedClip {
         clip,
@@ -218,12 +234,12 @@ mod hub {
     use hf_hub::{Cache, Repo, RepoType};
     use std::path::{Path, PathBuf};
 
-    pub(super) fn snapshot(
+    pub(super) fn files(
         id: &str,
         revision: &str,
         cache_dir: Option<&Path>,
         offline: bool,
-    ) -> Result<PathBuf, ClipError> {
+    ) -> Result<[PathBuf; 3], ClipError> {
         let err = |why: String| ClipError::Hub {
             id: id.to_string(),
             why,
@@ -257,11 +273,9 @@ mod hub {
             };
             paths.push(p);
         }
-        // All three live in the same snapshot directory.
-        paths[0]
-            .parent()
-            .map(Path::to_path_buf)
-            .ok_or_else(|| err("odd cache path".into()))
+        paths
+            .try_into()
+            .map_err(|_| err("expected three files".into()))
     }
 }
 
@@ -270,12 +284,12 @@ mod hub {
     use super::ClipError;
     use std::path::{Path, PathBuf};
 
-    pub(super) fn snapshot(
+    pub(super) fn files(
         id: &str,
         _revision: &str,
         _cache_dir: Option<&Path>,
         _offline: bool,
-    ) -> Result<PathBuf, ClipError> {
+    ) -> Result<[PathBuf; 3], ClipError> {
         Err(ClipError::Hub {
             id: id.to_string(),
             why: "this build has no hub client (cargo feature `hub` is off)".into(),
