@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod tokenize;
 mod tokenizer;
 
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
@@ -18,6 +19,8 @@ enum Command {
     Version,
     /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
     Tokenizer(tokenizer::TokenizerArgs),
+    /// Show CLIP's token ids for a prompt (warns and cuts beyond 77 tokens).
+    Tokenize(tokenize::TokenizeArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -28,6 +31,7 @@ pub fn main() -> std::process::ExitCode {
             Ok(())
         }
         Command::Tokenizer(args) => tokenizer::run(&args),
+        Command::Tokenize(args) => tokenize::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

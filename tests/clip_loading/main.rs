@@ -3,5 +3,6 @@
 //! `cargo test --release --test clip_loading`
 
 mod checkpoint;
+mod cli;
 mod source;
 mod torch_writer;
