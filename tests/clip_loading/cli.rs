@@ -72,3 +72,18 @@ fn tokenizer_build_command() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("merges"));
     assert!(!out2.join("tokenizer.json").exists());
 }
+
+#[test]
+fn clip_timings_for_cliport_bench() {
+    let t = cliport::clip::bench::clip_timings(1).expect("timings");
+    assert_eq!(t.runs, 1);
+    for (name, d) in [
+        ("encode_text", t.encode_text),
+        ("encode_text_feature", t.encode_text_feature),
+        ("prepool_320", t.prepool_320),
+    ] {
+        assert!(d.as_nanos() > 0, "{name} took no time");
+    }
+    // Causal prefix only: the feature-only path does less work than the full text tower.
+    assert!(t.encode_text_feature < t.encode_text, "{t:?}");
+}
