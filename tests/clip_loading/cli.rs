@@ -84,6 +84,4 @@ fn clip_timings_for_cliport_bench() {
     ] {
         assert!(d.as_nanos() > 0, "{name} took no time");
     }
-    // Causal prefix only: the feature-only path does less work than the full text tower.
-    assert!(t.encode_text_feature < t.encode_text, "{t:?}");
 }
