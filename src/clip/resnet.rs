@@ -235,9 +235,12 @@ impl ModifiedResNet {
     /// CLIP-normalised RGB [B,3,H,W] → (layer4 map [B, 32·width, H/32, W/32], the 8 maps
     /// `[stem relu1, relu2, relu3, stem avgpool, layer1, layer2, layer3, layer4]`).
     pub fn prepool(&self, image: &Tensor) -> Result<(Tensor, Vec<Tensor>)> {
-        let (_, c, _, _) = image.dims4()?;
-        if c != 3 {
-            candle_core::bail!("CLIP expects [B, 3, H, W] RGB, found {:?}", image.dims());
+        let (_, c, h, w) = image.dims4()?;
+        if c != 3 || h < 32 || w < 32 {
+            candle_core::bail!(
+                "CLIP expects [B, 3, H, W] RGB with H, W ≥ 32, found {:?}",
+                image.dims()
+            );
         }
         let mut ims = Vec::with_capacity(8);
         let mut x = image.clone();

@@ -148,7 +148,13 @@ impl TextTower {
                 tokens.dims()
             );
         }
-        tokens.to_dtype(DType::U32)
+        let ids = tokens.to_dtype(DType::U32)?;
+        let vocab = self.token_embedding.dim(0)?;
+        let max = ids.flatten_all()?.max(0)?.to_scalar::<u32>()? as usize;
+        if max >= vocab {
+            candle_core::bail!("token id {max} is outside the vocabulary of {vocab}");
+        }
+        Ok(ids)
     }
 
     /// The tower on the first `l` positions of `ids` [B, context] (u32).
@@ -221,6 +227,22 @@ mod tests {
         assert_eq!(m[2][2], 0.0);
         let ids = Tensor::new(&[[5u32, 9, 9, 0], [1, 2, 3, 4]], &Device::Cpu)?;
         assert_eq!(first_argmax(&ids)?, vec![1, 3]);
+        // Ids beyond the vocabulary and wrong lengths are errors, not panics.
+        let cfg = ClipConfig::tiny();
+        let vb = VarBuilder::from_backend(
+            Box::new(crate::checkpoint::FormulaBackend::new()),
+            DType::F32,
+            Device::Cpu,
+        );
+        let tower = TextTower::new(&cfg, vb)?;
+        let mut bad = vec![0u32; 77];
+        bad[1] = 60000;
+        assert!(tower
+            .forward(&Tensor::from_vec(bad, (1, 77), &Device::Cpu)?)
+            .is_err());
+        assert!(tower
+            .forward(&Tensor::zeros((1, 5), DType::U32, &Device::Cpu)?)
+            .is_err());
         Ok(())
     }
 }
