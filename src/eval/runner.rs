@@ -1,0 +1,215 @@
+//! Runs the episodes of a sweep (or of one shard), resuming from `--out`, with a progress bar.
+
+use super::error::EvalError;
+use super::meta::{self, Meta};
+use super::record::{EpisodeOutcome, EpisodeRecord};
+use super::report::SweepReport;
+use super::shard::Shard;
+use super::store::EpisodeStore;
+use super::sweep::{Job, SweepDef};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::time::Instant;
+
+/// Whatever plays one episode of a job: the simulator with a task and an agent in the
+/// program, a stand-in in tests.
+pub trait EpisodeSource {
+    fn run(&mut self, job: &Job) -> Result<EpisodeOutcome, EvalError>;
+}
+
+/// How to run a sweep (nothing here changes its results).
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions<'a> {
+    /// Only this slice of the jobs.
+    pub shard: Option<Shard>,
+    /// Reuse and keep finished episodes here.
+    pub store: Option<&'a EpisodeStore>,
+    /// Stop after running this many new episodes (the report then says `complete: false`).
+    pub max_new_episodes: Option<usize>,
+}
+
+/// A progress bar for `len` episodes: done/total, mean reward so far, ETA.
+pub fn progress_bar(len: usize) -> ProgressBar {
+    let bar = ProgressBar::new(len as u64);
+    let style = ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:30.cyan/blue}] {pos}/{len} episodes · {msg} · ETA {eta}",
+    )
+    .unwrap_or_else(|_| ProgressStyle::default_bar())
+    .progress_chars("=> ");
+    bar.set_style(style);
+    bar
+}
+
+/// Runs the jobs of `def` that `opts.shard` owns (all without a shard), skipping those already
+/// in `opts.store`, and returns the report of every finished one.
+pub fn run_sweep(
+    def: &SweepDef,
+    source: &mut dyn EpisodeSource,
+    opts: &RunOptions,
+    progress: &ProgressBar,
+) -> Result<SweepReport, EvalError> {
+    let jobs: Vec<Job> = def
+        .jobs()
+        .into_iter()
+        .filter(|j| opts.shard.is_none_or(|s| s.owns(j.index)))
+        .collect();
+    progress.set_length(jobs.len() as u64);
+    let started = Instant::now();
+    let mut records = Vec::with_capacity(jobs.len());
+    let mut reward_sum = 0.0;
+    let mut new_episodes = 0usize;
+    for job in &jobs {
+        let stored = match opts.store {
+            Some(store) => store.get(job)?,
+            None => None,
+        };
+        let rec = match stored {
+            Some(rec) => rec,
+            None => {
+                if opts.max_new_episodes.is_some_and(|m| new_episodes >= m) {
+                    break;
+                }
+                progress.set_message(format!(
+                    "mean reward {} · {} seed {}",
+                    mean_text(reward_sum, records.len()),
+                    job.task,
+                    job.seed
+                ));
+                let rec = EpisodeRecord::new(job, source.run(job)?);
+                if let Some(store) = opts.store {
+                    store.put(&rec)?;
+                }
+                new_episodes += 1;
+                rec
+            }
+        };
+        reward_sum += rec.total_reward;
+        records.push(rec);
+        progress.set_message(format!(
+            "mean reward {}",
+            mean_text(reward_sum, records.len())
+        ));
+        progress.inc(1);
+    }
+    progress.finish();
+    let meta = Meta {
+        weights: def.weights.clone(),
+        version: meta::version(),
+        git_revision: meta::git_revision(),
+        machine: meta::machine(),
+        wall_time_s: (started.elapsed().as_secs_f64() * 1000.0).round() / 1000.0,
+        agent: def.agent.clone(),
+        split: def.split.clone(),
+        sweep_id: def.id(),
+        shard: opts.shard,
+        planned_episodes: def.len(),
+        finished_episodes: records.len(),
+        complete: records.len() == jobs.len(),
+        sweep: def.clone(),
+    };
+    Ok(SweepReport::new(records, meta))
+}
+
+fn mean_text(sum: f64, n: usize) -> String {
+    if n == 0 {
+        "–".to_string()
+    } else {
+        format!("{:.3}", sum / n as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::sweep::tests::def;
+    use super::*;
+
+    /// Scores each job by its position, counting the episodes it is asked to play.
+    struct Fake {
+        played: Vec<usize>,
+    }
+
+    impl EpisodeSource for Fake {
+        fn run(&mut self, job: &Job) -> Result<EpisodeOutcome, EvalError> {
+            self.played.push(job.index);
+            let r = (job.index % 4) as f64 / 3.0;
+            Ok(EpisodeOutcome {
+                instruction: job.template.clone(),
+                rewards: vec![r],
+                total_reward: r,
+                steps: 1,
+                success: r >= 1.0,
+            })
+        }
+    }
+
+    #[test]
+    fn resumed_run_plays_only_missing_episodes() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = EpisodeStore::open(dir.path(), &def()).unwrap();
+        let bar = ProgressBar::hidden();
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            store: Some(&store),
+            max_new_episodes: Some(4),
+            ..Default::default()
+        };
+        let part = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert_eq!(fake.played, vec![0, 1, 2, 3]);
+        assert!(!part.meta.complete);
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            store: Some(&store),
+            ..Default::default()
+        };
+        let rest = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert_eq!(fake.played, (4..9).collect::<Vec<_>>());
+        assert!(rest.meta.complete);
+        let whole = run_sweep(
+            &def(),
+            &mut Fake { played: vec![] },
+            &RunOptions::default(),
+            &bar,
+        )
+        .unwrap();
+        assert_eq!(
+            (&rest.summary, &rest.episodes),
+            (&whole.summary, &whole.episodes)
+        );
+    }
+
+    #[test]
+    fn shard_plays_its_slice() {
+        let bar = ProgressBar::hidden();
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            shard: Some(Shard { index: 2, count: 3 }),
+            ..Default::default()
+        };
+        let r = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert_eq!(fake.played, vec![1, 4, 7]);
+        assert_eq!(r.meta.finished_episodes, 3);
+        assert_eq!(r.meta.planned_episodes, 9);
+        assert!(r.meta.complete);
+    }
+
+    #[test]
+    fn failing_episode_stops_the_sweep_with_its_error() {
+        struct Broken;
+        impl EpisodeSource for Broken {
+            fn run(&mut self, job: &Job) -> Result<EpisodeOutcome, EvalError> {
+                Err(EvalError::Episode {
+                    task: job.task.clone(),
+                    seed: job.seed,
+                    message: "boom".into(),
+                })
+            }
+        }
+        let err = run_sweep(
+            &def(),
+            &mut Broken,
+            &RunOptions::default(),
+            &ProgressBar::hidden(),
+        )
+        .unwrap_err();
+        assert_eq!(err.to_string(), "task a, seed 10001: boom");
+    }
+}
