@@ -8,6 +8,7 @@ mod merge;
 
 use clap::{Parser, Subcommand};
 
+mod tokenize;
 mod tokenizer;
 
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
@@ -30,6 +31,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
     Tokenizer(tokenizer::TokenizerArgs),
+    /// Show CLIP's token ids for a prompt (warns and cuts beyond 77 tokens).
+    Tokenize(tokenize::TokenizeArgs),
     Eval(eval::EvalArgs),
     Merge(merge::MergeArgs),
 }
@@ -45,6 +48,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Run(args) => run::main(args),
         Command::Bench(args) => bench::main(args),
         Command::Tokenizer(args) => tokenizer::run(&args),
+        Command::Tokenize(args) => tokenize::run(&args),
         Command::Eval(args) => eval::run(args),
         Command::Merge(args) => merge::run(args),
     };
