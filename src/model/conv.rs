@@ -31,10 +31,8 @@ impl Conv2d {
         padding: usize,
     ) -> Result<Self> {
         let (o, i, kh, kw) = weight.dims4()?;
-        let w_mat = weight
-            .permute((0, 2, 3, 1))?
-            .contiguous()?
-            .reshape((o, kh * kw * i))?;
+        // A view in the weight's own (ci, ky, kx) order: no copy of the parameters.
+        let w_mat = weight.reshape((o, i * kh * kw))?;
         Ok(Self {
             weight,
             bias,
@@ -147,10 +145,11 @@ impl Conv2d {
         for ky in 0..k {
             let rows = xp.narrow(2, r0 + ky, n)?;
             for kx in 0..k {
-                parts.push(rows.narrow(3, kx, wo)?);
+                parts.push(rows.narrow(3, kx, wo)?.unsqueeze(2)?);
             }
         }
-        let cols = Tensor::cat(&parts, 1)?.reshape((b, k * k * c, n * wo))?;
+        // [B, C, k·k, n, wo]: the weight's (ci, ky, kx) order.
+        let cols = Tensor::cat(&parts, 2)?.reshape((b, c * k * k, n * wo))?;
         let o = self.w_mat.dim(0)?;
         self.w_mat.broadcast_matmul(&cols)?.reshape((b, o, n, wo))
     }
@@ -172,7 +171,13 @@ fn subsample(x: &Tensor, s: usize) -> Result<Tensor> {
 impl Module for Conv2d {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let k = self.weight.dim(D::Minus1)?;
-        let y = if k == 1 {
+        let tracked = x.track_op() || self.weight.track_op();
+        let y = if !tracked
+            && !(k == 1 && self.stride == 1 && self.padding == 0)
+            && x.device().is_cpu()
+        {
+            super::im2col::conv2d_im2col(x, &self.w_mat, k, self.stride, self.padding)?
+        } else if k == 1 {
             self.forward_1x1(x)?
         } else if self.stride == 1 {
             self.forward_shifted(x)?
@@ -212,6 +217,8 @@ mod tests {
     #[test]
     fn fast_paths_match_candle_conv() {
         for &(k, s, p, b, c, o, h, w) in &[
+            (3, 1, 1, 1, 5, 4, 9, 7),
+            (3, 2, 1, 1, 5, 3, 9, 8),
             (3, 1, 1, 2, 5, 4, 9, 7),
             (1, 1, 0, 2, 5, 4, 9, 7),
             (1, 2, 0, 1, 5, 3, 9, 7),
@@ -223,13 +230,20 @@ mod tests {
             let bias = rand(&[o], 3);
             let conv = Conv2d::new(wt.clone(), Some(bias.clone()), s, p).unwrap();
             let ours = conv.forward(&x).unwrap();
+            // The differentiable paths (taken when gradients are tracked).
+            let var = candle_core::Var::from_tensor(&wt).unwrap();
+            let tracked = Conv2d::new(var.as_tensor().clone(), Some(bias.clone()), s, p).unwrap();
+            let ours_tracked = tracked.forward(&x).unwrap();
             let reference = x
                 .conv2d(&wt, p, s, 1, 1)
                 .unwrap()
                 .broadcast_add(&bias.reshape((1, o, 1, 1)).unwrap())
                 .unwrap();
             assert_eq!(ours.dims(), reference.dims(), "k{k} s{s}");
-            assert!(max_diff(&ours, &reference) < 1e-5, "k{k} s{s}");
+            let d = max_diff(&ours, &reference);
+            assert!(d < 1e-5, "k{k} s{s} b{b}: {d}");
+            let d = max_diff(&ours_tracked, &reference);
+            assert!(d < 1e-5, "tracked k{k} s{s} b{b}: {d}");
             assert_eq!(ours.dtype(), DType::F32);
         }
     }
@@ -255,14 +269,15 @@ mod speed {
             let x = Tensor::ones((b, c, h, h), candle_core::DType::F32, &dev).unwrap();
             let w = Tensor::ones((o, c, k, k), candle_core::DType::F32, &dev).unwrap();
             let conv = Conv2d::new(w.clone(), None, 1, k / 2).unwrap();
-            let t = std::time::Instant::now();
+            let cpu = crate::model::profile::process_cpu_time;
+            let t = cpu().unwrap();
             let _ = conv.forward(&x).unwrap();
-            let ours = t.elapsed();
-            let t = std::time::Instant::now();
+            let ours = cpu().unwrap() - t;
+            let t = cpu().unwrap();
             let _ = x.conv2d(&w, k / 2, 1, 1, 1).unwrap();
-            let theirs = t.elapsed();
+            let theirs = cpu().unwrap() - t;
             let gf = 2.0 * (b * o * c * k * k * h * h) as f64 / 1e9;
-            println!("b{b} {c}->{o} {h}² k{k}: ours {ours:?} ({:.1} GF/s), candle {theirs:?} ({:.1} GF/s)", gf / ours.as_secs_f64(), gf / theirs.as_secs_f64());
+            println!("CPU time b{b} {c}->{o} {h}² k{k}: ours {ours:?} ({:.1} GF/s), candle {theirs:?} ({:.1} GF/s)", gf / ours.as_secs_f64(), gf / theirs.as_secs_f64());
         }
     }
 }

@@ -124,6 +124,54 @@ impl Transport {
         Ok(TransportFeatures { key, kernel })
     }
 
+    /// Features for several BatchNorm modes at once: the spatial streams and CLIP are
+    /// mode-independent and run once, only the decoders run per mode.
+    pub fn features_modes(
+        &self,
+        img: &Tensor,
+        pick: Pixel,
+        l_key: &Tensor,
+        l_query: &Tensor,
+        modes: &[BnMode],
+    ) -> Result<Vec<TransportFeatures>> {
+        self.check_pick(pick)?;
+        let padded = self.padded(img)?;
+        let crops = self.crops(&padded, pick)?;
+        let run = |x: &Tensor,
+                   sp: &SpatialStream,
+                   se: &SemanticStream,
+                   fu: &StreamFusion,
+                   l: &Tensor|
+         -> Result<Vec<Tensor>> {
+            let (_, _, h, w) = x.dims4()?;
+            let (x1, lat) = sp.forward(x)?;
+            let v = se.visual(x)?;
+            modes
+                .iter()
+                .map(|&bn| fu.forward(&x1, &se.decode(&v, &lat, l, bn, h, w, &mut |_, _| {})?))
+                .collect()
+        };
+        let kernels = run(
+            &crops,
+            &self.query_spatial,
+            &self.query_semantic,
+            &self.fusion_query,
+            l_query,
+        )?;
+        let keys = run(
+            &padded,
+            &self.key_spatial,
+            &self.key_semantic,
+            &self.fusion_key,
+            l_key,
+        )?;
+        Ok(keys
+            .into_iter()
+            .zip(kernels)
+            .map(|(key, kernel)| TransportFeatures { key, kernel })
+            .collect())
+    }
+
     /// Place logits `[R, H, W]` (rotation, row, col) from the two feature maps.
     pub fn correlate(&self, f: &TransportFeatures) -> Result<Tensor> {
         place_logits(&f.key, &f.kernel, self.pad, self.correlation)

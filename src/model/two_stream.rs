@@ -148,14 +148,11 @@ impl Cliport {
         mut times: StageTimes,
     ) -> Result<Decision> {
         let start = Instant::now();
-        let (h, w) = self.cfg.in_shape;
         let t = Instant::now();
         let pick_logits = self.pick_logits(img, l)?;
         times.attention = t.elapsed();
         let t = Instant::now();
-        let pick_probs = softmax(&pick_logits.flatten_all()?.to_vec1::<f32>()?);
-        let pi = argmax_first(pick_probs.iter().copied());
-        let pick = Pixel::new(pi / w, pi % w);
+        let (pick, pick_probs, pick_confidence) = pick_from_logits(&pick_logits)?;
         times.pick_softmax = t.elapsed();
 
         let bn = self.cfg.bn_mode;
@@ -175,22 +172,15 @@ impl Cliport {
         let place_logits = tr.correlate(&TransportFeatures { key, kernel })?;
         times.correlation = t.elapsed();
         let t = Instant::now();
-        let r = tr.n_rotations();
-        let place_probs = softmax(&place_logits.flatten_all()?.to_vec1::<f32>()?);
-        // argmax in (row, col, rotation) order over the [R, H, W] array.
-        let hw = h * w;
-        let order = (0..hw).flat_map(|p| (0..r).map(move |k| k * hw + p));
-        let best = argmax_first(order.clone().map(|i| place_probs[i]));
-        let flat = order.clone().nth(best).unwrap_or(0);
-        let (rot_index, pix) = (flat / hw, flat % hw);
+        let (place, rot_index, place_probs, place_confidence) = place_from_logits(&place_logits)?;
         times.place_softmax = t.elapsed();
         times.total += start.elapsed();
         Ok(Decision {
             pick,
-            place: Pixel::new(pix / w, pix % w),
+            place,
             rot_index,
-            pick_confidence: pick_probs[pi],
-            place_confidence: place_probs[flat],
+            pick_confidence,
+            place_confidence,
             pick_probs,
             place_probs,
             times,
@@ -209,6 +199,34 @@ impl Cliport {
         let img = self.image_tensor(hwc)?;
         self.decide(&img, &l, times)
     }
+}
+
+/// Pick from logits `[H, W]`: the first maximum of the softmax → (pixel, probabilities,
+/// confidence).
+pub fn pick_from_logits(logits: &Tensor) -> Result<(Pixel, Vec<f32>, f32)> {
+    let (_, w) = logits.dims2()?;
+    let probs = softmax(&logits.flatten_all()?.to_vec1::<f32>()?);
+    let i = argmax_first(probs.iter().copied());
+    let conf = probs[i];
+    Ok((Pixel::new(i / w, i % w), probs, conf))
+}
+
+/// Place from logits `[R, H, W]`: the first maximum in (row, col, rotation) order of the
+/// softmax over everything → (pixel, rotation index, probabilities `[R, H, W]`, confidence).
+pub fn place_from_logits(logits: &Tensor) -> Result<(Pixel, usize, Vec<f32>, f32)> {
+    let (r, _, w) = logits.dims3()?;
+    let probs = softmax(&logits.flatten_all()?.to_vec1::<f32>()?);
+    let hw = probs.len() / r.max(1);
+    let at = |i: usize| (i % r) * hw + i / r;
+    let best = argmax_first((0..probs.len()).map(|i| probs[at(i)]));
+    let flat = at(best);
+    let (rot, pix) = (flat / hw, flat % hw);
+    Ok((
+        Pixel::new(pix / w, pix % w),
+        rot,
+        probs.clone(),
+        probs[flat],
+    ))
 }
 
 /// Softmax over all entries (float32, max-subtracted, as PyTorch).

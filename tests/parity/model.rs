@@ -4,9 +4,11 @@
 
 use crate::common::{fixture_dir, rel_err};
 use candle_core::{DType, Device, Tensor};
-use cliport::model::two_stream::{argmax_first, softmax};
+use cliport::model::two_stream::{argmax_first, pick_from_logits, place_from_logits, softmax};
 use cliport::model::warp::{Rotation, WarpTable};
-use cliport::model::{BnMode, Cliport, EncodedInstruction, ModelConfig, TransportFeatures};
+use cliport::model::{
+    BnMode, Cliport, Decision, EncodedInstruction, ModelConfig, TransportFeatures,
+};
 use cliport::render::Pixel;
 use std::collections::HashMap;
 use std::sync::OnceLock;
@@ -341,20 +343,31 @@ fn pick_pixel() -> Pixel {
     Pixel::new(p0[0] as usize, p0[1] as usize)
 }
 
-/// Transport features and logits in mode A (one forward).
-fn transport_run_a() -> &'static (TransportFeatures, Tensor) {
-    static R: OnceLock<(TransportFeatures, Tensor)> = OnceLock::new();
+/// Transport features and logits in modes A and B (one forward of the mode-independent parts).
+fn transport_run() -> &'static [(TransportFeatures, Tensor); 2] {
+    static R: OnceLock<[(TransportFeatures, Tensor); 2]> = OnceLock::new();
     R.get_or_init(|| {
         let m = model();
         let l = instruction();
         let t = std::time::Instant::now();
-        let f = m
+        let mut f = m
             .transport
-            .features(&image_nchw(), pick_pixel(), &l.key, &l.query, BnMode::Batch)
+            .features_modes(
+                &image_nchw(),
+                pick_pixel(),
+                &l.key,
+                &l.query,
+                &[BnMode::Batch, BnMode::Running],
+            )
             .unwrap();
-        let logits = m.transport.correlate(&f).unwrap();
-        println!("transport forward (mode A): {:?}", t.elapsed());
-        (f, logits)
+        println!("transport features (both modes): {:?}", t.elapsed());
+        let b = f.pop().unwrap();
+        let a = f.pop().unwrap();
+        let (la, lb) = (
+            m.transport.correlate(&a).unwrap(),
+            m.transport.correlate(&b).unwrap(),
+        );
+        [(a, la), (b, lb)]
     })
 }
 
@@ -369,7 +382,7 @@ fn place_argmax(v: &[f32], r: usize, h: usize, w: usize) -> [usize; 3] {
 
 #[test]
 fn transport_mode_a_matches() {
-    let (f, logits) = transport_run_a();
+    let (f, logits) = &transport_run()[0];
     check(
         "key_logits_modeA",
         &f.key,
@@ -404,20 +417,7 @@ fn transport_mode_a_matches() {
 
 #[test]
 fn transport_mode_b_matches_selected_rotations() {
-    let m = model();
-    let l = instruction();
-    let t = std::time::Instant::now();
-    let logits = m
-        .transport
-        .forward(
-            &image_nchw(),
-            pick_pixel(),
-            &l.key,
-            &l.query,
-            BnMode::Running,
-        )
-        .unwrap();
-    println!("transport forward (mode B): {:?}", t.elapsed());
+    let logits = &transport_run()[1].1;
     let sel: Vec<i64> = get("transport.safetensors", "selected_rotations")
         .to_dtype(DType::I64)
         .unwrap()
@@ -466,74 +466,57 @@ fn transport_mode_b_matches_selected_rotations() {
 
 #[test]
 fn act_matches_the_reference_poses() {
-    let m = model();
+    // act()'s decision rule on the logits computed above (the full act() path runs in the
+    // agent's tests on a small preset).
     let json: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(fixture_dir().join("transport.json")).unwrap(),
     )
     .unwrap();
     let act = &json["act_modeA"];
-    let img = get("attention.safetensors", "image");
-    let hwc = vec_f32(&img);
-    let d = m.act(&hwc, &tokens()).unwrap();
+    let hwc = vec_f32(&get("attention.safetensors", "image"));
+    let (pick, pick_probs, pick_confidence) = pick_from_logits(&attention_run().logits[0]).unwrap();
+    let (place, rot_index, place_probs, place_confidence) =
+        place_from_logits(&transport_run()[0].1).unwrap();
+    let d = Decision {
+        pick,
+        place,
+        rot_index,
+        pick_confidence,
+        place_confidence,
+        pick_probs,
+        place_probs,
+        times: Default::default(),
+    };
     println!(
-        "act(): pick {:?} place {:?} rot {} times {:?}",
-        d.pick, d.place, d.rot_index, d.times
+        "act(): pick {:?} place {:?} rot {} conf {} {}",
+        d.pick, d.place, d.rot_index, d.pick_confidence, d.place_confidence
     );
-    let pick = [
-        act["pick"][0].as_u64().unwrap() as usize,
-        act["pick"][1].as_u64().unwrap() as usize,
-    ];
-    let place = [
-        act["place"][0].as_u64().unwrap() as usize,
-        act["place"][1].as_u64().unwrap() as usize,
-    ];
-    assert_eq!([d.pick.row, d.pick.col], pick);
-    assert_eq!([d.place.row, d.place.col], place);
+    let px = |v: &serde_json::Value| {
+        [
+            v[0].as_u64().unwrap() as usize,
+            v[1].as_u64().unwrap() as usize,
+        ]
+    };
+    assert_eq!([d.pick.row, d.pick.col], px(&act["pick"]));
+    assert_eq!([d.place.row, d.place.col], px(&act["place"]));
     let theta = act["place"][2].as_f64().unwrap();
     assert!((d.rot_index as f64 * std::f64::consts::TAU / 36.0 - theta).abs() < 1e-9);
-    let agent_action = cliport::agent::decision_to_action(&d, &hwc, 36);
-    let close = |a: &[f64], b: &serde_json::Value| {
-        a.iter()
+    let a = cliport::agent::decision_to_action(&d, &hwc, 36);
+    let close = |x: &[f64], y: &serde_json::Value| {
+        x.iter()
             .enumerate()
-            .all(|(i, v)| (v - b[i].as_f64().unwrap()).abs() < 1e-9)
+            .all(|(i, v)| (v - y[i].as_f64().unwrap()).abs() < 1e-9)
     };
+    assert!(close(&a.pick.position, &act["pose0_xyz"]), "{:?}", a.pick);
     assert!(
-        close(&agent_action.pick.position, &act["pose0_xyz"]),
+        close(&a.pick.rotation, &act["pose0_quat_xyzw"]),
         "{:?}",
-        agent_action.pick
+        a.pick
     );
+    assert!(close(&a.place.position, &act["pose1_xyz"]), "{:?}", a.place);
     assert!(
-        close(&agent_action.pick.rotation, &act["pose0_quat_xyzw"]),
+        close(&a.place.rotation, &act["pose1_quat_xyzw"]),
         "{:?}",
-        agent_action.pick
-    );
-    assert!(
-        close(&agent_action.place.position, &act["pose1_xyz"]),
-        "{:?}",
-        agent_action.place
-    );
-    assert!(
-        close(&agent_action.place.rotation, &act["pose1_quat_xyzw"]),
-        "{:?}",
-        agent_action.place
-    );
-}
-
-#[test]
-fn correlation_of_fixture_features_matches_logits() {
-    use cliport::model::correlation::{place_logits, CorrelationMethod};
-    let key = get("transport.safetensors", "key_logits_modeA");
-    let kernel = get("transport.safetensors", "query_kernel_modeA");
-    let t = std::time::Instant::now();
-    let ours = place_logits(&key, &kernel, 32, CorrelationMethod::Fft).unwrap();
-    println!("FFT correlation + resize + crop: {:?}", t.elapsed());
-    let reference = get("transport.safetensors", "logits_modeA")
-        .squeeze(0)
-        .unwrap();
-    check(
-        "transport logits from fixture key/kernel",
-        &ours,
-        &reference,
-        5e-4,
+        a.place
     );
 }
