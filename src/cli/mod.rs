@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod convert;
+mod inspect;
 mod tokenizer;
 
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
@@ -18,6 +20,10 @@ enum Command {
     Version,
     /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
     Tokenizer(tokenizer::TokenizerArgs),
+    /// Convert an original CLIPort checkpoint (.ckpt) into a safetensors file.
+    Convert(convert::ConvertArgs),
+    /// List a weight file's tensors and say which model preset it matches.
+    Inspect(inspect::InspectArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -28,6 +34,8 @@ pub fn main() -> std::process::ExitCode {
             Ok(())
         }
         Command::Tokenizer(args) => tokenizer::run(&args),
+        Command::Convert(args) => convert::run(&args),
+        Command::Inspect(args) => inspect::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

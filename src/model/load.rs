@@ -315,3 +315,64 @@ pub fn load_cliport(
     model.set_shared_text(report.shared_text[0], report.shared_text[1]);
     Ok((model, report))
 }
+
+/// What `convert` wrote.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ConvertReport {
+    pub preset: String,
+    pub tensors: usize,
+    pub bytes: u64,
+}
+
+/// Converts a weight file (original `.ckpt` or safetensors) into our safetensors layout: the
+/// keys of the matching preset (`preset` given: that one) in state-dict order, floats as f32
+/// (or f16 with `f16`, halving the file at ~1e-3 relative precision for the f32 weights),
+/// `num_batches_tracked` kept as int64 when present. Written to a temp file, then renamed.
+pub fn convert_weights(
+    input: &Path,
+    output: &Path,
+    preset: Option<&str>,
+    f16: bool,
+) -> Result<ConvertReport, LoadError> {
+    let sd = read_raw(input)?;
+    let cfg = match preset {
+        Some(p) => ModelConfig::preset(p).ok_or_else(|| LoadError::NoPreset {
+            path: input.to_path_buf(),
+            presets: ModelConfig::preset_names().join(", "),
+            closest: p.to_string(),
+            detail: format!("unknown preset {p:?}"),
+        })?,
+        None => detect_preset(&sd).map_err(|(closest, detail)| LoadError::NoPreset {
+            path: input.to_path_buf(),
+            presets: ModelConfig::preset_names().join(", "),
+            closest,
+            detail,
+        })?,
+    };
+    let kept: Vec<(String, Tensor)> = sd
+        .iter()
+        .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+        .map(|(k, t)| (k.to_string(), t.clone()))
+        .collect();
+    StateDict::new(kept, sd.origin()).check(&expected_keys(&cfg))?;
+    let target = if f16 { DType::F16 } else { DType::F32 };
+    let mut entries = Vec::new();
+    let mut bytes = 0u64;
+    for (k, _) in state_dict_keys(&cfg) {
+        let Some(t) = sd.get(&k) else { continue };
+        let t = if t.dtype().is_float() {
+            t.to_dtype(target).map_err(CheckpointError::Candle)?
+        } else {
+            t.clone()
+        };
+        bytes += (t.elem_count() * t.dtype().size_in_bytes()) as u64;
+        entries.push((k, t));
+    }
+    let n = entries.len();
+    StateDict::new(entries, output.display().to_string()).save_safetensors(output)?;
+    Ok(ConvertReport {
+        preset: cfg.name.clone(),
+        tensors: n,
+        bytes,
+    })
+}
