@@ -167,3 +167,19 @@ mod tests {
         assert_eq!(requested, listed);
     }
 }
+
+/// The parity fixtures' formula weights for every key of `cfg` as a state dict
+/// (`num_batches_tracked` = 0 as int64), e.g. to write a weight file for tests.
+pub fn formula_state_dict(cfg: &ModelConfig) -> candle_core::Result<crate::checkpoint::StateDict> {
+    let dev = candle_core::Device::Cpu;
+    let mut entries = Vec::new();
+    for (k, shape) in state_dict_keys(cfg) {
+        let t = if k.ends_with("num_batches_tracked") {
+            candle_core::Tensor::zeros((), candle_core::DType::I64, &dev)?
+        } else {
+            candle_core::Tensor::from_vec(crate::checkpoint::formula_tensor(&k, &shape), shape.as_slice(), &dev)?
+        };
+        entries.push((k, t));
+    }
+    Ok(crate::checkpoint::StateDict::new(entries, format!("formula weights ({})", cfg.name)))
+}
