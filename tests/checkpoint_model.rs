@@ -30,23 +30,41 @@ fn image() -> Tensor {
             hwc[i] = ((r * 7 + c * 3) % 256) as f32;
             hwc[i + 1] = ((r * 2 + c * 11) % 256) as f32;
             hwc[i + 2] = ((r + c) % 256) as f32;
-            let h = if (100..140).contains(&r) && (60..100).contains(&c) { 0.04 } else { 0.0 };
+            let h = if (100..140).contains(&r) && (60..100).contains(&c) {
+                0.04
+            } else {
+                0.0
+            };
             hwc[i + 3..i + 6].copy_from_slice(&[h; 3]);
         }
     }
-    Tensor::from_vec(hwc, (320, 160, 6), &Device::Cpu).unwrap().permute((2, 0, 1)).unwrap().unsqueeze(0).unwrap()
+    Tensor::from_vec(hwc, (320, 160, 6), &Device::Cpu)
+        .unwrap()
+        .permute((2, 0, 1))
+        .unwrap()
+        .unsqueeze(0)
+        .unwrap()
 }
 
 fn tokens() -> Tensor {
-    let ids = ClipTokenizer::bundled().unwrap().encode("pack the red block into the brown box").unwrap();
+    let ids = ClipTokenizer::bundled()
+        .unwrap()
+        .encode("pack the red block into the brown box")
+        .unwrap();
     Tensor::from_vec(ids, (1, 77), &Device::Cpu).unwrap()
 }
 
 fn outputs(m: &Cliport) -> (Vec<f32>, Vec<f32>) {
     let l = m.encode(&tokens()).unwrap();
     let img = image();
-    let pick = m.attention.forward(&img, &l.attention, BnMode::Batch).unwrap();
-    let place = m.transport.forward(&img, Pixel::new(120, 80), &l.key, &l.query, BnMode::Batch).unwrap();
+    let pick = m
+        .attention
+        .forward(&img, &l.attention, BnMode::Batch)
+        .unwrap();
+    let place = m
+        .transport
+        .forward(&img, Pixel::new(120, 80), &l.key, &l.query, BnMode::Batch)
+        .unwrap();
     let v = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     (v(pick), v(place))
 }
@@ -57,8 +75,15 @@ fn tiny_formula_weights_round_trip_through_safetensors_exactly() {
     let dir = tmp();
     let path = write(&formula_state_dict(&cfg).unwrap(), &dir, "tiny.safetensors");
     let (loaded, report) = load_cliport(&path, None).expect("load");
-    assert_eq!(loaded.config().name, "tiny", "preset detected from the keys");
-    assert_eq!(report.shared_tensors, 0, "formula CLIP copies differ, nothing to share");
+    assert_eq!(
+        loaded.config().name,
+        "tiny",
+        "preset detected from the keys"
+    );
+    assert_eq!(
+        report.shared_tensors, 0,
+        "formula CLIP copies differ, nothing to share"
+    );
     let reference = Cliport::formula(&cfg).unwrap();
     assert_eq!(outputs(&loaded), outputs(&reference));
 }
@@ -71,7 +96,10 @@ fn identical_clip_copies_are_shared_and_give_the_same_outputs() {
     let mut shared = sd.clone();
     for (k, t) in sd.iter() {
         if let Some(s) = k.strip_prefix("attention.attn_stream_two.clip_rn50.") {
-            for p in ["transport.key_stream_two.clip_rn50.", "transport.query_stream_two.clip_rn50."] {
+            for p in [
+                "transport.key_stream_two.clip_rn50.",
+                "transport.query_stream_two.clip_rn50.",
+            ] {
                 shared.insert(format!("{p}{s}"), t.clone());
             }
         }
@@ -79,11 +107,20 @@ fn identical_clip_copies_are_shared_and_give_the_same_outputs() {
     let dir = tmp();
     let path = write(&shared, &dir, "shared.safetensors");
     let (m, report) = load_cliport(&path, Some(&cfg)).unwrap();
-    let per_copy = cfg.clip.state_dict_keys().iter().filter(|(k, _)| !k.ends_with("num_batches_tracked")).count();
+    let per_copy = cfg
+        .clip
+        .state_dict_keys()
+        .iter()
+        .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+        .count();
     assert_eq!(report.shared_tensors, 2 * per_copy);
     assert_eq!(report.shared_text, [true, true]);
     // The same weights built without sharing give identical outputs.
-    let vb = shared.clone().upcast_f32().unwrap().into_var_builder(DType::F32, &Device::Cpu);
+    let vb = shared
+        .clone()
+        .upcast_f32()
+        .unwrap()
+        .into_var_builder(DType::F32, &Device::Cpu);
     let unshared = Cliport::new(&cfg, vb).unwrap();
     assert_eq!(outputs(&m), outputs(&unshared));
 }
@@ -104,7 +141,12 @@ fn convert_to_f16_and_back_stays_close() {
         let m = y.iter().fold(0f32, |m, v| m.max(v.abs()));
         x.iter().zip(y).fold(0f32, |e, (p, q)| e.max((p - q).abs())) / m
     };
-    assert!(rel(&a.0, &b.0) < 2e-2 && rel(&a.1, &b.1) < 2e-2, "{} {}", rel(&a.0, &b.0), rel(&a.1, &b.1));
+    assert!(
+        rel(&a.0, &b.0) < 2e-2 && rel(&a.1, &b.1) < 2e-2,
+        "{} {}",
+        rel(&a.0, &b.0),
+        rel(&a.1, &b.1)
+    );
 }
 
 fn load_err(path: &std::path::Path, cfg: Option<&ModelConfig>) -> String {
@@ -143,18 +185,36 @@ fn missing_and_wrong_shape_keys_are_all_listed_at_once() {
     let drop1 = "attention.attn_stream_one.layer3.0.conv2.weight";
     let drop2 = "transport.query_stream_two.lang_proj2.bias";
     let reshaped = "transport.fusion_key.conv.1.weight";
-    let mut entries: Vec<(String, Tensor)> =
-        sd.iter().filter(|(k, _)| *k != drop1 && *k != drop2).map(|(k, t)| (k.to_string(), t.clone())).collect();
+    let mut entries: Vec<(String, Tensor)> = sd
+        .iter()
+        .filter(|(k, _)| *k != drop1 && *k != drop2)
+        .map(|(k, t)| (k.to_string(), t.clone()))
+        .collect();
     for e in entries.iter_mut() {
         if e.0 == reshaped {
             e.1 = Tensor::zeros((3, 7, 1, 1), DType::F32, &Device::Cpu).unwrap();
         }
     }
-    entries.push(("transport.extra.weight".into(), Tensor::zeros(2, DType::F32, &Device::Cpu).unwrap()));
+    entries.push((
+        "transport.extra.weight".into(),
+        Tensor::zeros(2, DType::F32, &Device::Cpu).unwrap(),
+    ));
     let dir = tmp();
-    let path = write(&StateDict::new(entries, "broken"), &dir, "broken.safetensors");
+    let path = write(
+        &StateDict::new(entries, "broken"),
+        &dir,
+        "broken.safetensors",
+    );
     let e = load_err(&path, Some(&cfg));
-    for needle in [drop1, drop2, reshaped, "transport.extra.weight", "2 missing", "1 unexpected", "1 of the wrong shape"] {
+    for needle in [
+        drop1,
+        drop2,
+        reshaped,
+        "transport.extra.weight",
+        "2 missing",
+        "1 unexpected",
+        "1 of the wrong shape",
+    ] {
         assert!(e.contains(needle), "error lacks {needle}:\n{e}");
     }
     // Without a preset: no preset fits, and the closest one is named.
@@ -166,7 +226,8 @@ fn missing_and_wrong_shape_keys_are_all_listed_at_once() {
 
 #[test]
 fn sample_lightning_checkpoint_is_read_but_fits_no_preset() {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/parity/ckpt/sample-lightning-v1.ckpt");
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/parity/ckpt/sample-lightning-v1.ckpt");
     let e = load_err(&p, None);
     assert!(e.contains("fit no preset") && e.contains("missing"), "{e}");
 }
@@ -180,25 +241,46 @@ fn agent_acts_with_consistent_pixels_poses_and_affordances() {
         *c = (i % 251) as u8;
     }
     obs.height[100 * 160 + 50] = 0.03;
-    let a = agent.act(&obs, "put the blue block in the green bowl").unwrap();
-    assert!(a.pick_px.row < 320 && a.pick_px.col < 160 && a.place_px.row < 320 && a.place_px.col < 160);
+    let a = agent
+        .act(&obs, "put the blue block in the green bowl")
+        .unwrap();
+    assert!(
+        a.pick_px.row < 320 && a.pick_px.col < 160 && a.place_px.row < 320 && a.place_px.col < 160
+    );
     assert!(a.rot_index < 36);
     let (x, y) = cliport::render::pixel_to_world(a.place_px);
     assert_eq!(&a.place.position[..2], &[x, y]);
-    assert_eq!(a.place.position[2], obs.height_at(a.place_px.row, a.place_px.col) as f64);
+    assert_eq!(
+        a.place.position[2],
+        obs.height_at(a.place_px.row, a.place_px.col) as f64
+    );
     let theta = a.rot_index as f64 * std::f64::consts::TAU / 36.0;
     let want = cliport::agent::Pose::from_yaw(a.place.position, -theta);
-    assert!((a.place.rotation[2] - want.rotation[2]).abs() < 1e-12 && (a.place.rotation[3] - want.rotation[3]).abs() < 1e-12);
+    assert!(
+        (a.place.rotation[2] - want.rotation[2]).abs() < 1e-12
+            && (a.place.rotation[3] - want.rotation[3]).abs() < 1e-12
+    );
     assert_eq!(a.pick.rotation, [0.0, 0.0, -0.0, 1.0]);
     let aff = agent.affordances().expect("affordances after act");
     assert_eq!(aff.pick.len(), 320 * 160);
     assert_eq!(aff.place_rot, a.rot_index);
     let s: f32 = aff.pick.iter().sum();
     assert!((s - 1.0).abs() < 1e-3, "pick probabilities sum to {s}");
-    assert_eq!(aff.pick[a.pick_px.row * 160 + a.pick_px.col], a.pick_confidence);
+    assert_eq!(
+        aff.pick[a.pick_px.row * 160 + a.pick_px.col],
+        a.pick_confidence
+    );
     // The instruction is encoded once: a second act with it reports no encoding time.
-    agent.act(&obs, "put the blue block in the green bowl").unwrap();
-    assert_eq!(agent.last_times().unwrap().encode_text, std::time::Duration::ZERO);
+    agent
+        .act(&obs, "put the blue block in the green bowl")
+        .unwrap();
+    assert_eq!(
+        agent.last_times().unwrap().encode_text,
+        std::time::Duration::ZERO
+    );
     let long = "pick ".repeat(100);
-    assert!(agent.act(&obs, &long).is_err(), "an instruction over 77 tokens is refused");
+    assert!(
+        agent.act(&obs, &long).is_err(),
+        "an instruction over 77 tokens is refused"
+    );
 }

@@ -118,36 +118,7 @@ fn fusion(keys: &mut Vec<(String, Vec<usize>)>, p: &str, kind: StreamFusionKind,
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::checkpoint::FormulaBackend;
-    use candle_core::{DType, Device};
     use std::collections::BTreeMap;
-    use std::sync::Arc;
-
-    /// Shares one recording backend between the `VarBuilder` and the test.
-    struct Shared(Arc<FormulaBackend>);
-    impl candle_nn::var_builder::SimpleBackend for Shared {
-        fn get(
-            &self,
-            s: candle_core::Shape,
-            n: &str,
-            h: candle_nn::Init,
-            d: DType,
-            dev: &Device,
-        ) -> candle_core::Result<candle_core::Tensor> {
-            self.0.get(s, n, h, d, dev)
-        }
-        fn get_unchecked(
-            &self,
-            n: &str,
-            d: DType,
-            dev: &Device,
-        ) -> candle_core::Result<candle_core::Tensor> {
-            self.0.get_unchecked(n, d, dev)
-        }
-        fn contains_tensor(&self, n: &str) -> bool {
-            self.0.contains_tensor(n)
-        }
-    }
 
     #[test]
     fn listing_equals_what_the_tiny_model_requests() {
@@ -177,9 +148,16 @@ pub fn formula_state_dict(cfg: &ModelConfig) -> candle_core::Result<crate::check
         let t = if k.ends_with("num_batches_tracked") {
             candle_core::Tensor::zeros((), candle_core::DType::I64, &dev)?
         } else {
-            candle_core::Tensor::from_vec(crate::checkpoint::formula_tensor(&k, &shape), shape.as_slice(), &dev)?
+            candle_core::Tensor::from_vec(
+                crate::checkpoint::formula_tensor(&k, &shape),
+                shape.as_slice(),
+                &dev,
+            )?
         };
         entries.push((k, t));
     }
-    Ok(crate::checkpoint::StateDict::new(entries, format!("formula weights ({})", cfg.name)))
+    Ok(crate::checkpoint::StateDict::new(
+        entries,
+        format!("formula weights ({})", cfg.name),
+    ))
 }

@@ -39,6 +39,8 @@ pub struct StageTimes {
     pub correlation: Duration,
     pub place_softmax: Duration,
     pub total: Duration,
+    /// Process CPU time (all threads) of the whole act, where the OS reports it.
+    pub cpu_total: Duration,
 }
 
 /// What act() decides, before pixels become poses.
@@ -70,11 +72,19 @@ impl Cliport {
 
     /// The network on the parity fixtures' formula weights.
     pub fn formula(cfg: &ModelConfig) -> Result<Self> {
-        let backend = crate::checkpoint::FormulaBackend::new();
-        Self::new(
-            cfg,
-            VarBuilder::from_backend(Box::new(backend), DType::F32, Device::Cpu),
-        )
+        Ok(Self::formula_with_requests(cfg)?.0)
+    }
+
+    /// As [`Self::formula`], also returning every (key, shape) the model asked for, in order.
+    pub fn formula_with_requests(cfg: &ModelConfig) -> Result<(Self, Vec<(String, Vec<usize>)>)> {
+        let backend = std::sync::Arc::new(crate::checkpoint::FormulaBackend::new());
+        let vb = VarBuilder::from_backend(
+            Box::new(SharedBackend(backend.clone())),
+            DType::F32,
+            Device::Cpu,
+        );
+        let m = Self::new(cfg, vb)?;
+        Ok((m, backend.requested()))
     }
 
     pub fn config(&self) -> &ModelConfig {
@@ -148,6 +158,7 @@ impl Cliport {
         mut times: StageTimes,
     ) -> Result<Decision> {
         let start = Instant::now();
+        let cpu0 = super::profile::process_cpu_time();
         let t = Instant::now();
         let pick_logits = self.pick_logits(img, l)?;
         times.attention = t.elapsed();
@@ -175,6 +186,9 @@ impl Cliport {
         let (place, rot_index, place_probs, place_confidence) = place_from_logits(&place_logits)?;
         times.place_softmax = t.elapsed();
         times.total += start.elapsed();
+        if let (Some(a), Some(b)) = (cpu0, super::profile::process_cpu_time()) {
+            times.cpu_total += b.saturating_sub(a);
+        }
         Ok(Decision {
             pick,
             place,
@@ -198,6 +212,28 @@ impl Cliport {
         };
         let img = self.image_tensor(hwc)?;
         self.decide(&img, &l, times)
+    }
+}
+
+/// Lets the caller keep a handle on the recording formula backend a `VarBuilder` owns.
+struct SharedBackend(std::sync::Arc<crate::checkpoint::FormulaBackend>);
+
+impl candle_nn::var_builder::SimpleBackend for SharedBackend {
+    fn get(
+        &self,
+        s: candle_core::Shape,
+        n: &str,
+        h: candle_nn::Init,
+        d: DType,
+        dev: &Device,
+    ) -> Result<Tensor> {
+        self.0.get(s, n, h, d, dev)
+    }
+    fn get_unchecked(&self, n: &str, d: DType, dev: &Device) -> Result<Tensor> {
+        self.0.get_unchecked(n, d, dev)
+    }
+    fn contains_tensor(&self, n: &str) -> bool {
+        self.0.contains_tensor(n)
     }
 }
 

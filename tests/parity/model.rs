@@ -135,15 +135,77 @@ fn rotated_crops_match() {
     );
 }
 
-/// The formula-weight `cliport` model, built once per test binary.
-fn model() -> &'static Cliport {
-    static M: OnceLock<Cliport> = OnceLock::new();
+/// The formula-weight `cliport` model and the (key, shape) requests it made, built once per
+/// test binary.
+fn built() -> &'static (Cliport, Vec<(String, Vec<usize>)>) {
+    static M: OnceLock<(Cliport, Vec<(String, Vec<usize>)>)> = OnceLock::new();
     M.get_or_init(|| {
         let t = std::time::Instant::now();
-        let m = Cliport::formula(&ModelConfig::cliport()).unwrap();
+        let m = Cliport::formula_with_requests(&ModelConfig::cliport()).unwrap();
         println!("formula model built in {:?}", t.elapsed());
         m
     })
+}
+
+fn model() -> &'static Cliport {
+    &built().0
+}
+
+/// keys.tsv rows: (key, shape); `scalar` → `[]`.
+fn keys_tsv() -> Vec<(String, Vec<usize>)> {
+    let text = std::fs::read_to_string(fixture_dir().join("keys.tsv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split('\t').collect();
+            let shape = if f[1] == "scalar" {
+                vec![]
+            } else {
+                f[1].split('x').map(|d| d.parse().unwrap()).collect()
+            };
+            (f[0].to_string(), shape)
+        })
+        .collect()
+}
+
+#[test]
+fn parameter_names_and_shapes_are_exactly_keys_tsv() {
+    let want = keys_tsv();
+    assert_eq!(want.len(), 1940);
+    // The listing used for load checks is keys.tsv itself, in order.
+    assert_eq!(
+        cliport::model::keys::state_dict_keys(&ModelConfig::cliport()),
+        want
+    );
+    // The model requests every float key once with its shape, and nothing else.
+    let floats: Vec<(String, Vec<usize>)> = want
+        .into_iter()
+        .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+        .collect();
+    let requested = &built().1;
+    let mut seen = std::collections::BTreeMap::new();
+    for (k, s) in requested {
+        if let Some(prev) = seen.insert(k.clone(), s.clone()) {
+            assert_eq!(&prev, s, "{k} requested with two shapes");
+        }
+    }
+    let want_map: std::collections::BTreeMap<String, Vec<usize>> = floats.iter().cloned().collect();
+    let missing: Vec<&String> = want_map.keys().filter(|k| !seen.contains_key(*k)).collect();
+    let extra: Vec<&String> = seen.keys().filter(|k| !want_map.contains_key(*k)).collect();
+    let wrong: Vec<&String> = want_map
+        .iter()
+        .filter(|(k, s)| seen.get(*k).is_some_and(|t| t != *s))
+        .map(|(k, _)| k)
+        .collect();
+    assert!(
+        missing.is_empty() && extra.is_empty() && wrong.is_empty(),
+        "missing {missing:?}\nextra {extra:?}\nwrong shape {wrong:?}"
+    );
+    println!(
+        "naming: {} parameters requested = keys.tsv's {} float keys",
+        seen.len(),
+        floats.len()
+    );
 }
 
 fn tokens() -> Tensor {

@@ -1,0 +1,86 @@
+//! Model speed: `cargo bench --bench model`.
+//!
+//! Criterion times the attention and transport forwards of the `tiny` preset (cheap enough
+//! for a busy machine). With `CLIPORT_BENCH_FULL=1` it first runs one full act() of the
+//! `cliport` preset on formula weights and prints the per-stage wall and CPU times and the
+//! peak RSS (the original: ≈35 s wall / 23 s CPU per act, 5.7 GiB peak).
+
+use candle_core::{Device, Tensor};
+use cliport::model::profile::{peak_rss_bytes, process_cpu_time, rss_bytes};
+use cliport::model::{Cliport, ModelConfig};
+use cliport::render::Pixel;
+use criterion::Criterion;
+
+fn fixture_image() -> Vec<f32> {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/parity/attention.safetensors");
+    let t = candle_core::safetensors::load(&p, &Device::Cpu).expect("parity fixture");
+    t["image"].flatten_all().unwrap().to_vec1::<f32>().unwrap()
+}
+
+fn tokens() -> Tensor {
+    let ids = cliport::clip::ClipTokenizer::bundled()
+        .unwrap()
+        .encode("pack all the blue and yellow blocks into the brown box")
+        .unwrap();
+    Tensor::from_vec(ids, (1, 77), &Device::Cpu).unwrap()
+}
+
+fn gib(b: Option<u64>) -> f64 {
+    b.unwrap_or(0) as f64 / (1u64 << 30) as f64
+}
+
+fn full_act() {
+    let t = std::time::Instant::now();
+    let m = Cliport::formula(&ModelConfig::cliport()).expect("formula model");
+    println!(
+        "cliport formula model: built in {:.1?}, RSS {:.2} GiB",
+        t.elapsed(),
+        gib(rss_bytes())
+    );
+    let hwc = fixture_image();
+    let cpu0 = process_cpu_time();
+    let d = m.act(&hwc, &tokens()).expect("act");
+    let cpu = process_cpu_time()
+        .zip(cpu0)
+        .map(|(b, a)| b - a)
+        .unwrap_or_default();
+    let s = &d.times;
+    println!(
+        "act(): pick {:?} place {:?} rot {}",
+        d.pick, d.place, d.rot_index
+    );
+    println!(
+        "stages (wall): encode_text {:.2?}, attention {:.2?}, pick_softmax {:.2?}, crops {:.2?}, query {:.2?}, key {:.2?}, correlation {:.2?}, place_softmax {:.2?}",
+        s.encode_text, s.attention, s.pick_softmax, s.crops, s.query, s.key, s.correlation, s.place_softmax
+    );
+    println!(
+        "act() total: wall {:.2?}, CPU {:.2?}; peak RSS (VmHWM) {:.2} GiB",
+        s.total,
+        cpu,
+        gib(peak_rss_bytes())
+    );
+}
+
+fn main() {
+    if std::env::var_os("CLIPORT_BENCH_FULL").is_some() {
+        full_act();
+    }
+    let mut c = Criterion::default().configure_from_args().sample_size(10);
+    let m = Cliport::formula(&ModelConfig::tiny()).expect("tiny model");
+    let hwc = fixture_image();
+    let img = m.image_tensor(&hwc).unwrap();
+    let l = m.encode(&tokens()).unwrap();
+    let bn = m.config().bn_mode;
+    c.bench_function("tiny/attention_forward", |b| {
+        b.iter(|| m.attention.forward(&img, &l.attention, bn).unwrap())
+    });
+    c.bench_function("tiny/transport_forward", |b| {
+        b.iter(|| {
+            m.transport
+                .forward(&img, Pixel::new(288, 68), &l.key, &l.query, bn)
+                .unwrap()
+        })
+    });
+    c.final_summary();
+}
