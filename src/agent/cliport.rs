@@ -3,9 +3,13 @@
 
 use super::{Action, Affordances, Agent, AgentError, Pose};
 use crate::clip::ClipTokenizer;
-use crate::model::{Cliport, Decision, EncodedInstruction, StageTimes};
+use crate::model::{
+    load_cliport, Cliport, Decision, EncodedInstruction, LoadError, LoadReport, ModelConfig,
+    StageTimes,
+};
 use crate::render::{pixel_to_world, Observation, Pixel, OBS_W};
 use candle_core::{Device, Tensor};
+use std::path::Path;
 
 /// A CLIPort policy: the network, the CLIP tokenizer and the last act's affordances.
 pub struct CliportAgent {
@@ -26,6 +30,27 @@ impl CliportAgent {
             affordances: None,
             last_times: None,
         }
+    }
+
+    /// Loads weights (an original `.ckpt` or our safetensors; the preset is detected from the
+    /// keys unless `cfg` is given) and the bundled CLIP tokenizer. The report says how many
+    /// CLIP tensors the three copies share.
+    pub fn load(path: &Path, cfg: Option<&ModelConfig>) -> Result<(Self, LoadReport), LoadError> {
+        let tokenizer =
+            ClipTokenizer::bundled().map_err(|e| LoadError::Tokenizer(e.to_string()))?;
+        let (model, report) = load_cliport(path, cfg)?;
+        Ok((Self::new(model, tokenizer), report))
+    }
+
+    /// An agent on the parity fixtures' formula weights (tests, benchmarks).
+    pub fn formula(cfg: &ModelConfig) -> Result<Self, LoadError> {
+        let tokenizer =
+            ClipTokenizer::bundled().map_err(|e| LoadError::Tokenizer(e.to_string()))?;
+        let model = Cliport::formula(cfg).map_err(|e| LoadError::Build {
+            path: "formula weights".into(),
+            source: e,
+        })?;
+        Ok(Self::new(model, tokenizer))
     }
 
     pub fn model(&self) -> &Cliport {

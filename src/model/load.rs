@@ -23,6 +23,8 @@ pub enum LoadError {
         closest: String,
         detail: String,
     },
+    #[error("the CLIP tokenizer: {0}")]
+    Tokenizer(String),
     #[error("building the model from {path}: {source}")]
     Build {
         path: PathBuf,
