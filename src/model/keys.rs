@@ -123,14 +123,8 @@ mod tests {
     #[test]
     fn listing_equals_what_the_tiny_model_requests() {
         let cfg = ModelConfig::tiny();
-        let backend = Arc::new(FormulaBackend::new());
-        let vb = candle_nn::VarBuilder::from_backend(
-            Box::new(Shared(backend.clone())),
-            DType::F32,
-            Device::Cpu,
-        );
-        crate::model::Cliport::new(&cfg, vb).unwrap();
-        let requested: BTreeMap<String, Vec<usize>> = backend.requested().into_iter().collect();
+        let (_, requested) = crate::model::Cliport::formula_with_requests(&cfg).unwrap();
+        let requested: BTreeMap<String, Vec<usize>> = requested.into_iter().collect();
         let listed: BTreeMap<String, Vec<usize>> = state_dict_keys(&cfg)
             .into_iter()
             .filter(|(k, _)| !k.ends_with("num_batches_tracked"))

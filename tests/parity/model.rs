@@ -582,3 +582,22 @@ fn act_matches_the_reference_poses() {
         a.place
     );
 }
+
+#[test]
+fn correlation_of_fixture_features_matches_logits() {
+    use cliport::model::correlation::{place_logits, CorrelationMethod};
+    let key = get("transport.safetensors", "key_logits_modeA");
+    let kernel = get("transport.safetensors", "query_kernel_modeA");
+    let t = std::time::Instant::now();
+    let ours = place_logits(&key, &kernel, 32, CorrelationMethod::Fft).unwrap();
+    println!("FFT correlation + resize + crop: {:?}", t.elapsed());
+    let reference = get("transport.safetensors", "logits_modeA")
+        .squeeze(0)
+        .unwrap();
+    check(
+        "transport logits from fixture key/kernel",
+        &ours,
+        &reference,
+        5e-4,
+    );
+}
