@@ -172,10 +172,8 @@ impl Module for Conv2d {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let k = self.weight.dim(D::Minus1)?;
         let tracked = x.track_op() || self.weight.track_op();
-        let y = if !tracked
-            && !(k == 1 && self.stride == 1 && self.padding == 0)
-            && x.device().is_cpu()
-        {
+        let plain_1x1 = k == 1 && self.stride == 1 && self.padding == 0;
+        let y = if !tracked && !plain_1x1 && x.device().is_cpu() {
             super::im2col::conv2d_im2col(x, &self.w_mat, k, self.stride, self.padding)?
         } else if k == 1 {
             self.forward_1x1(x)?

@@ -115,24 +115,6 @@ fn fusion(keys: &mut Vec<(String, Vec<usize>)>, p: &str, kind: StreamFusionKind,
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::collections::BTreeMap;
-
-    #[test]
-    fn listing_equals_what_the_tiny_model_requests() {
-        let cfg = ModelConfig::tiny();
-        let (_, requested) = crate::model::Cliport::formula_with_requests(&cfg).unwrap();
-        let requested: BTreeMap<String, Vec<usize>> = requested.into_iter().collect();
-        let listed: BTreeMap<String, Vec<usize>> = state_dict_keys(&cfg)
-            .into_iter()
-            .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
-            .collect();
-        assert_eq!(requested, listed);
-    }
-}
-
 /// The parity fixtures' formula weights for every key of `cfg` as a state dict
 /// (`num_batches_tracked` = 0 as int64), e.g. to write a weight file for tests.
 pub fn formula_state_dict(cfg: &ModelConfig) -> candle_core::Result<crate::checkpoint::StateDict> {
@@ -154,4 +136,22 @@ pub fn formula_state_dict(cfg: &ModelConfig) -> candle_core::Result<crate::check
         entries,
         format!("formula weights ({})", cfg.name),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+
+    #[test]
+    fn listing_equals_what_the_tiny_model_requests() {
+        let cfg = ModelConfig::tiny();
+        let (_, requested) = crate::model::Cliport::formula_with_requests(&cfg).unwrap();
+        let requested: BTreeMap<String, Vec<usize>> = requested.into_iter().collect();
+        let listed: BTreeMap<String, Vec<usize>> = state_dict_keys(&cfg)
+            .into_iter()
+            .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+            .collect();
+        assert_eq!(requested, listed);
+    }
 }

@@ -7,8 +7,10 @@ use candle_core::{Result, Tensor};
 pub const TRANSPORTER_RGB: (f32, f32) = (0.188_776_31, 0.072_764_66);
 /// Transporter height mean/std in metres.
 pub const TRANSPORTER_DEPTH: (f32, f32) = (0.005_092_61, 0.009_039_67);
-/// CLIP per-channel mean and std of `c/255`.
+/// CLIP per-channel mean and std of `c/255` (the spec's literals, rounded to f32 on use).
+#[allow(clippy::excessive_precision)]
 pub const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];
+#[allow(clippy::excessive_precision)]
 pub const CLIP_STD: [f32; 3] = [0.268_629_54, 0.261_302_58, 0.275_777_11];
 
 /// `x / 255` as a true division (PyTorch divides; candle's `x / 255.0` multiplies by 1/255).

@@ -9,6 +9,9 @@ use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::VarBuilder;
 use std::time::{Duration, Instant};
 
+/// (key, shape) pairs, in request or state-dict order.
+pub type KeyShapes = Vec<(String, Vec<usize>)>;
+
 /// The two modules, parameters under `attention.` and `transport.`.
 pub struct Cliport {
     cfg: ModelConfig,
@@ -76,7 +79,7 @@ impl Cliport {
     }
 
     /// As [`Self::formula`], also returning every (key, shape) the model asked for, in order.
-    pub fn formula_with_requests(cfg: &ModelConfig) -> Result<(Self, Vec<(String, Vec<usize>)>)> {
+    pub fn formula_with_requests(cfg: &ModelConfig) -> Result<(Self, KeyShapes)> {
         let backend = std::sync::Arc::new(crate::checkpoint::FormulaBackend::new());
         let vb = VarBuilder::from_backend(
             Box::new(SharedBackend(backend.clone())),

@@ -4,7 +4,7 @@
 
 use crate::common::{fixture_dir, rel_err};
 use candle_core::{DType, Device, Tensor};
-use cliport::model::two_stream::{argmax_first, pick_from_logits, place_from_logits, softmax};
+use cliport::model::two_stream::{KeyShapes, argmax_first, pick_from_logits, place_from_logits, softmax};
 use cliport::model::warp::{Rotation, WarpTable};
 use cliport::model::{
     BnMode, Cliport, Decision, EncodedInstruction, ModelConfig, TransportFeatures,
@@ -137,8 +137,8 @@ fn rotated_crops_match() {
 
 /// The formula-weight `cliport` model and the (key, shape) requests it made, built once per
 /// test binary.
-fn built() -> &'static (Cliport, Vec<(String, Vec<usize>)>) {
-    static M: OnceLock<(Cliport, Vec<(String, Vec<usize>)>)> = OnceLock::new();
+fn built() -> &'static (Cliport, KeyShapes) {
+    static M: OnceLock<(Cliport, KeyShapes)> = OnceLock::new();
     M.get_or_init(|| {
         let t = std::time::Instant::now();
         let m = Cliport::formula_with_requests(&ModelConfig::cliport()).unwrap();
@@ -497,7 +497,7 @@ fn transport_mode_b_matches_selected_rotations() {
         &rf,
         5e-4,
     );
-    let a = place_argmax(&vec_f32(&logits), 36, 320, 160);
+    let a = place_argmax(&vec_f32(logits), 36, 320, 160);
     let r: Vec<i64> = get("transport.safetensors", "argmax_modeB")
         .to_dtype(DType::I64)
         .unwrap()
