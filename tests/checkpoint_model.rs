@@ -292,19 +292,31 @@ fn convert_and_inspect_commands() {
     let src = write(&formula_state_dict(&cfg).unwrap(), &dir, "in.safetensors");
     let out = dir.path().join("out.safetensors");
     let exe = env!("CARGO_BIN_EXE_cliport");
-    let run = |args: &[&std::ffi::OsStr]| std::process::Command::new(exe).args(args).output().expect("run cliport");
+    let run = |args: &[&std::ffi::OsStr]| {
+        std::process::Command::new(exe)
+            .args(args)
+            .output()
+            .expect("run cliport")
+    };
     let o = run(&["convert".as_ref(), src.as_os_str(), out.as_os_str()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("preset `tiny`"));
     let o = run(&["inspect".as_ref(), "--summary".as_ref(), out.as_os_str()]);
     let text = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success() && text.contains("matches preset `tiny`"), "{text}");
+    assert!(
+        o.status.success() && text.contains("matches preset `tiny`"),
+        "{text}"
+    );
     // A broken input: convert fails with a message and leaves no output behind.
     let bad = dir.path().join("bad.safetensors");
     std::fs::write(&bad, b"\x05\x00\x00\x00\x00\x00\x00\x00{}").unwrap();
     let out2 = dir.path().join("never.safetensors");
     let o = run(&["convert".as_ref(), bad.as_os_str(), out2.as_os_str()]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("error"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("error"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(!out2.exists());
 }

@@ -34,46 +34,57 @@ pub fn conv2d_im2col(x: &Tensor, w_mat: &Tensor, k: usize, s: usize, p: usize) -
     let vrows = b * ho; // virtual rows: (image, output row)
     let rows_per_band = (BAND_ELEMS / (kk * wo).max(1)).clamp(1, vrows);
     let mut out = vec![0f32; b * o * ho * wo];
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .clamp(1, 8);
     with_slice(&x, |xd| {
         let mut vr0 = 0;
         while vr0 < vrows {
             let nr = rows_per_band.min(vrows - vr0);
             let ncol = nr * wo;
             let mut cols = vec![0f32; kk * ncol];
-            for ci in 0..c {
-                for ky in 0..k {
-                    for kx in 0..k {
-                        let r = (ci * k + ky) * k + kx;
-                        let dst_row = &mut cols[r * ncol..(r + 1) * ncol];
-                        for j in 0..nr {
-                            let vr = vr0 + j;
-                            let (bi, oy) = (vr / ho, vr % ho);
-                            let iy = (oy * s + ky) as isize - p as isize;
-                            if iy < 0 || iy >= h as isize {
-                                continue;
+            // Rows of the column matrix are independent: fill them on a few threads.
+            let fill = |r0: usize, rows: &mut [f32]| {
+                for (dr, dst_row) in rows.chunks_mut(ncol).enumerate() {
+                    let r = r0 + dr;
+                    let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+                    for j in 0..nr {
+                        let vr = vr0 + j;
+                        let (bi, oy) = (vr / ho, vr % ho);
+                        let iy = (oy * s + ky) as isize - p as isize;
+                        if iy < 0 || iy >= h as isize {
+                            continue;
+                        }
+                        let src = &xd[((bi * c + ci) * h + iy as usize) * w..][..w];
+                        let dst = &mut dst_row[j * wo..(j + 1) * wo];
+                        if s == 1 {
+                            // ix = ox + kx − p; the valid ox range is one copy.
+                            let lo = p.saturating_sub(kx);
+                            let hi = (w + p - kx).min(wo);
+                            if lo < hi {
+                                let ix0 = lo + kx - p;
+                                dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
                             }
-                            let src = &xd[((bi * c + ci) * h + iy as usize) * w..][..w];
-                            let dst = &mut dst_row[j * wo..(j + 1) * wo];
-                            if s == 1 {
-                                // ix = ox + kx − p; valid ox range copies in one go.
-                                let lo = p.saturating_sub(kx);
-                                let hi = (w + p - kx).min(wo);
-                                if lo < hi {
-                                    let ix0 = lo + kx - p;
-                                    dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
-                                }
-                            } else {
-                                for (ox, d) in dst.iter_mut().enumerate() {
-                                    let ix = (ox * s + kx) as isize - p as isize;
-                                    if ix >= 0 && (ix as usize) < w {
-                                        *d = src[ix as usize];
-                                    }
+                        } else {
+                            for (ox, d) in dst.iter_mut().enumerate() {
+                                let ix = (ox * s + kx) as isize - p as isize;
+                                if ix >= 0 && (ix as usize) < w {
+                                    *d = src[ix as usize];
                                 }
                             }
                         }
                     }
                 }
-            }
+            };
+            let threads = if kk * ncol < 1 << 16 { 1 } else { threads };
+            let rows_per_thread = kk.div_ceil(threads).max(1);
+            std::thread::scope(|sc| {
+                for (t, part) in cols.chunks_mut(rows_per_thread * ncol).enumerate() {
+                    let fill = &fill;
+                    sc.spawn(move || fill(t * rows_per_thread, part));
+                }
+            });
             let cols = Tensor::from_vec(cols, (kk, ncol), &Device::Cpu)?;
             let res = w_mat.matmul(&cols)?; // [O, ncol]
             with_slice(&res, |rd| {

@@ -4,7 +4,9 @@
 
 use crate::common::{fixture_dir, rel_err};
 use candle_core::{DType, Device, Tensor};
-use cliport::model::two_stream::{KeyShapes, argmax_first, pick_from_logits, place_from_logits, softmax};
+use cliport::model::two_stream::{
+    argmax_first, pick_from_logits, place_from_logits, softmax, KeyShapes,
+};
 use cliport::model::warp::{Rotation, WarpTable};
 use cliport::model::{
     BnMode, Cliport, Decision, EncodedInstruction, ModelConfig, TransportFeatures,
