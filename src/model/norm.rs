@@ -24,8 +24,8 @@ pub struct BatchNorm2d {
 }
 
 impl BatchNorm2d {
-    /// Loads `weight`, `bias`, `running_mean`, `running_var` (and records `num_batches_tracked`
-    /// as known but unused).
+    /// Loads `weight`, `bias`, `running_mean`, `running_var` (`num_batches_tracked`, an
+    /// integer counter, is never read).
     pub fn load(vb: VarBuilder, c: usize) -> Result<Self> {
         Ok(Self {
             weight: vb.get(c, "weight")?,
