@@ -9,6 +9,8 @@ mod merge;
 use clap::{Parser, Subcommand};
 
 mod tokenize;
+mod convert;
+mod inspect;
 mod tokenizer;
 
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
@@ -35,6 +37,10 @@ enum Command {
     Tokenize(tokenize::TokenizeArgs),
     Eval(eval::EvalArgs),
     Merge(merge::MergeArgs),
+    /// Convert an original CLIPort checkpoint (.ckpt) into a safetensors file.
+    Convert(convert::ConvertArgs),
+    /// List a weight file's tensors and say which model preset it matches.
+    Inspect(inspect::InspectArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -51,6 +57,8 @@ pub fn main() -> std::process::ExitCode {
         Command::Tokenize(args) => tokenize::run(&args),
         Command::Eval(args) => eval::run(args),
         Command::Merge(args) => merge::run(args),
+        Command::Convert(args) => convert::run(&args),
+        Command::Inspect(args) => inspect::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -9,6 +9,9 @@ use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::VarBuilder;
 use std::time::{Duration, Instant};
 
+/// (key, shape) pairs, in request or state-dict order.
+pub type KeyShapes = Vec<(String, Vec<usize>)>;
+
 /// The two modules, parameters under `attention.` and `transport.`.
 pub struct Cliport {
     cfg: ModelConfig,
@@ -39,6 +42,8 @@ pub struct StageTimes {
     pub correlation: Duration,
     pub place_softmax: Duration,
     pub total: Duration,
+    /// Process CPU time (all threads) of the whole act, where the OS reports it.
+    pub cpu_total: Duration,
 }
 
 /// What act() decides, before pixels become poses.
@@ -70,11 +75,19 @@ impl Cliport {
 
     /// The network on the parity fixtures' formula weights.
     pub fn formula(cfg: &ModelConfig) -> Result<Self> {
-        let backend = crate::checkpoint::FormulaBackend::new();
-        Self::new(
-            cfg,
-            VarBuilder::from_backend(Box::new(backend), DType::F32, Device::Cpu),
-        )
+        Ok(Self::formula_with_requests(cfg)?.0)
+    }
+
+    /// As [`Self::formula`], also returning every (key, shape) the model asked for, in order.
+    pub fn formula_with_requests(cfg: &ModelConfig) -> Result<(Self, KeyShapes)> {
+        let backend = std::sync::Arc::new(crate::checkpoint::FormulaBackend::new());
+        let vb = VarBuilder::from_backend(
+            Box::new(SharedBackend(backend.clone())),
+            DType::F32,
+            Device::Cpu,
+        );
+        let m = Self::new(cfg, vb)?;
+        Ok((m, backend.requested()))
     }
 
     pub fn config(&self) -> &ModelConfig {
@@ -148,14 +161,12 @@ impl Cliport {
         mut times: StageTimes,
     ) -> Result<Decision> {
         let start = Instant::now();
-        let (h, w) = self.cfg.in_shape;
+        let cpu0 = super::profile::process_cpu_time();
         let t = Instant::now();
         let pick_logits = self.pick_logits(img, l)?;
         times.attention = t.elapsed();
         let t = Instant::now();
-        let pick_probs = softmax(&pick_logits.flatten_all()?.to_vec1::<f32>()?);
-        let pi = argmax_first(pick_probs.iter().copied());
-        let pick = Pixel::new(pi / w, pi % w);
+        let (pick, pick_probs, pick_confidence) = pick_from_logits(&pick_logits)?;
         times.pick_softmax = t.elapsed();
 
         let bn = self.cfg.bn_mode;
@@ -175,22 +186,18 @@ impl Cliport {
         let place_logits = tr.correlate(&TransportFeatures { key, kernel })?;
         times.correlation = t.elapsed();
         let t = Instant::now();
-        let r = tr.n_rotations();
-        let place_probs = softmax(&place_logits.flatten_all()?.to_vec1::<f32>()?);
-        // argmax in (row, col, rotation) order over the [R, H, W] array.
-        let hw = h * w;
-        let order = (0..hw).flat_map(|p| (0..r).map(move |k| k * hw + p));
-        let best = argmax_first(order.clone().map(|i| place_probs[i]));
-        let flat = order.clone().nth(best).unwrap_or(0);
-        let (rot_index, pix) = (flat / hw, flat % hw);
+        let (place, rot_index, place_probs, place_confidence) = place_from_logits(&place_logits)?;
         times.place_softmax = t.elapsed();
         times.total += start.elapsed();
+        if let (Some(a), Some(b)) = (cpu0, super::profile::process_cpu_time()) {
+            times.cpu_total += b.saturating_sub(a);
+        }
         Ok(Decision {
             pick,
-            place: Pixel::new(pix / w, pix % w),
+            place,
             rot_index,
-            pick_confidence: pick_probs[pi],
-            place_confidence: place_probs[flat],
+            pick_confidence,
+            place_confidence,
             pick_probs,
             place_probs,
             times,
@@ -209,6 +216,56 @@ impl Cliport {
         let img = self.image_tensor(hwc)?;
         self.decide(&img, &l, times)
     }
+}
+
+/// Lets the caller keep a handle on the recording formula backend a `VarBuilder` owns.
+struct SharedBackend(std::sync::Arc<crate::checkpoint::FormulaBackend>);
+
+impl candle_nn::var_builder::SimpleBackend for SharedBackend {
+    fn get(
+        &self,
+        s: candle_core::Shape,
+        n: &str,
+        h: candle_nn::Init,
+        d: DType,
+        dev: &Device,
+    ) -> Result<Tensor> {
+        self.0.get(s, n, h, d, dev)
+    }
+    fn get_unchecked(&self, n: &str, d: DType, dev: &Device) -> Result<Tensor> {
+        self.0.get_unchecked(n, d, dev)
+    }
+    fn contains_tensor(&self, n: &str) -> bool {
+        self.0.contains_tensor(n)
+    }
+}
+
+/// Pick from logits `[H, W]`: the first maximum of the softmax → (pixel, probabilities,
+/// confidence).
+pub fn pick_from_logits(logits: &Tensor) -> Result<(Pixel, Vec<f32>, f32)> {
+    let (_, w) = logits.dims2()?;
+    let probs = softmax(&logits.flatten_all()?.to_vec1::<f32>()?);
+    let i = argmax_first(probs.iter().copied());
+    let conf = probs[i];
+    Ok((Pixel::new(i / w, i % w), probs, conf))
+}
+
+/// Place from logits `[R, H, W]`: the first maximum in (row, col, rotation) order of the
+/// softmax over everything → (pixel, rotation index, probabilities `[R, H, W]`, confidence).
+pub fn place_from_logits(logits: &Tensor) -> Result<(Pixel, usize, Vec<f32>, f32)> {
+    let (r, _, w) = logits.dims3()?;
+    let probs = softmax(&logits.flatten_all()?.to_vec1::<f32>()?);
+    let hw = probs.len() / r.max(1);
+    let at = |i: usize| (i % r) * hw + i / r;
+    let best = argmax_first((0..probs.len()).map(|i| probs[at(i)]));
+    let flat = at(best);
+    let (rot, pix) = (flat / hw, flat % hw);
+    Ok((
+        Pixel::new(pix / w, pix % w),
+        rot,
+        probs.clone(),
+        probs[flat],
+    ))
 }
 
 /// Softmax over all entries (float32, max-subtracted, as PyTorch).
