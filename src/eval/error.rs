@@ -28,6 +28,8 @@ pub enum EvalError {
     SeedOverflow { first: u64, episodes: usize },
     #[error("the CLIPort model is not available in this build{detail}; use --agent oracle, or a build that includes the model")]
     ModelUnavailable { detail: String },
+    #[error("task {task}: {message}")]
+    Task { task: String, message: String },
     #[error("task {task}, seed {seed}: {message}")]
     Episode {
         task: String,

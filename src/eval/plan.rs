@@ -31,9 +31,8 @@ fn task_error(name: &str, e: TaskError) -> EvalError {
             name,
             valid: valid.join(", "),
         },
-        other => EvalError::Episode {
+        other => EvalError::Task {
             task: name.to_string(),
-            seed: 0,
             message: other.to_string(),
         },
     }

@@ -9,7 +9,7 @@ use crate::agent::Agent;
 use crate::episode::{run_episode, EpisodeOptions, Policy};
 use crate::tasks::{make_task_in, Split, Task};
 use crate::viz::EpisodeRecorder;
-use std::collections::BTreeMap;
+use std::collections::btree_map::{BTreeMap, Entry};
 use std::path::{Path, PathBuf};
 
 /// Plays sweep jobs in the simulator.
@@ -47,12 +47,11 @@ impl EpisodeSource for SimEpisodes {
             seed: job.seed,
             message,
         };
-        if !self.tasks.contains_key(&job.task) {
-            let task = make_task_in(&job.task, self.split).map_err(|e| fail(e.to_string()))?;
-            self.tasks.insert(job.task.clone(), task);
-        }
-        let Some(task) = self.tasks.get_mut(&job.task) else {
-            return Err(fail("task could not be created".into()));
+        let task = match self.tasks.entry(job.task.clone()) {
+            Entry::Occupied(e) => e.into_mut(),
+            Entry::Vacant(e) => {
+                e.insert(make_task_in(&job.task, self.split).map_err(|e| fail(e.to_string()))?)
+            }
         };
         let opts = EpisodeOptions {
             max_steps: None,
