@@ -225,20 +225,17 @@ pub fn run(args: EvalArgs) -> Result<()> {
         args.csv.as_deref(),
         chart.as_deref(),
     )?;
+    let planned = match args.shard {
+        Some(s) => (0..def.len()).filter(|&p| s.owns(p)).count(),
+        None => def.len(),
+    };
     let shard = args
         .shard
-        .map(|s| format!(" (shard {s})"))
+        .map(|s| format!(" of shard {s}"))
         .unwrap_or_default();
     eprintln!(
-        "{} of {} episodes{shard} in {:.1} s · sweep {}",
-        report.meta.finished_episodes,
-        if args.shard.is_some() {
-            "its".to_string()
-        } else {
-            def.len().to_string()
-        },
-        report.meta.wall_time_s,
-        report.meta.sweep_id
+        "{}/{planned} episodes{shard} in {:.1} s · sweep {}",
+        report.meta.finished_episodes, report.meta.wall_time_s, report.meta.sweep_id
     );
     if !report.meta.complete {
         eprintln!("warning: the sweep stopped early (--max-episodes); run the same command again{} to continue", if args.out.is_some() { "" } else { " with --out DIR" });
