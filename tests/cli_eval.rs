@@ -144,12 +144,17 @@ fn bad_input_gives_clear_errors() {
             "--json file.txt/r.json",
         ),
         (
+            vec!["merge", "notreport.json", "--json", "m.json"],
+            "notreport.json is not a sweep report",
+        ),
+        (
             vec!["merge", "missing.json", "--json", "m.json"],
             "cannot read missing.json",
         ),
     ];
     std::fs::write(d.join("empty.txt"), "# nothing here\n").unwrap();
     std::fs::write(d.join("file.txt"), "x").unwrap();
+    std::fs::write(d.join("notreport.json"), "{\"summary\": []}").unwrap();
     for (args, expected) in cases {
         let o = cliport(&args, d);
         assert!(!o.status.success(), "{args:?} should fail");
