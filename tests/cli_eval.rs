@@ -161,3 +161,16 @@ fn bad_input_gives_clear_errors() {
         assert!(stderr(&o).contains(expected), "{args:?}: {}", stderr(&o));
     }
 }
+
+#[test]
+fn run_save_dir_writes_step_pictures_and_a_gif() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let o = cliport(&["run", "pack the heart in the brown box", "--save-dir", "pics"], d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let pics = d.join("pics");
+    let step = image::open(pics.join("step-000.png")).unwrap().to_rgb8();
+    assert_eq!(step.width(), 320, "one panel for the oracle (160 cells × 2)");
+    assert!(pics.join("final.png").is_file());
+    assert!(std::fs::read(pics.join("episode.gif")).unwrap().starts_with(b"GIF89a"));
+}

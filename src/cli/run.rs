@@ -8,6 +8,7 @@ use cliport::episode::{run_prepared_episode, EpisodeOptions, Policy, StepRecord}
 use cliport::eval::{build_agent, AgentSpec};
 use cliport::sim::World;
 use cliport::tasks::{ground_instruction, make_task, FIRST_TEST_SEED};
+use cliport::viz::EpisodeRecorder;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -34,6 +35,11 @@ pub struct RunArgs {
     /// Step budget instead of the task's own.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     max_steps: Option<u64>,
+    /// Save pictures of the episode in DIR: step-NNN.png per step (colour map, the agent's
+    /// pick and place heatmaps, the chosen pick and place with the rotation), final.png and an
+    /// animated episode.gif.
+    #[arg(long, value_name = "DIR")]
+    save_dir: Option<PathBuf>,
 }
 
 /// The agent named on the command line; `None` = the scripted expert.
@@ -98,6 +104,11 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
         Some(a) => Policy::Agent(a),
         None => Policy::Oracle,
     };
+    if let Some(dir) = &args.save_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--save-dir {}: cannot create the folder", dir.display()))?;
+    }
+    let mut recorder = args.save_dir.as_deref().map(EpisodeRecorder::new);
     let mut last = 0.0;
     let result = run_prepared_episode(
         task.as_mut(),
@@ -105,7 +116,17 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
         args.seed,
         policy,
         &opts,
-        &mut |s: &StepRecord, _| {
+        &mut |s: &StepRecord, affordances| {
+            if let Some(r) = recorder.as_mut() {
+                r.on_step(
+                    s.index,
+                    &s.obs,
+                    &s.instruction,
+                    &s.action,
+                    affordances,
+                    s.reward,
+                );
+            }
             println!("step {}: {}", s.index + 1, describe(&s.action));
             println!(
                 "        reward {:+.3} (total {:.3})",
@@ -115,6 +136,17 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
             last = s.reward;
         },
     )?;
+    if let Some(mut r) = recorder {
+        r.on_final(
+            &result.final_observation,
+            &result.instruction,
+            result.steps,
+            result.total_reward,
+        );
+        let dir = r.dir().to_path_buf();
+        r.finish()?;
+        eprintln!("pictures: {}", dir.display());
+    }
     if result.oracle_gave_up {
         eprintln!("warning: the expert found nothing visible to pick and stopped");
     }
