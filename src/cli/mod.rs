@@ -8,6 +8,10 @@ mod run;
 
 use clap::{Parser, Subcommand};
 
+mod convert;
+mod inspect;
+mod tokenizer;
+
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
 #[derive(Parser)]
 #[command(name = "cliport", version, about, long_about = None)]
@@ -28,6 +32,12 @@ enum Command {
     Bench(bench::BenchArgs),
     Eval(eval::EvalArgs),
     Merge(merge::MergeArgs),
+    /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
+    Tokenizer(tokenizer::TokenizerArgs),
+    /// Convert an original CLIPort checkpoint (.ckpt) into a safetensors file.
+    Convert(convert::ConvertArgs),
+    /// List a weight file's tensors and say which model preset it matches.
+    Inspect(inspect::InspectArgs),
 }
 
 pub fn main() -> std::process::ExitCode {
@@ -42,6 +52,9 @@ pub fn main() -> std::process::ExitCode {
         Command::Bench(args) => bench::main(args),
         Command::Eval(args) => eval::run(args),
         Command::Merge(args) => merge::run(args),
+        Command::Tokenizer(args) => tokenizer::run(&args),
+        Command::Convert(args) => convert::run(&args),
+        Command::Inspect(args) => inspect::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

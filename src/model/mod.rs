@@ -1,0 +1,30 @@
+//! The CLIPort two-stream transporter (spec `model.md`): spatial stream, CLIP-LingUNet
+//! semantic stream, their fusions, the attention (pick) and transport (place) modules, the
+//! rotation warp and the correlation, and the presets.
+
+pub mod attention;
+pub mod blocks;
+pub mod config;
+pub mod conv;
+pub mod correlation;
+pub mod fusion;
+pub mod im2col;
+pub mod keys;
+pub mod lingunet;
+pub mod load;
+pub mod norm;
+pub mod preprocess;
+pub mod profile;
+pub mod resample;
+pub mod semantic;
+pub mod spatial;
+pub mod transport;
+pub mod two_stream;
+pub mod warp;
+
+pub use attention::Attention;
+pub use config::ModelConfig;
+pub use load::{load_cliport, LoadError, LoadReport};
+pub use norm::BnMode;
+pub use transport::{Transport, TransportFeatures};
+pub use two_stream::{Cliport, Decision, EncodedInstruction, StageTimes};
