@@ -127,7 +127,7 @@ fn bad_input_gives_clear_errors() {
         ),
         (
             vec!["eval", "--task", "packing-shapes", "--agent", "cliport"],
-            "model is not available in this build",
+            "--agent cliport needs weights",
         ),
         (
             vec!["eval", "--task", "packing-shapes", "--weights", "w"],
@@ -166,11 +166,65 @@ fn bad_input_gives_clear_errors() {
 fn run_save_dir_writes_step_pictures_and_a_gif() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let o = cliport(&["run", "pack the heart in the brown box", "--save-dir", "pics"], d);
+    let o = cliport(
+        &[
+            "run",
+            "pack the heart in the brown box",
+            "--save-dir",
+            "pics",
+        ],
+        d,
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let pics = d.join("pics");
     let step = image::open(pics.join("step-000.png")).unwrap().to_rgb8();
-    assert_eq!(step.width(), 320, "one panel for the oracle (160 cells × 2)");
+    assert_eq!(
+        step.width(),
+        320,
+        "one panel for the oracle (160 cells × 2)"
+    );
     assert!(pics.join("final.png").is_file());
-    assert!(std::fs::read(pics.join("episode.gif")).unwrap().starts_with(b"GIF89a"));
+    assert!(std::fs::read(pics.join("episode.gif"))
+        .unwrap()
+        .starts_with(b"GIF89a"));
+}
+
+#[test]
+fn eval_with_the_learned_agent_draws_its_heatmaps() {
+    use cliport::model::{keys::formula_state_dict, ModelConfig};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    formula_state_dict(&ModelConfig::tiny())
+        .unwrap()
+        .save_safetensors(&d.join("tiny.safetensors"))
+        .unwrap();
+    let args = [
+        "eval",
+        "--agent",
+        "cliport",
+        "--checkpoint",
+        "tiny.safetensors",
+        "--task",
+        "packing-shapes",
+        "--episodes",
+        "1",
+        "--json",
+        "r.json",
+        "--save-dir",
+        "pics",
+    ];
+    let o = cliport(&args, d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
+    assert_eq!(r["summary"][0]["agent"], "cliport");
+    assert_eq!(r["meta"]["weights"], "tiny.safetensors");
+    let step = image::open(d.join("pics/packing-shapes/t00-s10001/step-000.png"))
+        .unwrap()
+        .to_rgb8();
+    assert!(
+        step.width() > 3 * 320,
+        "colour + pick + place panels: width {}",
+        step.width()
+    );
 }

@@ -387,7 +387,7 @@ fn throughput_counts_whole_episodes() {
     };
     assert!(matches!(
         eval_throughput(&["packing-shapes".to_string()], 1, &model),
-        Err(EvalError::ModelUnavailable { .. })
+        Err(EvalError::NoWeights)
     ));
 }
 
@@ -483,4 +483,45 @@ fn agent_hears_only_the_filled_template_and_pictures_show_its_maps() {
         fin.width()
     );
     assert!(pics.join("episode.gif").is_file());
+}
+
+/// The learned agent through the whole sweep path, on the tiny preset's formula weights saved
+/// as a bundle folder (the full preset is too slow for tests).
+#[test]
+fn cliport_agent_from_a_weights_folder_runs_a_sweep() {
+    use cliport::model::{keys::formula_state_dict, ModelConfig};
+    let dir = tempfile::tempdir().unwrap();
+    let bundle = dir.path().join("bundle");
+    std::fs::create_dir_all(&bundle).unwrap();
+    formula_state_dict(&ModelConfig::tiny())
+        .unwrap()
+        .save_safetensors(&bundle.join(cliport::eval::BUNDLE_WEIGHTS))
+        .unwrap();
+    let agent = AgentSpec::Cliport {
+        weights: Some(bundle.clone()),
+        checkpoint: None,
+    };
+    let req = SweepRequest {
+        agent: agent.clone(),
+        ..request(&["packing-shapes"], None, 1)
+    };
+    let def = plan_sweep(&req).unwrap();
+    assert_eq!(def.weights.as_deref(), Some(bundle.to_str().unwrap()));
+    let built = cliport::eval::build_agent(&agent).unwrap().unwrap();
+    assert_eq!(built.name(), "cliport");
+    let mut source = SimEpisodes::new(Split::Test, Some(built), None);
+    let report = run_sweep(
+        &def,
+        &mut source,
+        &RunOptions::default(),
+        &ProgressBar::hidden(),
+    )
+    .unwrap();
+    assert_eq!(report.summary[0].agent, "cliport");
+    assert_eq!(report.episodes.len(), 1);
+    assert_eq!(
+        report.episodes[0].steps, 1,
+        "packing-shapes allows one attempt"
+    );
+    assert!((0.0..=1.0).contains(&report.episodes[0].total_reward));
 }

@@ -1,16 +1,19 @@
 //! Which agent a sweep (or `cliport run`) uses, and the one function that builds it.
 
 use super::error::EvalError;
-use crate::agent::Agent;
-use std::path::PathBuf;
+use crate::agent::{Agent, CliportAgent};
+use std::path::{Path, PathBuf};
+
+/// The weight file a bundle folder is expected to hold.
+pub const BUNDLE_WEIGHTS: &str = "model.safetensors";
 
 /// The agent asked for on the command line.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum AgentSpec {
     /// The scripted expert: reads the simulator state, needs no weights.
     Oracle,
-    /// The learned CLIPort agent, from a weights folder or a checkpoint file (or the build's
-    /// default weights when both are `None`).
+    /// The learned CLIPort agent, from a weights folder (a bundle holding `model.safetensors`)
+    /// or a checkpoint file (an original `.ckpt` or our `.safetensors`).
     Cliport {
         weights: Option<PathBuf>,
         checkpoint: Option<PathBuf>,
@@ -37,14 +40,73 @@ impl AgentSpec {
                 checkpoint: Some(c),
                 ..
             } => Some(c.display().to_string()),
-            Self::Cliport { .. } => Some("default".to_string()),
+            Self::Cliport { .. } => Some("none".to_string()),
         }
     }
 }
 
+fn weights_error(path: &Path, message: impl Into<String>) -> EvalError {
+    EvalError::Weights {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// The weight file `--weights DIR` / `--checkpoint FILE` point to: the checkpoint as given;
+/// for a folder its `model.safetensors`, else its only `.safetensors` / `.ckpt` file.
+pub fn resolve_weights(
+    weights: Option<&Path>,
+    checkpoint: Option<&Path>,
+) -> Result<PathBuf, EvalError> {
+    match (weights, checkpoint) {
+        (_, Some(file)) => {
+            if file.is_file() {
+                Ok(file.to_path_buf())
+            } else {
+                Err(weights_error(
+                    file,
+                    "no such checkpoint file (expected an original .ckpt or a .safetensors file)",
+                ))
+            }
+        }
+        (Some(dir), None) if dir.is_file() => Ok(dir.to_path_buf()),
+        (Some(dir), None) => {
+            if !dir.is_dir() {
+                return Err(weights_error(dir, "no such weights folder"));
+            }
+            let bundled = dir.join(BUNDLE_WEIGHTS);
+            if bundled.is_file() {
+                return Ok(bundled);
+            }
+            let entries = std::fs::read_dir(dir).map_err(|e| weights_error(dir, e.to_string()))?;
+            let mut found: Vec<PathBuf> = entries
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.is_file()
+                        && p.extension()
+                            .is_some_and(|x| x == "safetensors" || x == "ckpt")
+                })
+                .collect();
+            found.sort();
+            match found.len() {
+                1 => Ok(found.remove(0)),
+                0 => Err(weights_error(dir, format!("the folder holds no {BUNDLE_WEIGHTS} (nor any .safetensors or .ckpt file)"))),
+                _ => Err(weights_error(
+                    dir,
+                    format!(
+                        "the folder holds no {BUNDLE_WEIGHTS} but several weight files ({}); pick one with --checkpoint FILE",
+                        found.iter().filter_map(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()).collect::<Vec<_>>().join(", ")
+                    ),
+                )),
+            }
+        }
+        (None, None) => Err(EvalError::NoWeights),
+    }
+}
+
 /// Builds the agent for `spec`; `None` stands for the scripted expert (the episode loop's
-/// `Policy::Oracle`). This is the single place where the learned agent is constructed for
-/// `eval` (and `run`): connect `CliportAgent` here.
+/// `Policy::Oracle`). This is the single place where the learned agent is constructed, for
+/// `eval`, `run` and `bench` alike.
 pub fn build_agent(spec: &AgentSpec) -> Result<Option<Box<dyn Agent>>, EvalError> {
     match spec {
         AgentSpec::Oracle => Ok(None),
@@ -52,12 +114,13 @@ pub fn build_agent(spec: &AgentSpec) -> Result<Option<Box<dyn Agent>>, EvalError
             weights,
             checkpoint,
         } => {
-            let from = match (weights, checkpoint) {
-                (Some(w), _) => format!(" (asked for weights in {})", w.display()),
-                (_, Some(c)) => format!(" (asked for checkpoint {})", c.display()),
-                _ => String::new(),
-            };
-            Err(EvalError::ModelUnavailable { detail: from })
+            let path = resolve_weights(weights.as_deref(), checkpoint.as_deref())?;
+            let (agent, _report) =
+                CliportAgent::load(&path, None).map_err(|source| EvalError::ModelLoad {
+                    path: path.clone(),
+                    source,
+                })?;
+            Ok(Some(Box::new(agent)))
         }
     }
 }
@@ -81,5 +144,50 @@ mod tests {
         };
         assert_eq!(s.name(), "cliport");
         assert_eq!(s.weights_label().as_deref(), Some("m.ckpt"));
+    }
+
+    #[test]
+    fn weights_resolve_in_folders_and_fail_clearly() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        assert!(matches!(
+            resolve_weights(None, None),
+            Err(EvalError::NoWeights)
+        ));
+        let err = resolve_weights(Some(d), None).unwrap_err().to_string();
+        assert!(err.contains("holds no model.safetensors"), "{err}");
+        std::fs::write(d.join("a.ckpt"), b"x").unwrap();
+        assert_eq!(resolve_weights(Some(d), None).unwrap(), d.join("a.ckpt"));
+        std::fs::write(d.join("b.safetensors"), b"x").unwrap();
+        let err = resolve_weights(Some(d), None).unwrap_err().to_string();
+        assert!(
+            err.contains("several weight files (a.ckpt, b.safetensors)"),
+            "{err}"
+        );
+        std::fs::write(d.join(BUNDLE_WEIGHTS), b"x").unwrap();
+        assert_eq!(
+            resolve_weights(Some(d), None).unwrap(),
+            d.join(BUNDLE_WEIGHTS)
+        );
+        assert_eq!(
+            resolve_weights(None, Some(&d.join("a.ckpt"))).unwrap(),
+            d.join("a.ckpt")
+        );
+        assert!(resolve_weights(None, Some(&d.join("nope.ckpt"))).is_err());
+        assert!(resolve_weights(Some(&d.join("nope")), None).is_err());
+    }
+
+    #[test]
+    fn unreadable_weights_are_a_load_error_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("broken.safetensors");
+        std::fs::write(&f, b"not a safetensors file").unwrap();
+        let spec = AgentSpec::Cliport {
+            weights: None,
+            checkpoint: Some(f.clone()),
+        };
+        let err = build_agent(&spec).err().unwrap();
+        assert!(matches!(err, EvalError::ModelLoad { .. }), "{err}");
+        assert!(err.to_string().contains("broken.safetensors"), "{err}");
     }
 }

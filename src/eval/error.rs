@@ -26,8 +26,18 @@ pub enum EvalError {
     NoEpisodes(usize),
     #[error("--first-seed {first} with {episodes} episodes runs past the largest seed; choose a smaller first seed")]
     SeedOverflow { first: u64, episodes: usize },
-    #[error("the CLIPort model is not available in this build{detail}; use --agent oracle, or a build that includes the model")]
-    ModelUnavailable { detail: String },
+    #[error("--agent cliport needs weights: --weights DIR (a bundle folder holding model.safetensors) or --checkpoint FILE (an original .ckpt or a .safetensors file)")]
+    NoWeights,
+    #[error("{path}: {message}")]
+    Weights {
+        path: std::path::PathBuf,
+        message: String,
+    },
+    #[error("cannot load the CLIPort agent from {path}: {source}")]
+    ModelLoad {
+        path: std::path::PathBuf,
+        source: crate::model::LoadError,
+    },
     #[error("task {task}: {message}")]
     Task { task: String, message: String },
     #[error("task {task}, seed {seed}: {message}")]

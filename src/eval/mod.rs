@@ -23,7 +23,7 @@ mod sweep;
 mod template;
 mod throughput;
 
-pub use agent_spec::{build_agent, AgentSpec};
+pub use agent_spec::{build_agent, resolve_weights, AgentSpec, BUNDLE_WEIGHTS};
 pub use atomic::atomic_write;
 pub use error::EvalError;
 pub use merge::{merge_reports, MergeError};
