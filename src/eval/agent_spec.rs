@@ -118,7 +118,7 @@ pub fn build_agent(spec: &AgentSpec) -> Result<Option<Box<dyn Agent>>, EvalError
             let (agent, _report) =
                 CliportAgent::load(&path, None).map_err(|source| EvalError::ModelLoad {
                     path: path.clone(),
-                    source,
+                    source: Box::new(source),
                 })?;
             Ok(Some(Box::new(agent)))
         }

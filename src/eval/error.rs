@@ -36,7 +36,7 @@ pub enum EvalError {
     #[error("cannot load the CLIPort agent from {path}: {source}")]
     ModelLoad {
         path: std::path::PathBuf,
-        source: crate::model::LoadError,
+        source: Box<crate::model::LoadError>,
     },
     #[error("task {task}: {message}")]
     Task { task: String, message: String },
