@@ -22,7 +22,7 @@ pub enum SplitArg {
 pub enum AgentArg {
     /// The scripted expert (reads the simulator; ignores the instruction).
     Oracle,
-    /// The learned CLIPort agent (needs --weights or --checkpoint, or the build's default).
+    /// The learned CLIPort agent (needs --weights DIR or --checkpoint FILE).
     Cliport,
 }
 
@@ -62,10 +62,12 @@ pub struct EvalArgs {
     /// Who acts.
     #[arg(long, value_enum, default_value = "oracle")]
     agent: AgentArg,
-    /// Weights folder of the CLIPort agent (--agent cliport).
+    /// Weights folder of the CLIPort agent: a bundle holding model.safetensors, or a folder
+    /// with exactly one .safetensors/.ckpt file (--agent cliport).
     #[arg(long, value_name = "DIR", conflicts_with = "checkpoint")]
     weights: Option<PathBuf>,
-    /// Checkpoint file of the CLIPort agent (--agent cliport).
+    /// Checkpoint file of the CLIPort agent: an original .ckpt or our .safetensors; the model
+    /// preset is recognised from the tensors (--agent cliport).
     #[arg(long, value_name = "FILE")]
     checkpoint: Option<PathBuf>,
     /// Write the full report (summary, episodes, meta) as JSON.
