@@ -69,6 +69,9 @@ impl AxisTaps {
 /// Columns are interpolated first, then rows, as PyTorch's CPU kernel does.
 pub fn resize_bilinear(x: &Tensor, h: usize, w: usize, align_corners: bool) -> Result<Tensor> {
     let (_, _, h_in, w_in) = x.dims4()?;
+    if !x.track_op() && x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        return resize_direct(x, h, w, align_corners);
+    }
     let taps = |n_in, n_out| {
         if align_corners {
             AxisTaps::align_corners(n_in, n_out)
@@ -89,6 +92,77 @@ pub fn resize_bilinear(x: &Tensor, h: usize, w: usize, align_corners: bool) -> R
     }
 }
 
+/// The same arithmetic in one pass over the output, planes split across threads (inference:
+/// no gradient).
+fn resize_direct(x: &Tensor, h: usize, w: usize, align_corners: bool) -> Result<Tensor> {
+    let x = x.contiguous()?;
+    let (n, c, h_in, w_in) = x.dims4()?;
+    let taps = |n_in, n_out| {
+        if n_in == n_out {
+            None
+        } else if align_corners {
+            Some(AxisTaps::align_corners(n_in, n_out))
+        } else {
+            Some(AxisTaps::half_pixel(n_in, n_out))
+        }
+    };
+    let (tw, th) = (taps(w_in, w), taps(h_in, h));
+    let planes = n * c;
+    let mut out = vec![0f32; planes * h * w];
+    let (storage, layout) = x.storage_and_layout();
+    let candle_core::Storage::Cpu(cpu) = &*storage else {
+        candle_core::bail!("resize_direct runs on the CPU only");
+    };
+    let Some((a, b)) = layout.contiguous_offsets() else {
+        candle_core::bail!("resize_direct needs a contiguous input");
+    };
+    let xd = &cpu.as_slice::<f32>()?[a..b];
+    // One input row resampled along the columns.
+    let row = |src: &[f32], dst: &mut [f32]| match &tw {
+        None => dst.copy_from_slice(src),
+        Some(t) => {
+            for (j, d) in dst.iter_mut().enumerate() {
+                *d = src[t.i0[j] as usize] * t.w0[j] + src[t.i1[j] as usize] * t.w1[j];
+            }
+        }
+    };
+    let plane = |p: usize, dst: &mut [f32]| {
+        let src = &xd[p * h_in * w_in..(p + 1) * h_in * w_in];
+        let (mut r0, mut r1) = (vec![0f32; w], vec![0f32; w]);
+        for (i, drow) in dst.chunks_mut(w).enumerate() {
+            match &th {
+                None => row(&src[i * w_in..(i + 1) * w_in], drow),
+                Some(t) => {
+                    let (i0, i1) = (t.i0[i] as usize, t.i1[i] as usize);
+                    row(&src[i0 * w_in..(i0 + 1) * w_in], &mut r0);
+                    row(&src[i1 * w_in..(i1 + 1) * w_in], &mut r1);
+                    for j in 0..w {
+                        drow[j] = r0[j] * t.w0[i] + r1[j] * t.w1[i];
+                    }
+                }
+            }
+        }
+    };
+    let threads = std::thread::available_parallelism()
+        .map(|v| v.get())
+        .unwrap_or(1)
+        .clamp(1, 8);
+    let threads = if planes * h * w < 1 << 16 { 1 } else { threads };
+    let per = planes.div_ceil(threads).max(1);
+    std::thread::scope(|sc| {
+        for (t, chunk) in out.chunks_mut(per * h * w).enumerate() {
+            let plane = &plane;
+            sc.spawn(move || {
+                for (k, dst) in chunk.chunks_mut(h * w).enumerate() {
+                    plane(t * per + k, dst);
+                }
+            });
+        }
+    });
+    drop(storage);
+    Tensor::from_vec(out, (n, c, h, w), x.device())
+}
+
 /// `nn.UpsamplingBilinear2d(scale_factor=2)` / `Up`'s upsample: bilinear ×2, `align_corners=True`.
 pub fn upsample2x(x: &Tensor) -> Result<Tensor> {
     let (_, _, h, w) = x.dims4()?;
@@ -101,6 +175,30 @@ mod tests {
 
     fn t(v: &[f32], h: usize, w: usize) -> Tensor {
         Tensor::from_slice(v, (1, 1, h, w), &Device::Cpu).unwrap()
+    }
+
+    #[test]
+    fn direct_and_differentiable_paths_agree_exactly() {
+        let v: Vec<f32> = (0..2 * 3 * 5 * 7)
+            .map(|i| ((i * 37) % 23) as f32 * 0.37)
+            .collect();
+        let x = Tensor::from_vec(v, (2, 3, 5, 7), &Device::Cpu).unwrap();
+        let var = candle_core::Var::from_tensor(&x).unwrap();
+        for &(h, w, ac) in &[(10, 14, true), (4, 6, false), (5, 9, false), (11, 7, true)] {
+            let a = resize_bilinear(&x, h, w, ac)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let b = resize_bilinear(var.as_tensor(), h, w, ac)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            assert_eq!(a, b, "{h}x{w} ac={ac}");
+        }
     }
 
     #[test]
