@@ -6,10 +6,10 @@
 
 pub mod agent;
 pub mod checkpoint;
+pub mod clip;
 pub mod data;
 pub mod episode;
 pub mod eval;
-pub mod clip;
 pub mod model;
 pub mod render;
 pub mod sim;

@@ -13,8 +13,8 @@ mod safetensors_file;
 mod state_dict;
 mod torch_zip;
 
-pub use formula::{fnv1a64, formula_tensor, formula_value, FormulaBackend};
 pub use error::{CheckpointError, WrongShape};
+pub use formula::{fnv1a64, formula_tensor, formula_value, FormulaBackend};
 pub use read::read_weights;
 pub use safetensors_file::read_safetensors;
 pub use state_dict::StateDict;

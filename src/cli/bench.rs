@@ -1,4 +1,5 @@
-//! `cliport bench`: wall-clock timings of the stages of the episode loop, per task.
+//! `cliport bench`: timings of the stages of the product — the tabletop episode loop per task,
+//! CLIP, one model act() with per-stage profile and peak memory, and evaluation throughput.
 
 use clap::Args;
 use cliport::episode::{run_episode, EpisodeOptions, Policy};
@@ -19,7 +20,21 @@ pub struct BenchArgs {
     /// Only tasks whose name contains this text.
     #[arg(long)]
     task: Option<String>,
+    /// Which stage groups to time, comma-separated: tabletop, clip, model, eval (or all).
+    /// `model` times one act() of the `--preset` model (formula weights unless `--checkpoint`);
+    /// `eval` times whole episodes per minute with the oracle (and with the model when
+    /// `--checkpoint` is given).
+    #[arg(long, default_value = "tabletop", value_delimiter = ',')]
+    stages: Vec<String>,
+    /// Model preset for the `model` stage: cliport (the original size), small or tiny.
+    #[arg(long, default_value = "cliport")]
+    preset: String,
+    /// Weights for the `model` and `eval` stages (our safetensors or an original .ckpt).
+    #[arg(long)]
+    checkpoint: Option<std::path::PathBuf>,
 }
+
+const STAGES: [&str; 4] = ["tabletop", "clip", "model", "eval"];
 
 /// Mean wall-clock milliseconds of each stage for one task.
 #[derive(Serialize)]
@@ -43,7 +58,7 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-pub fn main(args: BenchArgs) -> anyhow::Result<()> {
+fn bench_tabletop(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
     let names: Vec<String> = task_names()
         .into_iter()
         .filter(|n| args.task.as_ref().is_none_or(|t| n.contains(t.as_str())))
@@ -51,7 +66,7 @@ pub fn main(args: BenchArgs) -> anyhow::Result<()> {
     if names.is_empty() {
         anyhow::bail!(
             "no task name contains `{}`; tasks are: {}",
-            args.task.unwrap_or_default(),
+            args.task.clone().unwrap_or_default(),
             task_names().join(", ")
         );
     }
@@ -103,14 +118,7 @@ pub fn main(args: BenchArgs) -> anyhow::Result<()> {
         });
     }
     bar.finish_and_clear();
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(
-                &serde_json::json!({ "unit": "ms (wall clock, mean)", "tasks": rows })
-            )?
-        );
-    } else {
+    if !args.json {
         println!(
             "{:36} {:>9} {:>9} {:>9} {:>11} {:>11} {:>7}",
             "task (mean ms)", "reset", "render", "oracle", "pick-place", "episode", "reward"
@@ -128,6 +136,157 @@ pub fn main(args: BenchArgs) -> anyhow::Result<()> {
             );
         }
         println!("({} episodes per task, test seeds from 10001)", n);
+    }
+    Ok(serde_json::json!({ "unit": "ms (wall clock, mean)", "tasks": rows }))
+}
+
+fn secs(d: std::time::Duration) -> f64 {
+    d.as_secs_f64()
+}
+
+fn bench_clip(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
+    let t = cliport::clip::bench::clip_timings(3)?;
+    let v = serde_json::json!({
+        "unit": "ms (wall clock, median of 3)",
+        "model": "RN50 (formula weights)",
+        "tokenize_ms": secs(t.tokenize) * 1e3,
+        "encode_text_ms": secs(t.encode_text) * 1e3,
+        "encode_text_feature_ms": secs(t.encode_text_feature) * 1e3,
+        "prepool_320x320_ms": secs(t.prepool_320) * 1e3,
+    });
+    if !args.json {
+        println!(
+            "clip RN50: tokenize {:.2} ms, text {:.1} ms (sentence feature only {:.1} ms), image prepool 320x320 {:.1} ms",
+            secs(t.tokenize) * 1e3,
+            secs(t.encode_text) * 1e3,
+            secs(t.encode_text_feature) * 1e3,
+            secs(t.prepool_320) * 1e3
+        );
+    }
+    Ok(v)
+}
+
+fn bench_model(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
+    use cliport::agent::{Agent, CliportAgent};
+    use cliport::model::{profile, ModelConfig};
+    let built = Instant::now();
+    let (mut agent, weights) = match &args.checkpoint {
+        Some(p) => (CliportAgent::load(p, None)?.0, p.display().to_string()),
+        None => {
+            let cfg = ModelConfig::preset(&args.preset).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "unknown preset `{}`; presets are: {}",
+                    args.preset,
+                    ModelConfig::preset_names().join(", ")
+                )
+            })?;
+            (
+                CliportAgent::formula(&cfg)?,
+                format!("formula weights, preset {}", args.preset),
+            )
+        }
+    };
+    let load_s = built.elapsed().as_secs_f64();
+    let mut world = World::new();
+    let mut task = make_task_in("packing-boxes-pairs-seen-colors", Split::Test)?;
+    task.reset(&mut world, split_seeds(Split::Test, 1, None)[0])?;
+    let obs = world.observe();
+    let instruction = task.instruction();
+    let mut runs = Vec::new();
+    for _ in 0..2 {
+        agent.act(&obs, &instruction)?;
+        if let Some(t) = agent.last_times() {
+            runs.push(t.clone());
+        }
+    }
+    let peak = profile::peak_rss_bytes().unwrap_or(0) as f64 / (1u64 << 30) as f64;
+    let v = serde_json::json!({
+        "weights": weights,
+        "load_s": load_s,
+        "acts": runs,
+        "note": "act 1 includes encoding the instruction; act 2 reuses the cached text features",
+        "peak_rss_gib": peak,
+    });
+    if !args.json {
+        for (i, t) in runs.iter().enumerate() {
+            println!(
+                "model act {}: total {:.3} s wall, {:.3} s CPU | text {:.3} attention {:.3} crops {:.3} query {:.3} key {:.3} correlation {:.3} (s)",
+                i + 1,
+                secs(t.total),
+                secs(t.cpu_total),
+                secs(t.encode_text),
+                secs(t.attention),
+                secs(t.crops),
+                secs(t.query),
+                secs(t.key),
+                secs(t.correlation)
+            );
+        }
+        println!("model: {weights}; load {load_s:.1} s; peak RSS {peak:.2} GiB");
+    }
+    Ok(v)
+}
+
+fn bench_eval(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
+    use cliport::eval::{eval_throughput, AgentSpec};
+    let tasks: Vec<String> = task_names()
+        .into_iter()
+        .filter(|n| args.task.as_ref().is_none_or(|t| n.contains(t.as_str())))
+        .collect();
+    let mut specs = vec![AgentSpec::Oracle];
+    if let Some(c) = &args.checkpoint {
+        specs.push(AgentSpec::Cliport {
+            weights: None,
+            checkpoint: Some(c.clone()),
+        });
+    }
+    let mut all = Vec::new();
+    for spec in &specs {
+        let n = if matches!(spec, AgentSpec::Oracle) {
+            args.episodes as usize
+        } else {
+            1
+        };
+        for t in eval_throughput(&tasks, n, spec)? {
+            if !args.json {
+                println!(
+                    "eval {:8} {:36} {:>8.1} episodes/min ({} episodes, mean reward {:.3})",
+                    t.agent, t.task, t.episodes_per_minute, t.episodes, t.mean_reward
+                );
+            }
+            all.push(t);
+        }
+    }
+    Ok(serde_json::to_value(all)?)
+}
+
+pub fn main(args: BenchArgs) -> anyhow::Result<()> {
+    let mut stages: Vec<String> = Vec::new();
+    for s in &args.stages {
+        let s = s.trim();
+        if s == "all" {
+            stages.extend(STAGES.iter().map(|x| x.to_string()));
+        } else if STAGES.contains(&s) {
+            stages.push(s.to_string());
+        } else {
+            anyhow::bail!(
+                "unknown stage `{s}`; stages are: {} (or all)",
+                STAGES.join(", ")
+            );
+        }
+    }
+    let mut out = serde_json::Map::new();
+    for s in &stages {
+        let v = match s.as_str() {
+            "tabletop" => bench_tabletop(&args)?,
+            "clip" => bench_clip(&args)?,
+            "model" => bench_model(&args)?,
+            _ => bench_eval(&args)?,
+        };
+        out.insert(s.clone(), v);
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&out)?);
     }
     Ok(())
 }
