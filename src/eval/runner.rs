@@ -186,6 +186,29 @@ mod tests {
     }
 
     #[test]
+    fn shards_sharing_one_folder_complete_the_sweep() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = EpisodeStore::open(dir.path(), &def()).unwrap();
+        let bar = ProgressBar::hidden();
+        for index in 1..=2 {
+            let opts = RunOptions {
+                shard: Some(Shard { index, count: 2 }),
+                store: Some(&store),
+                ..Default::default()
+            };
+            run_sweep(&def(), &mut Fake { played: vec![] }, &opts, &bar).unwrap();
+        }
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            store: Some(&store),
+            ..Default::default()
+        };
+        let all = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert!(fake.played.is_empty(), "{:?}", fake.played);
+        assert!(all.meta.complete && all.episodes.len() == 9);
+    }
+
+    #[test]
     fn shard_plays_its_slice() {
         let bar = ProgressBar::hidden();
         let mut fake = Fake { played: vec![] };
