@@ -2,12 +2,13 @@
 
 mod bench;
 mod demos;
+mod run;
 mod eval;
 mod merge;
-mod run;
 
 use clap::{Parser, Subcommand};
 
+mod tokenize;
 mod convert;
 mod inspect;
 mod tokenizer;
@@ -30,10 +31,12 @@ enum Command {
     Run(run::RunArgs),
     /// Time reset, render, one pick-and-place and whole expert episodes per task.
     Bench(bench::BenchArgs),
-    Eval(eval::EvalArgs),
-    Merge(merge::MergeArgs),
     /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
     Tokenizer(tokenizer::TokenizerArgs),
+    /// Show CLIP's token ids for a prompt (warns and cuts beyond 77 tokens).
+    Tokenize(tokenize::TokenizeArgs),
+    Eval(eval::EvalArgs),
+    Merge(merge::MergeArgs),
     /// Convert an original CLIPort checkpoint (.ckpt) into a safetensors file.
     Convert(convert::ConvertArgs),
     /// List a weight file's tensors and say which model preset it matches.
@@ -50,9 +53,10 @@ pub fn main() -> std::process::ExitCode {
         Command::Demos(args) => demos::main(args),
         Command::Run(args) => run::main(args),
         Command::Bench(args) => bench::main(args),
+        Command::Tokenizer(args) => tokenizer::run(&args),
+        Command::Tokenize(args) => tokenize::run(&args),
         Command::Eval(args) => eval::run(args),
         Command::Merge(args) => merge::run(args),
-        Command::Tokenizer(args) => tokenizer::run(&args),
         Command::Convert(args) => convert::run(&args),
         Command::Inspect(args) => inspect::run(&args),
     };
