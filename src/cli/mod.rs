@@ -1,17 +1,16 @@
 //! Command-line interface: one file per subcommand.
 
 mod bench;
+mod convert;
 mod demos;
-mod run;
 mod eval;
+mod inspect;
 mod merge;
+mod run;
+mod tokenize;
+mod tokenizer;
 
 use clap::{Parser, Subcommand};
-
-mod tokenize;
-mod convert;
-mod inspect;
-mod tokenizer;
 
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
 #[derive(Parser)]
@@ -23,42 +22,44 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Print the version and the modules this build contains.
-    Version,
-    /// Record scripted-expert demonstrations: one file per successful episode.
-    Demos(demos::DemosArgs),
     /// Run one episode from a free instruction and print every pick and place.
     Run(run::RunArgs),
-    /// Time reset, render, one pick-and-place and whole expert episodes per task.
-    Bench(bench::BenchArgs),
-    /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
-    Tokenizer(tokenizer::TokenizerArgs),
-    /// Show CLIP's token ids for a prompt (warns and cuts beyond 77 tokens).
-    Tokenize(tokenize::TokenizeArgs),
+    /// Evaluate an agent over tasks × instruction templates × seeds.
     Eval(eval::EvalArgs),
+    /// Join the shard reports of one sweep into one report.
     Merge(merge::MergeArgs),
+    /// Record scripted-expert demonstrations: one file per successful episode.
+    Demos(demos::DemosArgs),
+    /// Time the stages: tabletop, CLIP, model, evaluation throughput.
+    Bench(bench::BenchArgs),
     /// Convert an original CLIPort checkpoint (.ckpt) into a safetensors file.
     Convert(convert::ConvertArgs),
     /// List a weight file's tensors and say which model preset it matches.
     Inspect(inspect::InspectArgs),
+    /// Show CLIP's token ids for a prompt (warns and cuts beyond 77 tokens).
+    Tokenize(tokenize::TokenizeArgs),
+    /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
+    Tokenizer(tokenizer::TokenizerArgs),
+    /// Print the version.
+    Version,
 }
 
 pub fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command {
+        Command::Run(args) => run::main(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Merge(args) => merge::run(args),
+        Command::Demos(args) => demos::main(args),
+        Command::Bench(args) => bench::main(args),
+        Command::Convert(args) => convert::run(&args),
+        Command::Inspect(args) => inspect::run(&args),
+        Command::Tokenize(args) => tokenize::run(&args),
+        Command::Tokenizer(args) => tokenizer::run(&args),
         Command::Version => {
             println!("cliport {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
-        Command::Demos(args) => demos::main(args),
-        Command::Run(args) => run::main(args),
-        Command::Bench(args) => bench::main(args),
-        Command::Tokenizer(args) => tokenizer::run(&args),
-        Command::Tokenize(args) => tokenize::run(&args),
-        Command::Eval(args) => eval::run(args),
-        Command::Merge(args) => merge::run(args),
-        Command::Convert(args) => convert::run(&args),
-        Command::Inspect(args) => inspect::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

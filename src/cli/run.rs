@@ -35,9 +35,10 @@ pub struct RunArgs {
     /// Step budget instead of the task's own.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     max_steps: Option<u64>,
-    /// Save a picture of every step (`step-NNN.png`), the final scene (`final.png`) and an
-    /// animation (`episode.gif`) in this folder.
-    #[arg(long)]
+    /// Save pictures of the episode in DIR: step-NNN.png per step (colour map, the agent's
+    /// pick and place heatmaps, the chosen pick and place with the rotation), final.png and an
+    /// animated episode.gif.
+    #[arg(long, value_name = "DIR")]
     save_dir: Option<PathBuf>,
 }
 
@@ -103,6 +104,10 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
         Some(a) => Policy::Agent(a),
         None => Policy::Oracle,
     };
+    if let Some(dir) = &args.save_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--save-dir {}: cannot create the folder", dir.display()))?;
+    }
     let mut recorder = args.save_dir.as_deref().map(EpisodeRecorder::new);
     let mut last = 0.0;
     let result = run_prepared_episode(
@@ -111,7 +116,17 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
         args.seed,
         policy,
         &opts,
-        &mut |s: &StepRecord, aff| {
+        &mut |s: &StepRecord, affordances| {
+            if let Some(r) = recorder.as_mut() {
+                r.on_step(
+                    s.index,
+                    &s.obs,
+                    &s.instruction,
+                    &s.action,
+                    affordances,
+                    s.reward,
+                );
+            }
             println!("step {}: {}", s.index + 1, describe(&s.action));
             println!(
                 "        reward {:+.3} (total {:.3})",
@@ -119,22 +134,18 @@ pub fn main(args: RunArgs) -> anyhow::Result<()> {
                 s.reward
             );
             last = s.reward;
-            if let Some(r) = recorder.as_mut() {
-                r.on_step(s.index, &s.obs, &s.instruction, &s.action, aff, s.reward);
-            }
         },
     )?;
     if let Some(mut r) = recorder {
         r.on_final(
             &result.final_observation,
-            &task.instruction(),
+            &result.instruction,
             result.steps,
             result.total_reward,
         );
         let dir = r.dir().to_path_buf();
-        r.finish()
-            .with_context(|| format!("saving pictures in `{}`", dir.display()))?;
-        eprintln!("pictures saved in `{}`", dir.display());
+        r.finish()?;
+        eprintln!("pictures: {}", dir.display());
     }
     if result.oracle_gave_up {
         eprintln!("warning: the expert found nothing visible to pick and stopped");
