@@ -2,12 +2,28 @@
 //!
 //! Modules follow the episode loop: [`sim`] (rapier world) → [`render`] (observation) →
 //! [`agent`] (action) → back into [`sim`]; [`tasks`] define scenes, language and rewards;
-//! [`episode`] is the loop itself.
+//! [`episode`] is the loop itself, [`env`] the same world as a step-wise environment.
+//!
+//! ```
+//! use cliport::{Env, Split};
+//!
+//! let mut env = Env::new("packing-boxes-pairs-seen-colors", Split::Test)?;
+//! let obs = env.reset(10001)?; // 320×160 colour + height maps
+//! assert_eq!(obs.height.len(), 320 * 160);
+//! println!("goal: {}", env.instruction());
+//! // Any `Agent` (e.g. `cliport::CliportAgent::load(path, None)`) maps (obs, instruction) to an
+//! // `Action`; here the scripted expert acts.
+//! let action = env.oracle_action().expect("something to pick");
+//! let out = env.step(&action);
+//! assert!(out.reward > 0.0);
+//! # Ok::<(), cliport::tasks::TaskError>(())
+//! ```
 
 pub mod agent;
 pub mod checkpoint;
 pub mod clip;
 pub mod data;
+pub mod env;
 pub mod episode;
 pub mod eval;
 pub mod model;
@@ -15,3 +31,8 @@ pub mod render;
 pub mod sim;
 pub mod tasks;
 pub mod viz;
+
+pub use agent::{Action, Agent, CliportAgent, Pose};
+pub use env::{Env, StepOutcome};
+pub use render::{Observation, Pixel};
+pub use tasks::{Split, Task};

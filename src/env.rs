@@ -1,0 +1,126 @@
+//! `Env`: the tabletop as a step-wise environment for programs that embed cliport and drive
+//! their own loop (`reset` → `observe` → `step(action)` → reward / done). The commands use the
+//! whole-episode loop of [`crate::episode`]; both rest on the same `Task` and `World` calls.
+
+use crate::agent::Action;
+use crate::render::Observation;
+use crate::sim::World;
+use crate::tasks::{make_task_in, Split, Task, TaskError};
+
+/// What one [`Env::step`] did.
+#[derive(Debug, Clone)]
+pub struct StepOutcome {
+    /// The observation after the action.
+    pub obs: Observation,
+    /// Reward gained by this action.
+    pub reward: f64,
+    /// Cumulative reward of the episode, in [0, 1].
+    pub total_reward: f64,
+    /// The goal is reached or the step budget is spent.
+    pub done: bool,
+}
+
+/// One task's scenes, one episode at a time.
+pub struct Env {
+    task: Box<dyn Task>,
+    world: World,
+    steps: usize,
+    total: f64,
+}
+
+impl Env {
+    /// An environment for `task` (see [`crate::tasks::task_names`]) with the colours and shapes
+    /// of `split`. Call [`Env::reset`] before stepping.
+    pub fn new(task: &str, split: Split) -> Result<Self, TaskError> {
+        Ok(Self {
+            task: make_task_in(task, split)?,
+            world: World::new(),
+            steps: 0,
+            total: 0.0,
+        })
+    }
+
+    /// Builds the scene of `seed` (same seed → same scene) and returns the first observation.
+    pub fn reset(&mut self, seed: u64) -> Result<Observation, TaskError> {
+        self.world = World::new();
+        self.task.reset(&mut self.world, seed)?;
+        self.steps = 0;
+        self.total = 0.0;
+        Ok(self.world.observe())
+    }
+
+    pub fn observe(&self) -> Observation {
+        self.world.observe()
+    }
+
+    /// The current language goal.
+    pub fn instruction(&self) -> String {
+        self.task.instruction()
+    }
+
+    /// The scripted expert's next action, if it sees something to do.
+    pub fn oracle_action(&mut self) -> Option<Action> {
+        self.task.oracle(&self.world)
+    }
+
+    /// Executes one pick-and-place with the suction primitive, settles, scores.
+    pub fn step(&mut self, action: &Action) -> StepOutcome {
+        self.world.pick_place(&action.pick, &action.place);
+        self.steps += 1;
+        let total = self.task.reward(&self.world);
+        let reward = total - self.total;
+        self.total = total;
+        StepOutcome {
+            obs: self.world.observe(),
+            reward,
+            total_reward: total,
+            done: self.task.done() || self.steps >= self.task.max_steps(),
+        }
+    }
+
+    pub fn task(&self) -> &dyn Task {
+        self.task.as_ref()
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn expert_solves_an_episode_step_by_step() {
+        let mut env = Env::new("put-block-in-bowl-seen-colors", Split::Test).unwrap();
+        let first = env.reset(10001).unwrap();
+        assert!(first.height.iter().any(|h| *h > 0.01), "scene has objects");
+        let mut last = None;
+        for _ in 0..env.task().max_steps() {
+            let Some(a) = env.oracle_action() else { break };
+            let out = env.step(&a);
+            let done = out.done;
+            last = Some(out);
+            if done {
+                break;
+            }
+        }
+        let last = last.expect("the expert acted");
+        assert!(last.total_reward > 0.99, "reward {}", last.total_reward);
+        assert!(last.done);
+    }
+
+    #[test]
+    fn same_seed_same_first_observation() {
+        let mut a = Env::new("packing-boxes-pairs-seen-colors", Split::Test).unwrap();
+        let mut b = Env::new("packing-boxes-pairs-seen-colors", Split::Test).unwrap();
+        assert_eq!(a.reset(10003).unwrap(), b.reset(10003).unwrap());
+        assert_eq!(a.instruction(), b.instruction());
+    }
+
+    #[test]
+    fn unknown_task_is_an_error() {
+        assert!(Env::new("stack-everything", Split::Test).is_err());
+    }
+}
