@@ -146,7 +146,7 @@ fn bench_reports_every_stage_as_json() {
     ]);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    let row = &v["tasks"][0];
+    let row = &v["tabletop"]["tasks"][0];
     assert_eq!(row["task"], "put-block-in-bowl-seen-colors");
     for k in [
         "reset_ms",
@@ -158,4 +158,35 @@ fn bench_reports_every_stage_as_json() {
     ] {
         assert!(row[k].as_f64().is_some_and(|x| x >= 0.0), "{k}: {row}");
     }
+    let (ok, _, err) = cliport(&["bench", "--stages", "tabletop,warp-drive"]);
+    assert!(!ok && err.contains("stages are"), "{err}");
+}
+
+#[test]
+fn bench_times_model_act_and_eval_throughput() {
+    let (ok, out, err) = cliport(&[
+        "bench",
+        "--json",
+        "--stages",
+        "model,eval",
+        "--preset",
+        "tiny",
+        "--episodes",
+        "1",
+        "--task",
+        "packing-shapes",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let acts = v["model"]["acts"].as_array().expect("act timings");
+    assert_eq!(acts.len(), 2);
+    assert!(acts[1]["total_s"].as_f64().is_some_and(|s| s > 0.0));
+    assert!(v["model"]["peak_rss_gib"].as_f64().is_some_and(|g| g > 0.0));
+    let eval = v["eval"].as_array().expect("throughput rows");
+    assert_eq!(eval[0]["task"], "packing-shapes");
+    assert!(eval[0]["episodes_per_minute"]
+        .as_f64()
+        .is_some_and(|x| x > 0.0));
+    let (ok, _, err) = cliport(&["bench", "--stages", "model", "--preset", "huge"]);
+    assert!(!ok && err.contains("presets are"), "{err}");
 }

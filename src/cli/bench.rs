@@ -200,10 +200,27 @@ fn bench_model(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
         }
     }
     let peak = profile::peak_rss_bytes().unwrap_or(0) as f64 / (1u64 << 30) as f64;
+    let acts: Vec<serde_json::Value> = runs
+        .iter()
+        .map(|t| {
+            serde_json::json!({
+                "total_s": secs(t.total),
+                "cpu_s": secs(t.cpu_total),
+                "encode_text_s": secs(t.encode_text),
+                "attention_s": secs(t.attention),
+                "pick_softmax_s": secs(t.pick_softmax),
+                "crops_s": secs(t.crops),
+                "query_s": secs(t.query),
+                "key_s": secs(t.key),
+                "correlation_s": secs(t.correlation),
+                "place_softmax_s": secs(t.place_softmax),
+            })
+        })
+        .collect();
     let v = serde_json::json!({
         "weights": weights,
         "load_s": load_s,
-        "acts": runs,
+        "acts": acts,
         "note": "act 1 includes encoding the instruction; act 2 reuses the cached text features",
         "peak_rss_gib": peak,
     });
