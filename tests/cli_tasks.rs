@@ -190,3 +190,17 @@ fn bench_times_model_act_and_eval_throughput() {
     let (ok, _, err) = cliport(&["bench", "--stages", "model", "--preset", "huge"]);
     assert!(!ok && err.contains("presets are"), "{err}");
 }
+
+#[test]
+fn run_refuses_an_empty_instruction_and_cuts_an_overlong_one() {
+    let (ok, _, err) = cliport(&["run", "   "]);
+    assert!(!ok && err.contains("instruction is empty"), "{err}");
+    let long = format!(
+        "pack the gray blocks in the brown box{}",
+        " and then please do it very carefully".repeat(12)
+    );
+    let (ok, out, err) = cliport(&["run", &long]);
+    assert!(ok, "{err}");
+    assert!(err.contains("more than CLIP's context of 77"), "{err}");
+    assert!(out.contains("final score"), "{out}");
+}

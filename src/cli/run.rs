@@ -17,9 +17,10 @@ pub struct RunArgs {
     /// bowl", "pack the heart in the brown box". The task whose templates match is chosen and its
     /// scene is built to contain what the instruction names.
     instruction: String,
-    /// Who acts: `oracle` (the scripted expert) or `cliport` (the learned agent).
-    #[arg(long, default_value = "oracle")]
-    agent: String,
+    /// Who acts: `oracle` (the scripted expert) or `cliport` (the learned agent). Default:
+    /// `cliport` when --weights or --checkpoint is given, else `oracle`.
+    #[arg(long)]
+    agent: Option<String>,
     /// Weights folder for `--agent cliport`.
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -44,7 +45,15 @@ pub struct RunArgs {
 
 /// The agent named on the command line; `None` = the scripted expert.
 fn agent_from_args(args: &RunArgs) -> anyhow::Result<Option<Box<dyn Agent>>> {
-    let spec = match args.agent.as_str() {
+    let default = if args.weights.is_some() || args.checkpoint.is_some() {
+        "cliport"
+    } else {
+        "oracle"
+    };
+    let spec = match args.agent.as_deref().unwrap_or(default) {
+        "oracle" if default == "cliport" => anyhow::bail!(
+            "--weights/--checkpoint only apply to --agent cliport (the oracle needs no weights)"
+        ),
         "oracle" => AgentSpec::Oracle,
         "cliport" => AgentSpec::Cliport {
             weights: args.weights.clone(),
@@ -77,7 +86,35 @@ fn describe(a: &Action) -> String {
     )
 }
 
-pub fn main(args: RunArgs) -> anyhow::Result<()> {
+/// The instruction as the agent will hear it: refuses an empty one; one longer than CLIP's
+/// 77-token context is cut to the longest word prefix that fits, with a warning.
+fn checked_instruction(text: &str) -> anyhow::Result<String> {
+    if text.trim().is_empty() {
+        anyhow::bail!(
+            "the instruction is empty; say what to do, e.g. \"pack the gray blocks in the brown box\""
+        );
+    }
+    let tok = cliport::clip::ClipTokenizer::bundled()?;
+    let (_, cut) = tok.encode_truncated(text)?;
+    if !cut {
+        return Ok(text.to_string());
+    }
+    let words: Vec<&str> = text.split_whitespace().collect();
+    let mut keep = words.len();
+    while keep > 0 && tok.encode(&words[..keep].join(" ")).is_err() {
+        keep -= 1;
+    }
+    let short = words[..keep].join(" ");
+    eprintln!(
+        "warning: the instruction has {} tokens, more than CLIP's context of 77; \
+         the agent hears only: \"{short}\"",
+        tok.encode_unpadded(text)?.len()
+    );
+    Ok(short)
+}
+
+pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
+    args.instruction = checked_instruction(&args.instruction)?;
     let mut agent = agent_from_args(&args)?;
     let grounding = ground_instruction(&args.instruction, args.task.as_deref())?;
     for w in &grounding.warnings {
