@@ -6,9 +6,11 @@
 
 pub mod agent;
 pub mod checkpoint;
+pub mod clip;
 pub mod data;
 pub mod episode;
 pub mod eval;
+pub mod model;
 pub mod render;
 pub mod sim;
 pub mod tasks;
