@@ -14,4 +14,5 @@ pub mod model;
 pub mod render;
 pub mod sim;
 pub mod tasks;
+pub mod train;
 pub mod viz;

@@ -2,7 +2,9 @@
 
 mod bench;
 mod demos;
+mod pretrain_clip;
 mod run;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -26,6 +28,10 @@ enum Command {
     Run(run::RunArgs),
     /// Time reset, render, one pick-and-place and whole expert episodes per task.
     Bench(bench::BenchArgs),
+    /// Fine-tune the CLIPort streams (CLIP frozen) on oracle demonstrations.
+    Train(train::TrainArgs),
+    /// Pretrain a small "tabletop CLIP" contrastively on simulator renders.
+    PretrainClip(pretrain_clip::PretrainClipArgs),
     /// Build CLIP's tokenizer.json from OpenAI's BPE merges file.
     Tokenizer(tokenizer::TokenizerArgs),
 }
@@ -41,6 +47,8 @@ pub fn main() -> std::process::ExitCode {
         Command::Run(args) => run::main(args),
         Command::Bench(args) => bench::main(args),
         Command::Tokenizer(args) => tokenizer::run(&args),
+        Command::Train(args) => train::main(args),
+        Command::PretrainClip(args) => pretrain_clip::main(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

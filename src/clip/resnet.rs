@@ -151,7 +151,8 @@ impl AttentionPool {
         let q = (q * (1.0 / (hd as f64).sqrt()))?;
         let k = heads(self.k_proj.forward(&tokens)?, n)?;
         let v = heads(self.v_proj.forward(&tokens)?, n)?;
-        let att = candle_nn::ops::softmax_last_dim(&q.matmul(&k.t()?)?)?;
+        // The generic softmax has a backward pass (the tabletop CLIP is trained through it).
+        let att = candle_nn::ops::softmax(&q.matmul(&k.t()?)?, candle_core::D::Minus1)?;
         let out = att.matmul(&v)?.transpose(1, 2)?.reshape((b, c))?;
         self.c_proj.forward(&out)
     }

@@ -7,9 +7,30 @@
 
 use super::config::ClipConfig;
 use candle_core::{DType, Device, Module, Result, Tensor, D};
-use candle_nn::{LayerNorm, Linear, VarBuilder};
+use candle_nn::{Linear, VarBuilder};
 
 const LN_EPS: f64 = 1e-5;
+
+/// LayerNorm through `candle_nn::ops::layer_norm_slow` (tensor ops): candle's fused LayerNorm
+/// has no backward pass, and the tabletop CLIP is trained through this tower
+/// (`cliport pretrain-clip`, see `shared/spec/crates.md`).
+struct LayerNorm {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl LayerNorm {
+    fn new(width: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            weight: vb.get(width, "weight")?,
+            bias: vb.get(width, "bias")?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, LN_EPS as f32)
+    }
+}
 
 /// `nn.MultiheadAttention` as OpenAI's text tower uses it (fused input projection).
 struct SelfAttention {
@@ -44,7 +65,8 @@ impl SelfAttention {
         let k = split(1)?;
         let v = split(2)?;
         let scores = q.matmul(&k.t()?)?.broadcast_add(mask)?;
-        let probs = candle_nn::ops::softmax_last_dim(&scores)?;
+        // The generic softmax (not the fused `softmax_last_dim`) has a backward pass.
+        let probs = candle_nn::ops::softmax(&scores, D::Minus1)?;
         let out = probs
             .matmul(&v)?
             .transpose(1, 2)?
@@ -67,10 +89,10 @@ impl ResidualBlock {
     fn new(width: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
             attn: SelfAttention::new(width, heads, vb.pp("attn"))?,
-            ln_1: candle_nn::layer_norm(width, LN_EPS, vb.pp("ln_1"))?,
+            ln_1: LayerNorm::new(width, vb.pp("ln_1"))?,
             c_fc: candle_nn::linear(width, 4 * width, vb.pp("mlp").pp("c_fc"))?,
             c_proj: candle_nn::linear(4 * width, width, vb.pp("mlp").pp("c_proj"))?,
-            ln_2: candle_nn::layer_norm(width, LN_EPS, vb.pp("ln_2"))?,
+            ln_2: LayerNorm::new(width, vb.pp("ln_2"))?,
         })
     }
 
@@ -115,7 +137,7 @@ impl TextTower {
             token_embedding: vb.get((cfg.vocab_size, w), "token_embedding.weight")?,
             positional_embedding: vb.get((ctx, w), "positional_embedding")?,
             blocks,
-            ln_final: candle_nn::layer_norm(w, LN_EPS, vb.pp("ln_final"))?,
+            ln_final: LayerNorm::new(w, vb.pp("ln_final"))?,
             text_projection: vb.get((w, cfg.embed_dim), "text_projection")?,
             mask: causal_mask(ctx, vb.dtype(), vb.device())?,
             context_length: ctx,

@@ -1,6 +1,7 @@
 //! Demonstration episodes on disk: one safetensors file per episode ([`episode_file`]) and a
 //! folder of them ([`Dataset`]). The format is described in the README ("Episode files").
 
+pub mod augment;
 mod dataset;
 mod episode_file;
 mod error;

@@ -1,0 +1,212 @@
+//! `cliport pretrain-clip`: a small "tabletop CLIP" (the same CLIP code: modified-ResNet image
+//! tower, causal text transformer, CLIP's BPE tokenizer) trained contrastively on renders from
+//! our simulator — every palette colour × block / bowl / kitting shape and the brown box —
+//! paired with paraphrased captions. Its output is the frozen encoder of `cliport train --clip`.
+
+use anyhow::{bail, Context};
+use clap::Args;
+use cliport::clip::ClipConfig;
+use cliport::train::clip_data::{render, Render, Thing};
+use cliport::train::contrastive::ClipTrainer;
+use cliport::train::AdamWParams;
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::collections::HashSet;
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct PretrainClipArgs {
+    /// Output folder: `clip.safetensors` (OpenAI key names), `clip.json` (its config), `log.jsonl`.
+    #[arg(long)]
+    out: PathBuf,
+    /// CLIP size: `tiny` (the `tiny` model preset's CLIP) or `rn50`.
+    #[arg(long, default_value = "tiny")]
+    config: String,
+    /// Input side of the renders fed to CLIP (a multiple of 32; default: the config's).
+    #[arg(long)]
+    resolution: Option<usize>,
+    /// Updates (one batch each).
+    #[arg(long, default_value_t = 300)]
+    steps: u64,
+    /// Pairs per batch (all of different classes, so no caption is a false negative).
+    #[arg(long, default_value_t = 32)]
+    batch: usize,
+    /// AdamW learning rate.
+    #[arg(long, default_value_t = 5e-4)]
+    lr: f64,
+    #[arg(long, default_value_t = 0.01)]
+    weight_decay: f64,
+    /// Training renders (rendered once, cycled through the classes).
+    #[arg(long, default_value_t = 2000)]
+    renders: usize,
+    /// Held-out renders (other seeds: other poses, sizes, crops) for zero-shot retrieval.
+    #[arg(long, default_value_t = 486)]
+    eval_renders: usize,
+    /// Measure retrieval every K steps (and at the end).
+    #[arg(long, default_value_t = 100)]
+    eval_every: u64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// Seeds of held-out renders start here (training renders use 0..).
+const EVAL_SEED_BASE: u64 = 1 << 40;
+
+fn render_set(classes: &[Thing], n: usize, base: u64, size: usize, what: &str) -> Vec<Render> {
+    let bar = ProgressBar::new(n as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_message(format!("{what} renders"));
+    let out = (0..n)
+        .map(|i| {
+            bar.inc(1);
+            render(&classes[i % classes.len()], base + i as u64, size)
+        })
+        .collect();
+    bar.finish_and_clear();
+    out
+}
+
+pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
+    let mut cfg = match args.config.as_str() {
+        "tiny" => ClipConfig::tiny(),
+        "rn50" => ClipConfig::rn50(),
+        other => bail!("unknown --config `{other}`; known: tiny, rn50"),
+    };
+    if let Some(r) = args.resolution {
+        cfg.image_resolution = r;
+    }
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("--resolution: {e}"))?;
+    if cfg.image_resolution > 160 {
+        bail!(
+            "--resolution {} is wider than the 160-column observation",
+            cfg.image_resolution
+        );
+    }
+    if args.batch < 2 {
+        bail!("--batch must be at least 2 (the loss contrasts pairs within a batch)");
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create `{}`", args.out.display()))?;
+    let size = cfg.image_resolution;
+    let classes = Thing::all();
+    let t0 = std::time::Instant::now();
+    let train = render_set(&classes, args.renders, 0, size, "training");
+    let held_out = render_set(
+        &classes,
+        args.eval_renders,
+        EVAL_SEED_BASE,
+        size,
+        "held-out",
+    );
+    let colour_objects: Vec<Thing> = classes
+        .iter()
+        .filter(|c| matches!(c, Thing::Block { .. } | Thing::Bowl { .. }))
+        .cloned()
+        .collect();
+    let held_co: Vec<Render> = held_out
+        .iter()
+        .filter(|r| colour_objects.contains(&r.thing))
+        .cloned()
+        .collect();
+    eprintln!(
+        "{} + {} renders of {} classes in {:.1} s",
+        train.len(),
+        held_out.len(),
+        classes.len(),
+        t0.elapsed().as_secs_f64()
+    );
+
+    let optim = AdamWParams {
+        lr: args.lr,
+        weight_decay: args.weight_decay,
+        ..Default::default()
+    };
+    let mut trainer = ClipTrainer::new(cfg.clone(), args.seed, optim)?;
+    eprintln!(
+        "CLIP `{}` at {size}×{size}: {} trainable values",
+        args.config,
+        trainer.trainable_count()
+    );
+    let mut log = std::fs::File::create(args.out.join("log.jsonl"))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let eval = |t: &ClipTrainer,
+                log: &mut std::fs::File,
+                step: u64|
+     -> anyhow::Result<(f64, f64)> {
+        let all = t.retrieval_accuracy(&held_out, &classes)?;
+        let co = t.retrieval_accuracy(&held_co, &colour_objects)?;
+        writeln!(
+            log,
+            "{}",
+            serde_json::json!({"step": step, "retrieval_all": all, "classes_all": classes.len(),
+            "retrieval_colour_x_object": co, "classes_colour_x_object": colour_objects.len(), "held_out": held_out.len()})
+        )?;
+        Ok((all, co))
+    };
+    let (a0, c0) = eval(&trainer, &mut log, 0)?;
+    eprintln!("step 0: zero-shot top-1 {a0:.3} of {} classes, {c0:.3} of {} colour×object classes (chance {:.3} / {:.3})",
+        classes.len(), colour_objects.len(), 1.0 / classes.len() as f64, 1.0 / colour_objects.len() as f64);
+    let bar = ProgressBar::new(args.steps);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}, eta {eta}]",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let t_train = std::time::Instant::now();
+    while trainer.step() < args.steps {
+        let mut seen = HashSet::new();
+        let mut batch: Vec<&Render> = Vec::new();
+        while batch.len() < args.batch.min(classes.len()) {
+            let r = &train[rng.random_range(0..train.len())];
+            if seen.insert(r.thing.clone()) {
+                batch.push(r);
+            }
+        }
+        let captions: Vec<String> = batch
+            .iter()
+            .map(|r| {
+                let c = r.thing.captions();
+                c[rng.random_range(0..c.len())].clone()
+            })
+            .collect();
+        let t = std::time::Instant::now();
+        let (loss, scale) = trainer.train_step(&batch, &captions)?;
+        let s = trainer.step();
+        writeln!(
+            log,
+            "{}",
+            serde_json::json!({"step": s, "loss": loss, "temperature_scale": scale, "step_s": t.elapsed().as_secs_f64()})
+        )?;
+        bar.set_position(s);
+        bar.set_message(format!(
+            "loss {loss:.3}, scale {scale:.1}, {:.2} s/step",
+            t.elapsed().as_secs_f64()
+        ));
+        if s % args.eval_every.max(1) == 0 || s == args.steps {
+            let (a, c) = eval(&trainer, &mut log, s)?;
+            bar.println(format!("step {s}: loss {loss:.3}; zero-shot top-1 {a:.3} (all {} classes), {c:.3} (colour×object, {})", classes.len(), colour_objects.len()));
+        }
+    }
+    bar.finish();
+    let state = trainer.state()?;
+    let tmp = args.out.join("clip.safetensors.tmp");
+    candle_core::safetensors::save(&state, &tmp)?;
+    std::fs::rename(&tmp, args.out.join("clip.safetensors"))?;
+    let tmp = args.out.join("clip.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&cfg)?)?;
+    std::fs::rename(&tmp, args.out.join("clip.json"))?;
+    eprintln!(
+        "{} steps in {:.1} s; wrote `{}`",
+        args.steps,
+        t_train.elapsed().as_secs_f64(),
+        args.out.join("clip.safetensors").display()
+    );
+    Ok(())
+}

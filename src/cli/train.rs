@@ -1,0 +1,300 @@
+//! `cliport train`: fine-tunes the CLIPort streams (spatial streams, LingUNet decoders, fusion
+//! and projection layers; CLIP frozen) on oracle demonstrations from `cliport demos`.
+
+use anyhow::{bail, Context};
+use clap::Args;
+use cliport::model::ModelConfig;
+use cliport::train::trainer::{checkpoint_step, replace_dir};
+use cliport::train::{validate, AdamWParams, ClipSource, DemoPool, TrainSettings, Trainer};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Demonstration folders written by `cliport demos` (repeat for multi-task training: each
+    /// step picks a folder uniformly, then an episode, then one of its actions).
+    #[arg(long = "data", required = true, num_args = 1..)]
+    data: Vec<PathBuf>,
+    /// Run folder: checkpoints `ckpt-NNNNNNN/`, `best/`, `latest`, `log.jsonl`, `config.json`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Model size: `tiny` (tiny CLIP, 1/16 width), `small` (CLIP RN50, 1/4 width) or `cliport`.
+    #[arg(long, default_value = "tiny")]
+    preset: String,
+    /// Frozen CLIP weights (safetensors with OpenAI names, e.g. from `cliport pretrain-clip`;
+    /// its `clip.json` config beside it replaces the preset's CLIP). Without it the CLIP is
+    /// random: fine for a smoke run, useless for a policy.
+    #[arg(long)]
+    clip: Option<PathBuf>,
+    /// Total steps (batch size 1); with --resume, the run continues up to this step.
+    #[arg(long, default_value_t = 1000)]
+    steps: u64,
+    /// AdamW learning rate (the original: Adam at 1e-4).
+    #[arg(long, default_value_t = 1e-4)]
+    lr: f64,
+    /// AdamW decoupled weight decay (0 = the original's Adam).
+    #[arg(long, default_value_t = 0.0)]
+    weight_decay: f64,
+    /// Seed of the initial weights, of the record drawn at each step and its augmentation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Place rotations (36 in the original); fewer makes training cheaper.
+    #[arg(long)]
+    rotations: Option<usize>,
+    /// Use only the first N episodes of each folder.
+    #[arg(long)]
+    demos: Option<usize>,
+    /// Turn off the SE(2) augmentation (spec §15.1).
+    #[arg(long)]
+    no_augment: bool,
+    /// Save a checkpoint every K steps (and at the end).
+    #[arg(long, default_value_t = 500)]
+    save_every: u64,
+    /// Val-split episodes per task at each checkpoint (mean reward picks `best/`; 0 = none).
+    #[arg(long, default_value_t = 5)]
+    val_episodes: usize,
+    /// Step budget of a validation episode (default: the task's own).
+    #[arg(long)]
+    val_max_steps: Option<usize>,
+    /// Tasks to validate on (default: the tasks of the --data folders).
+    #[arg(long = "val-task")]
+    val_tasks: Vec<String>,
+    /// Continue the run in --out from its latest checkpoint (weights, optimiser moments, step).
+    #[arg(long)]
+    resume: bool,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Best {
+    step: u64,
+    val_mean: f64,
+}
+
+pub fn main(args: TrainArgs) -> anyhow::Result<()> {
+    let pool = DemoPool::open(&args.data, args.demos)?;
+    let val_tasks = if args.val_tasks.is_empty() {
+        pool.tasks()
+    } else {
+        args.val_tasks.clone()
+    };
+    let latest_file = args.out.join("latest");
+    let mut trainer = if args.resume {
+        let name = std::fs::read_to_string(&latest_file).with_context(|| {
+            format!(
+                "--resume: `{}` has no `latest` checkpoint pointer; start without --resume",
+                args.out.display()
+            )
+        })?;
+        let dir = args.out.join(name.trim());
+        let t = Trainer::resume(&dir)
+            .with_context(|| format!("cannot resume from `{}`", dir.display()))?;
+        eprintln!("resuming from `{}` at step {}", dir.display(), t.step());
+        t
+    } else {
+        if latest_file.exists() {
+            bail!(
+                "`{}` already holds a run; add --resume to continue it or pick another --out",
+                args.out.display()
+            );
+        }
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("cannot create `{}`", args.out.display()))?;
+        let mut model = ModelConfig::preset(&args.preset).with_context(|| {
+            format!(
+                "unknown --preset `{}`; known: {}",
+                args.preset,
+                ModelConfig::preset_names().join(", ")
+            )
+        })?;
+        if let Some(r) = args.rotations {
+            if r == 0 {
+                bail!("--rotations must be at least 1");
+            }
+            model.n_rotations = r;
+        }
+        let clip = match &args.clip {
+            Some(file) => {
+                let sidecar = file.with_file_name("clip.json");
+                if sidecar.exists() {
+                    let text = std::fs::read_to_string(&sidecar)?;
+                    model.clip = serde_json::from_str(&text)
+                        .with_context(|| format!("`{}` is not a CLIP config", sidecar.display()))?;
+                }
+                copy_atomic(file, &args.out.join("clip.safetensors"))?;
+                ClipSource::File(PathBuf::from("../clip.safetensors"))
+            }
+            None => {
+                eprintln!("warning: no --clip given: the frozen CLIP is random (a smoke run, not a policy)");
+                ClipSource::Random { seed: args.seed }
+            }
+        };
+        let settings = TrainSettings {
+            model,
+            optim: AdamWParams {
+                lr: args.lr,
+                weight_decay: args.weight_decay,
+                ..Default::default()
+            },
+            seed: args.seed,
+            augment: !args.no_augment,
+            clip,
+        };
+        let config = serde_json::json!({ "settings": settings, "data": args.data, "demos_per_folder": pool.counts() });
+        write_atomic(
+            &args.out.join("config.json"),
+            serde_json::to_string_pretty(&config)?.as_bytes(),
+        )?;
+        // The relative CLIP path is resolved from a checkpoint folder inside --out.
+        Trainer::new(settings, &args.out.join("ckpt"))?
+    };
+    let start = trainer.step();
+    let log_path = args.out.join("log.jsonl");
+    truncate_log(&log_path, start)?;
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)?;
+    let best_path = args.out.join("best.json");
+    let mut best: Option<Best> = std::fs::read_to_string(&best_path)
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok());
+
+    let s = trainer.settings().clone();
+    eprintln!(
+        "training `{}` ({} trainable values, {} rotations) on {} folder(s) {:?}, steps {start}..{}",
+        s.model.name,
+        trainer.store().trainable_count(),
+        s.model.n_rotations,
+        pool.counts().len(),
+        pool.counts(),
+        args.steps
+    );
+    let bar = ProgressBar::new(args.steps);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}, eta {eta}]",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(start);
+    let mut ema: Option<f32> = None;
+    while trainer.step() < args.steps {
+        let step = trainer.step();
+        let sample = pool.draw(s.seed, step, s.model.n_rotations, s.augment)?;
+        let st = trainer
+            .train_step(&sample)
+            .with_context(|| format!("step {}", step + 1))?;
+        let nll = st.pick_nll + st.place_nll;
+        ema = Some(ema.map_or(nll, |e| 0.95 * e + 0.05 * nll));
+        writeln!(log, "{}", serde_json::to_string(&st)?)?;
+        bar.set_position(st.step);
+        bar.set_message(format!(
+            "nll {:.3} (avg {:.3}), {:.2} s/step",
+            nll,
+            ema.unwrap_or(nll),
+            st.seconds
+        ));
+        if st.step % args.save_every.max(1) == 0 || st.step == args.steps {
+            let name = format!("ckpt-{:07}", st.step);
+            let dir = args.out.join(&name);
+            trainer.save(&dir)?;
+            write_atomic(&latest_file, name.as_bytes())?;
+            if args.val_episodes > 0 {
+                bar.set_message(format!(
+                    "validating {} episodes × {} tasks",
+                    args.val_episodes,
+                    val_tasks.len()
+                ));
+                let rep = validate(
+                    trainer.inference_model()?,
+                    &val_tasks,
+                    args.val_episodes,
+                    args.val_max_steps,
+                )?;
+                writeln!(
+                    log,
+                    "{}",
+                    serde_json::json!({ "step": st.step, "val": rep })
+                )?;
+                bar.println(format!(
+                    "step {}: val mean reward {:.3} {:?}",
+                    st.step, rep.mean, rep.per_task
+                ));
+                if best.as_ref().is_none_or(|b| rep.mean > b.val_mean) {
+                    copy_dir_atomic(&dir, &args.out.join("best"))?;
+                    let b = Best {
+                        step: st.step,
+                        val_mean: rep.mean,
+                    };
+                    write_atomic(&best_path, serde_json::to_string(&b)?.as_bytes())?;
+                    best = Some(b);
+                }
+            }
+        }
+    }
+    bar.finish();
+    if let Some(b) = &best {
+        eprintln!(
+            "best checkpoint: step {} (val mean reward {:.3}) in `{}`",
+            b.step,
+            b.val_mean,
+            args.out.join("best").display()
+        );
+    }
+    eprintln!(
+        "latest checkpoint: step {} in `{}`",
+        checkpoint_step(&args.out.join(std::fs::read_to_string(&latest_file)?.trim()))?,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Keeps only the log lines of steps ≤ `step` (a resumed run rewrites what followed its
+/// checkpoint).
+fn truncate_log(path: &Path, step: u64) -> anyhow::Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: Vec<&str> = text
+        .lines()
+        .filter(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|v| v.get("step").and_then(|s| s.as_u64()))
+                .is_some_and(|s| s <= step)
+        })
+        .collect();
+    let mut out = kept.join("\n");
+    if !out.is_empty() {
+        out.push('\n');
+    }
+    write_atomic(path, out.as_bytes())
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    tmp.write_all(bytes)?;
+    tmp.persist(path)
+        .with_context(|| format!("cannot write `{}`", path.display()))?;
+    Ok(())
+}
+
+fn copy_atomic(from: &Path, to: &Path) -> anyhow::Result<()> {
+    let bytes =
+        std::fs::read(from).with_context(|| format!("cannot read --clip `{}`", from.display()))?;
+    write_atomic(to, &bytes)
+}
+
+fn copy_dir_atomic(from: &Path, to: &Path) -> anyhow::Result<()> {
+    let tmp = to.with_extension("tmp");
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp)?;
+    for e in std::fs::read_dir(from)? {
+        let e = e?;
+        std::fs::copy(e.path(), tmp.join(e.file_name()))?;
+    }
+    replace_dir(&tmp, to)?;
+    Ok(())
+}

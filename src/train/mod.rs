@@ -1,0 +1,28 @@
+//! Training: fine-tuning the CLIPort streams on oracle demonstrations (`cliport train`) and the
+//! contrastive pretraining of a small "tabletop CLIP" (`cliport pretrain-clip`).
+//!
+//! * [`params`] serves the model code its tensors (trainable `Var`s, frozen CLIP constants);
+//! * [`correlation`] is the place correlation with a backward pass (FFT both ways);
+//! * [`sample`] draws seeded, augmented training records; [`loss`] the one-hot cross-entropy;
+//! * [`adamw`] the optimiser with saveable state; [`trainer`] one step, checkpoints, resume;
+//! * [`validate`] mean reward of the oracle-free agent on val-split episodes;
+//! * [`contrastive`] / [`clip_data`] the CLIP pretraining (symmetric InfoNCE on renders).
+
+pub mod adamw;
+pub mod clip_data;
+pub mod contrastive;
+pub mod correlation;
+mod error;
+pub mod init;
+pub mod loss;
+pub mod params;
+pub mod sample;
+pub mod trainer;
+pub mod validate;
+
+pub use adamw::{AdamW, AdamWParams};
+pub use error::TrainError;
+pub use params::{FrozenClip, ParamStore};
+pub use sample::{DemoPool, Sample};
+pub use trainer::{load_checkpoint_model, ClipSource, StepStats, TrainSettings, Trainer};
+pub use validate::{validate, ValReport};

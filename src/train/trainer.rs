@@ -1,0 +1,310 @@
+//! One training step of the CLIPort transporter, and its checkpoints.
+//!
+//! A checkpoint is a folder written atomically (`<name>.tmp` then renamed):
+//! `model.safetensors` (trained tensors and BatchNorm buffers under the original key names,
+//! CLIP excluded), `optimizer.safetensors` (AdamW moments), `state.json` (step, settings, where
+//! the frozen CLIP comes from). [`load_checkpoint_model`] turns one back into a [`Cliport`].
+
+use super::adamw::{AdamW, AdamWParams};
+use super::correlation;
+use super::loss::{pick_loss, place_loss};
+use super::params::{FrozenClip, ParamStore};
+use super::sample::Sample;
+use super::TrainError;
+use crate::clip::ClipTokenizer;
+use crate::model::{BnMode, Cliport, EncodedInstruction, ModelConfig};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Where the frozen CLIP of a run comes from (recorded in every checkpoint).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClipSource {
+    /// A CLIP safetensors file (OpenAI names); a relative path is relative to the checkpoint.
+    File(PathBuf),
+    /// A seeded random CLIP (smoke runs only).
+    Random { seed: u64 },
+}
+
+impl ClipSource {
+    fn frozen(&self, base: &Path) -> Result<FrozenClip, TrainError> {
+        match self {
+            Self::File(p) => FrozenClip::from_file(&if p.is_absolute() {
+                p.clone()
+            } else {
+                base.join(p)
+            }),
+            Self::Random { seed } => Ok(FrozenClip::Random { seed: *seed }),
+        }
+    }
+}
+
+/// What fixes a run (stored in each checkpoint; `--resume` reuses it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainSettings {
+    pub model: ModelConfig,
+    pub optim: AdamWParams,
+    /// Seed of the initial weights, of the record drawn at each step and of its augmentation.
+    pub seed: u64,
+    /// The SE(2) augmentation of spec §15.1.
+    pub augment: bool,
+    pub clip: ClipSource,
+}
+
+/// Losses and time of one step.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepStats {
+    pub step: u64,
+    /// pick + place loss as the original defines them (mean over entries).
+    pub loss: f32,
+    /// −log p of the expert pick pixel.
+    pub pick_nll: f32,
+    /// −log p of the expert (rotation, place pixel).
+    pub place_nll: f32,
+    pub seconds: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct StateFile {
+    format: String,
+    step: u64,
+    settings: TrainSettings,
+}
+
+const STATE_FORMAT: &str = "cliport-train-checkpoint/1";
+
+/// The transporter being trained, its optimiser and step counter.
+pub struct Trainer {
+    settings: TrainSettings,
+    store: ParamStore,
+    opt: AdamW,
+    step: u64,
+    tokenizer: ClipTokenizer,
+    text: HashMap<String, EncodedInstruction>,
+}
+
+impl Trainer {
+    /// A fresh run: initial weights from the seed; `base` resolves a relative CLIP path.
+    pub fn new(settings: TrainSettings, base: &Path) -> Result<Self, TrainError> {
+        Self::build(settings, base, None, 0, None)
+    }
+
+    fn build(
+        settings: TrainSettings,
+        base: &Path,
+        weights: Option<HashMap<String, Tensor>>,
+        step: u64,
+        optim: Option<HashMap<String, Tensor>>,
+    ) -> Result<Self, TrainError> {
+        let store = ParamStore::transporter(settings.clip.frozen(base)?, settings.seed);
+        if let Some(w) = weights {
+            store.load(w)?;
+        }
+        // Building once creates every variable.
+        Cliport::new(&settings.model, store.var_builder())?;
+        let mut opt = AdamW::new(store.vars(), settings.optim)?;
+        if let Some(o) = optim {
+            opt.restore(&o, step)?;
+        }
+        Ok(Self {
+            settings,
+            store,
+            opt,
+            step,
+            tokenizer: ClipTokenizer::bundled()?,
+            text: HashMap::new(),
+        })
+    }
+
+    pub fn settings(&self) -> &TrainSettings {
+        &self.settings
+    }
+
+    /// Steps taken so far.
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+
+    pub fn store(&self) -> &ParamStore {
+        &self.store
+    }
+
+    /// The network on the current weights (tensors shared with training: use it for one
+    /// step, then rebuild).
+    fn live_model(&self) -> Result<Cliport, TrainError> {
+        let mut m = Cliport::new(&self.settings.model, self.store.var_builder())?;
+        // Every semantic stream holds the same frozen CLIP.
+        m.set_shared_text(true, true);
+        Ok(m)
+    }
+
+    /// A detached copy of the current network, for evaluation.
+    pub fn inference_model(&self) -> Result<Cliport, TrainError> {
+        let map: HashMap<String, Tensor> = self.store.full_state()?.into_iter().collect();
+        let mut m = Cliport::new(
+            &self.settings.model,
+            VarBuilder::from_tensors(map, DType::F32, &Device::Cpu),
+        )?;
+        m.set_shared_text(true, true);
+        Ok(m)
+    }
+
+    fn encoded(
+        &mut self,
+        model: &Cliport,
+        instruction: &str,
+    ) -> Result<EncodedInstruction, TrainError> {
+        if let Some(e) = self.text.get(instruction) {
+            return Ok(e.clone());
+        }
+        let ids = self.tokenizer.encode(instruction)?;
+        let n = ids.len();
+        let e = model.encode(&Tensor::from_vec(ids, (1, n), &Device::Cpu)?)?;
+        self.text.insert(instruction.to_string(), e.clone());
+        Ok(e)
+    }
+
+    /// Losses of a sample without updating anything.
+    pub fn evaluate(&mut self, s: &Sample) -> Result<StepStats, TrainError> {
+        let t = Instant::now();
+        let model = self.live_model()?;
+        let (loss, pick_nll, place_nll) = self.losses(&model, s)?;
+        Ok(StepStats {
+            step: self.step,
+            loss: loss.to_scalar()?,
+            pick_nll,
+            place_nll,
+            seconds: t.elapsed().as_secs_f64(),
+        })
+    }
+
+    fn losses(&mut self, model: &Cliport, s: &Sample) -> Result<(Tensor, f32, f32), TrainError> {
+        let l = self.encoded(model, &s.instruction)?;
+        let img = model.image_tensor(&s.image)?;
+        // Training mode: every BatchNorm normalises with the statistics of the current call.
+        let pick = model.attention.forward(&img, &l.attention, BnMode::Batch)?;
+        let pl = pick_loss(&pick, s.pick.row, s.pick.col)?;
+        let f = model
+            .transport
+            .features(&img, s.pick, &l.key, &l.query, BnMode::Batch)?;
+        let place = correlation::place_logits(&f.key, &f.kernel, self.settings.model.pad_size())?;
+        let ql = place_loss(&place, s.rot, s.place.row, s.place.col)?;
+        Ok(((pl.loss + ql.loss)?, pl.nll, ql.nll))
+    }
+
+    /// One AdamW update on one sample (batch size 1, as the original).
+    pub fn train_step(&mut self, s: &Sample) -> Result<StepStats, TrainError> {
+        let t = Instant::now();
+        let model = self.live_model()?;
+        let (loss, pick_nll, place_nll) = self.losses(&model, s)?;
+        let grads = loss.backward()?;
+        self.opt.step(&grads)?;
+        self.step += 1;
+        Ok(StepStats {
+            step: self.step,
+            loss: loss.to_scalar()?,
+            pick_nll,
+            place_nll,
+            seconds: t.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// Writes the checkpoint folder `dir` atomically (an existing one is replaced).
+    pub fn save(&self, dir: &Path) -> Result<(), TrainError> {
+        let tmp = sibling(dir, "tmp");
+        let _ = std::fs::remove_dir_all(&tmp);
+        std::fs::create_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
+        let model: HashMap<String, Tensor> = self.store.trained_state()?.into_iter().collect();
+        candle_core::safetensors::save(&model, tmp.join("model.safetensors"))?;
+        candle_core::safetensors::save(&self.opt.state(), tmp.join("optimizer.safetensors"))?;
+        let state = StateFile {
+            format: STATE_FORMAT.into(),
+            step: self.step,
+            settings: self.settings.clone(),
+        };
+        let json =
+            serde_json::to_string_pretty(&state).map_err(|e| TrainError::Data(e.to_string()))?;
+        std::fs::write(tmp.join("state.json"), json).map_err(|e| TrainError::io(&tmp, e))?;
+        replace_dir(&tmp, dir)
+    }
+
+    /// Continues from a checkpoint folder written by [`Self::save`].
+    pub fn resume(dir: &Path) -> Result<Self, TrainError> {
+        let state = read_state(dir)?;
+        let weights = read_map(&dir.join("model.safetensors"))?;
+        let optim = read_map(&dir.join("optimizer.safetensors"))?;
+        Self::build(state.settings, dir, Some(weights), state.step, Some(optim))
+    }
+}
+
+fn read_state(dir: &Path) -> Result<StateFile, TrainError> {
+    let p = dir.join("state.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| TrainError::io(&p, e))?;
+    let state: StateFile = serde_json::from_str(&text).map_err(|e| TrainError::BadCheckpoint {
+        path: p.clone(),
+        why: e.to_string(),
+    })?;
+    if state.format != STATE_FORMAT {
+        return Err(TrainError::BadCheckpoint {
+            path: p,
+            why: format!("format `{}`, expected `{STATE_FORMAT}`", state.format),
+        });
+    }
+    Ok(state)
+}
+
+fn read_map(p: &Path) -> Result<HashMap<String, Tensor>, TrainError> {
+    if !p.exists() {
+        return Err(TrainError::BadCheckpoint {
+            path: p.to_path_buf(),
+            why: "file missing".into(),
+        });
+    }
+    Ok(candle_core::safetensors::load(p, &Device::Cpu)?)
+}
+
+/// The step a checkpoint folder was saved at.
+pub fn checkpoint_step(dir: &Path) -> Result<u64, TrainError> {
+    Ok(read_state(dir)?.step)
+}
+
+/// The network of a checkpoint folder, ready for inference (its config's BatchNorm mode).
+pub fn load_checkpoint_model(dir: &Path) -> Result<Cliport, TrainError> {
+    let state = read_state(dir)?;
+    let store = ParamStore::transporter(state.settings.clip.frozen(dir)?, state.settings.seed);
+    store.load(read_map(&dir.join("model.safetensors"))?)?;
+    Cliport::new(&state.settings.model, store.var_builder())?;
+    let map: HashMap<String, Tensor> = store.full_state()?.into_iter().collect();
+    let mut m = Cliport::new(
+        &state.settings.model,
+        VarBuilder::from_tensors(map, DType::F32, &Device::Cpu),
+    )?;
+    m.set_shared_text(true, true);
+    Ok(m)
+}
+
+fn sibling(dir: &Path, ext: &str) -> PathBuf {
+    let mut name = dir
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
+    name.push(format!(".{ext}"));
+    dir.with_file_name(name)
+}
+
+/// Moves the finished folder `tmp` to `dir`, replacing an existing `dir` without leaving a
+/// half-written one behind.
+pub fn replace_dir(tmp: &Path, dir: &Path) -> Result<(), TrainError> {
+    let old = sibling(dir, "old");
+    let _ = std::fs::remove_dir_all(&old);
+    if dir.exists() {
+        std::fs::rename(dir, &old).map_err(|e| TrainError::io(dir, e))?;
+    }
+    std::fs::rename(tmp, dir).map_err(|e| TrainError::io(dir, e))?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
+}

@@ -1,0 +1,145 @@
+//! Training smoke tests: a few steps on a few oracle demos lower the loss, and a resumed run
+//! continues exactly where the uninterrupted one would be.
+
+use cliport::data::{episode_file_name, write_episode, EpisodeData};
+use cliport::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
+use cliport::model::ModelConfig;
+use cliport::tasks::{make_task_in, split_seeds, Split};
+use cliport::train::{AdamWParams, ClipSource, DemoPool, TrainSettings, Trainer};
+use std::path::Path;
+
+const TASK: &str = "put-block-in-bowl-seen-colors";
+
+/// Writes `n` solved oracle episodes of TASK into `dir`.
+fn write_demos(dir: &Path, n: usize) {
+    let mut task = make_task_in(TASK, Split::Train).unwrap();
+    let mut saved = 0;
+    for seed in split_seeds(Split::Train, 4 * n, None) {
+        let mut steps: Vec<StepRecord> = Vec::new();
+        let r = run_episode(
+            task.as_mut(),
+            seed,
+            Policy::Oracle,
+            &EpisodeOptions::default(),
+            &mut |s, _| steps.push(s.clone()),
+        )
+        .unwrap();
+        if r.success {
+            write_episode(
+                &dir.join(episode_file_name(saved, seed)),
+                &EpisodeData::from_run("train", steps, &r),
+            )
+            .unwrap();
+            saved += 1;
+            if saved == n {
+                return;
+            }
+        }
+    }
+    panic!("the oracle solved fewer than {n} episodes");
+}
+
+fn settings(lr: f64, rotations: usize) -> TrainSettings {
+    let mut model = ModelConfig::tiny();
+    model.n_rotations = rotations;
+    TrainSettings {
+        model,
+        optim: AdamWParams {
+            lr,
+            ..Default::default()
+        },
+        seed: 3,
+        augment: true,
+        clip: ClipSource::Random { seed: 1 },
+    }
+}
+
+#[test]
+fn a_few_steps_lower_the_loss_on_the_demos() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_demos(tmp.path(), 2);
+    let pool = DemoPool::open(&[tmp.path().to_path_buf()], None).unwrap();
+    let s = settings(2e-3, 8);
+    let mut trainer = Trainer::new(s.clone(), tmp.path()).unwrap();
+    // Three fixed (unaugmented) samples; the loss is measured on them before and after.
+    let samples: Vec<_> = (0..3)
+        .map(|i| pool.draw(s.seed, i, s.model.n_rotations, false).unwrap())
+        .collect();
+    let total = |t: &mut Trainer| -> f32 {
+        samples
+            .iter()
+            .map(|x| t.evaluate(x).unwrap())
+            .map(|st| st.pick_nll + st.place_nll)
+            .sum()
+    };
+    let before = total(&mut trainer);
+    for round in 0..4 {
+        for x in &samples {
+            let st = trainer.train_step(x).unwrap();
+            assert!(st.loss.is_finite(), "round {round}: loss {}", st.loss);
+        }
+    }
+    let after = total(&mut trainer);
+    eprintln!("summed nll over 3 samples: {before:.3} → {after:.3}");
+    assert!(
+        after < 0.9 * before,
+        "loss did not go down: {before} → {after}"
+    );
+    assert_eq!(trainer.step(), 12);
+}
+
+#[test]
+fn resume_continues_like_an_uninterrupted_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("demos");
+    std::fs::create_dir_all(&data).unwrap();
+    write_demos(&data, 2);
+    let pool = DemoPool::open(&[data], None).unwrap();
+    let s = settings(1e-3, 4);
+    let draw = |step: u64| {
+        pool.draw(s.seed, step, s.model.n_rotations, s.augment)
+            .unwrap()
+    };
+
+    let mut a = Trainer::new(s.clone(), tmp.path()).unwrap();
+    for _ in 0..2 {
+        a.train_step(&draw(a.step())).unwrap();
+    }
+    let ckpt = tmp.path().join("ckpt-2");
+    a.save(&ckpt).unwrap();
+    let mut cont = Vec::new();
+    for _ in 0..2 {
+        cont.push(a.train_step(&draw(a.step())).unwrap().loss);
+    }
+
+    let mut b = Trainer::resume(&ckpt).unwrap();
+    assert_eq!(b.step(), 2);
+    let mut resumed = Vec::new();
+    for _ in 0..2 {
+        resumed.push(b.train_step(&draw(b.step())).unwrap().loss);
+    }
+    for (x, y) in cont.iter().zip(&resumed) {
+        assert!(
+            (x - y).abs() <= 1e-4 * x.abs().max(1e-12),
+            "uninterrupted {cont:?} vs resumed {resumed:?}"
+        );
+    }
+    let (wa, wb) = (
+        a.store().trained_state().unwrap(),
+        b.store().trained_state().unwrap(),
+    );
+    assert_eq!(wa.len(), wb.len());
+    for (k, ta) in &wa {
+        let d = (ta - &wb[k])
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(d < 1e-5, "{k} differs by {d}");
+    }
+    // A missing checkpoint is an error, not a fresh start.
+    assert!(Trainer::resume(&tmp.path().join("nope")).is_err());
+}
