@@ -1,5 +1,6 @@
 //! Training smoke tests: a few steps on a few oracle demos lower the loss, and a resumed run
-//! continues exactly where the uninterrupted one would be.
+//! continues exactly where the uninterrupted one would be. Tiny preset with 2 place rotations
+//! (a step of the 36-rotation tiny model takes tens of seconds on 2 busy cores).
 
 use cliport::data::{episode_file_name, write_episode, EpisodeData};
 use cliport::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
@@ -59,10 +60,10 @@ fn a_few_steps_lower_the_loss_on_the_demos() {
     let tmp = tempfile::tempdir().unwrap();
     write_demos(tmp.path(), 2);
     let pool = DemoPool::open(&[tmp.path().to_path_buf()], None).unwrap();
-    let s = settings(2e-3, 8);
+    let s = settings(1e-4, 2);
     let mut trainer = Trainer::new(s.clone(), tmp.path()).unwrap();
-    // Three fixed (unaugmented) samples; the loss is measured on them before and after.
-    let samples: Vec<_> = (0..3)
+    // Two fixed (unaugmented) samples; the loss is measured on them before and after.
+    let samples: Vec<_> = (0..2)
         .map(|i| pool.draw(s.seed, i, s.model.n_rotations, false).unwrap())
         .collect();
     let total = |t: &mut Trainer| -> f32 {
@@ -73,19 +74,19 @@ fn a_few_steps_lower_the_loss_on_the_demos() {
             .sum()
     };
     let before = total(&mut trainer);
-    for round in 0..4 {
+    for round in 0..2 {
         for x in &samples {
             let st = trainer.train_step(x).unwrap();
             assert!(st.loss.is_finite(), "round {round}: loss {}", st.loss);
         }
     }
     let after = total(&mut trainer);
-    eprintln!("summed nll over 3 samples: {before:.3} → {after:.3}");
+    eprintln!("summed nll over 2 samples: {before:.3} → {after:.3}");
     assert!(
         after < 0.9 * before,
         "loss did not go down: {before} → {after}"
     );
-    assert_eq!(trainer.step(), 12);
+    assert_eq!(trainer.step(), 4);
 }
 
 #[test]
@@ -95,29 +96,21 @@ fn resume_continues_like_an_uninterrupted_run() {
     std::fs::create_dir_all(&data).unwrap();
     write_demos(&data, 2);
     let pool = DemoPool::open(&[data], None).unwrap();
-    let s = settings(1e-3, 4);
+    let s = settings(1e-4, 2);
     let draw = |step: u64| {
         pool.draw(s.seed, step, s.model.n_rotations, s.augment)
             .unwrap()
     };
 
     let mut a = Trainer::new(s.clone(), tmp.path()).unwrap();
-    for _ in 0..2 {
-        a.train_step(&draw(a.step())).unwrap();
-    }
-    let ckpt = tmp.path().join("ckpt-2");
+    a.train_step(&draw(a.step())).unwrap();
+    let ckpt = tmp.path().join("ckpt-1");
     a.save(&ckpt).unwrap();
-    let mut cont = Vec::new();
-    for _ in 0..2 {
-        cont.push(a.train_step(&draw(a.step())).unwrap().loss);
-    }
+    let cont = vec![a.train_step(&draw(a.step())).unwrap().loss];
 
     let mut b = Trainer::resume(&ckpt).unwrap();
-    assert_eq!(b.step(), 2);
-    let mut resumed = Vec::new();
-    for _ in 0..2 {
-        resumed.push(b.train_step(&draw(b.step())).unwrap().loss);
-    }
+    assert_eq!(b.step(), 1);
+    let resumed = vec![b.train_step(&draw(b.step())).unwrap().loss];
     for (x, y) in cont.iter().zip(&resumed) {
         assert!(
             (x - y).abs() <= 1e-4 * x.abs().max(1e-12),

@@ -10,8 +10,8 @@ use rand_chacha::ChaCha8Rng;
 /// Which family of network a tensor belongs to (the two use different conventions).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InitStyle {
-    /// PyTorch's defaults (the transporter streams of the original): convolution and linear
-    /// weights uniform in ±1/√fan_in, biases zero, norms (1, 0).
+    /// The transporter streams: He-uniform convolutions (±√(6/fan_in)), linear weights at
+    /// PyTorch's default ±1/√fan_in, biases zero, norms (1, 0).
     Torch,
     /// OpenAI CLIP's `initialize_parameters` (token embedding N(0, 0.02), positional
     /// N(0, 0.01), projections N(0, width^−½), logit scale ln(1/0.07)); He-uniform
@@ -57,6 +57,14 @@ pub fn init_tensor(name: &str, shape: &[usize], seed: u64, style: InitStyle) -> 
         }
         InitStyle::Clip if shape.len() == 4 => uniform(&mut rng, n, (6.0 / fan_in as f32).sqrt()),
         InitStyle::Clip => normal(&mut rng, n, (fan_in as f32).powf(-0.5)),
+        // He-uniform convolutions: the streams have no normalisation before the decoder, and at
+        // PyTorch's default (±1/√fan_in) the tiny presets' outputs vanish (pick logits spanning
+        // ~4e-5 at init, gradients ~1e-4: nothing learns in a short run).
+        // The last convolution of each residual branch (`conv3`) keeps the default scale, so the
+        // residual sums do not blow up either (He everywhere: pick logits of ~1e3 at init).
+        InitStyle::Torch if shape.len() == 4 && !name.ends_with("conv3.weight") => {
+            uniform(&mut rng, n, (6.0 / fan_in as f32).sqrt())
+        }
         InitStyle::Torch => uniform(&mut rng, n, 1.0 / (fan_in as f32).sqrt()),
     };
     Tensor::from_vec(values, shape, dev)
@@ -83,9 +91,9 @@ mod tests {
 
     #[test]
     fn same_name_same_values_other_name_other_values() {
-        let a = init_tensor("a.conv.weight", &[4, 3, 3, 3], 7, InitStyle::Torch).unwrap();
-        let b = init_tensor("a.conv.weight", &[4, 3, 3, 3], 7, InitStyle::Torch).unwrap();
-        let c = init_tensor("b.conv.weight", &[4, 3, 3, 3], 7, InitStyle::Torch).unwrap();
+        let a = init_tensor("a.fc.weight", &[4, 27], 7, InitStyle::Torch).unwrap();
+        let b = init_tensor("a.fc.weight", &[4, 27], 7, InitStyle::Torch).unwrap();
+        let c = init_tensor("b.fc.weight", &[4, 27], 7, InitStyle::Torch).unwrap();
         let d = |x: &Tensor, y: &Tensor| {
             (x - y)
                 .unwrap()
