@@ -33,14 +33,30 @@ pub enum ClipSource {
 impl ClipSource {
     fn frozen(&self, base: &Path) -> Result<FrozenClip, TrainError> {
         match self {
-            Self::File(p) => FrozenClip::from_file(&if p.is_absolute() {
-                p.clone()
-            } else {
-                base.join(p)
-            }),
+            Self::File(p) => FrozenClip::from_file(&resolve(base, p)),
             Self::Random { seed } => Ok(FrozenClip::Random { seed: *seed }),
         }
     }
+}
+
+/// `p` relative to the folder `base`, `..` resolved lexically (`base` need not exist yet).
+fn resolve(base: &Path, p: &Path) -> PathBuf {
+    if p.is_absolute() {
+        return p.to_path_buf();
+    }
+    let mut out = base.to_path_buf();
+    for c in p.components() {
+        match c {
+            std::path::Component::ParentDir => {
+                if !out.pop() {
+                    out.push("..");
+                }
+            }
+            std::path::Component::CurDir => {}
+            other => out.push(other),
+        }
+    }
+    out
 }
 
 /// What fixes a run (stored in each checkpoint; `--resume` reuses it).
