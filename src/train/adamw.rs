@@ -78,8 +78,11 @@ impl AdamW {
             let Some(g) = grads.get(s.var.as_tensor()) else {
                 continue;
             };
-            s.m = ((&s.m * p.beta1)? + (g * (1.0 - p.beta1))?)?;
-            s.v = ((&s.v * p.beta2)? + (g.sqr()? * (1.0 - p.beta2))?)?;
+            // Gradients carry the graph of the step that made them: the moments must not, or
+            // every step's graph stays alive through them (memory grows without bound).
+            let g = g.detach();
+            s.m = ((&s.m * p.beta1)? + (&g * (1.0 - p.beta1))?)?.detach();
+            s.v = ((&s.v * p.beta2)? + (g.sqr()? * (1.0 - p.beta2))?)?.detach();
             let update = ((&s.m / bc1)? / ((&s.v / bc2)?.sqrt()? + p.eps)?)?;
             let theta = (s.var.as_tensor() * (1.0 - p.lr * p.weight_decay))?;
             s.var.set(&(theta - (update * p.lr)?)?)?;
