@@ -3,9 +3,13 @@
 
 use super::{Action, Affordances, Agent, AgentError, Pose};
 use crate::clip::ClipTokenizer;
-use crate::model::{Cliport, Decision, EncodedInstruction, StageTimes};
+use crate::model::{
+    load_cliport, Cliport, Decision, EncodedInstruction, LoadError, LoadReport, ModelConfig,
+    StageTimes,
+};
 use crate::render::{pixel_to_world, Observation, Pixel, OBS_W};
 use candle_core::{Device, Tensor};
+use std::path::Path;
 
 /// A CLIPort policy: the network, the CLIP tokenizer and the last act's affordances.
 pub struct CliportAgent {
@@ -19,7 +23,34 @@ pub struct CliportAgent {
 
 impl CliportAgent {
     pub fn new(model: Cliport, tokenizer: ClipTokenizer) -> Self {
-        Self { model, tokenizer, cached: None, affordances: None, last_times: None }
+        Self {
+            model,
+            tokenizer,
+            cached: None,
+            affordances: None,
+            last_times: None,
+        }
+    }
+
+    /// Loads weights (an original `.ckpt` or our safetensors; the preset is detected from the
+    /// keys unless `cfg` is given) and the bundled CLIP tokenizer. The report says how many
+    /// CLIP tensors the three copies share.
+    pub fn load(path: &Path, cfg: Option<&ModelConfig>) -> Result<(Self, LoadReport), LoadError> {
+        let tokenizer =
+            ClipTokenizer::bundled().map_err(|e| LoadError::Tokenizer(e.to_string()))?;
+        let (model, report) = load_cliport(path, cfg)?;
+        Ok((Self::new(model, tokenizer), report))
+    }
+
+    /// An agent on the parity fixtures' formula weights (tests, benchmarks).
+    pub fn formula(cfg: &ModelConfig) -> Result<Self, LoadError> {
+        let tokenizer =
+            ClipTokenizer::bundled().map_err(|e| LoadError::Tokenizer(e.to_string()))?;
+        let model = Cliport::formula(cfg).map_err(|e| LoadError::Build {
+            path: "formula weights".into(),
+            source: e,
+        })?;
+        Ok(Self::new(model, tokenizer))
     }
 
     pub fn model(&self) -> &Cliport {
@@ -32,14 +63,20 @@ impl CliportAgent {
     }
 
     /// The instruction's encoding, computed once per distinct instruction.
-    fn encoded(&mut self, instruction: &str) -> Result<(EncodedInstruction, std::time::Duration), AgentError> {
+    fn encoded(
+        &mut self,
+        instruction: &str,
+    ) -> Result<(EncodedInstruction, std::time::Duration), AgentError> {
         if let Some((s, e)) = &self.cached {
             if s == instruction {
                 return Ok((e.clone(), std::time::Duration::ZERO));
             }
         }
         let t = std::time::Instant::now();
-        let ids = self.tokenizer.encode(instruction).map_err(|e| AgentError::Instruction(e.to_string()))?;
+        let ids = self
+            .tokenizer
+            .encode(instruction)
+            .map_err(|e| AgentError::Instruction(e.to_string()))?;
         let n = ids.len();
         let tokens = Tensor::from_vec(ids, (1, n), &Device::Cpu).map_err(model_err)?;
         let e = self.model.encode(&tokens).map_err(model_err)?;
@@ -57,7 +94,10 @@ fn model_err(e: candle_core::Error) -> AgentError {
 pub fn decision_to_action(d: &Decision, hwc: &[f32], n_rotations: usize) -> Action {
     let world = |p: Pixel| {
         let (x, y) = pixel_to_world(p);
-        let z = hwc.get((p.row * OBS_W + p.col) * 6 + 3).copied().unwrap_or(0.0) as f64;
+        let z = hwc
+            .get((p.row * OBS_W + p.col) * 6 + 3)
+            .copied()
+            .unwrap_or(0.0) as f64;
         [x, y, z]
     };
     let theta = d.rot_index as f64 * std::f64::consts::TAU / n_rotations as f64;
@@ -81,14 +121,22 @@ impl Agent for CliportAgent {
         let (l, encode_time) = self.encoded(instruction)?;
         let hwc = obs.to_input_hwc();
         let img = self.model.image_tensor(&hwc).map_err(model_err)?;
-        let times = StageTimes { encode_text: encode_time, total: encode_time, ..Default::default() };
+        let times = StageTimes {
+            encode_text: encode_time,
+            total: encode_time,
+            ..Default::default()
+        };
         let d = self.model.decide(&img, &l, times).map_err(model_err)?;
         let r = self.model.config().n_rotations;
         let action = decision_to_action(&d, &hwc, r);
         let hw = d.pick_probs.len();
         let place = d.place_probs[d.rot_index * hw..(d.rot_index + 1) * hw].to_vec();
         self.last_times = Some(d.times.clone());
-        self.affordances = Some(Affordances { pick: d.pick_probs, place, place_rot: d.rot_index });
+        self.affordances = Some(Affordances {
+            pick: d.pick_probs,
+            place,
+            place_rot: d.rot_index,
+        });
         Ok(action)
     }
 

@@ -147,7 +147,22 @@ impl TextTower {
     /// tokens [B, context] (any integer dtype) → (sentence feature [B, embed_dim] read at the
     /// first end-of-text token, `ln_final` output [B, context, width]).
     pub fn forward(&self, tokens: &Tensor) -> Result<(Tensor, Tensor)> {
-        let (b, l) = tokens.dims2()?;
+        let ids = self.check_ids(tokens)?;
+        let l = ids.dim(1)?;
+        self.run(&ids, l)
+    }
+
+    /// Only the sentence feature [B, embed_dim]. The mask is causal, so positions after the
+    /// last end token cannot change it: the tower runs on the first `max(eot) + 1` positions
+    /// only (13 of 77 for a typical instruction).
+    pub fn sentence_feature(&self, tokens: &Tensor) -> Result<Tensor> {
+        let ids = self.check_ids(tokens)?;
+        let used = first_argmax(&ids)?.into_iter().max().unwrap_or(0) as usize + 1;
+        Ok(self.run(&ids, used)?.0)
+    }
+
+    fn check_ids(&self, tokens: &Tensor) -> Result<Tensor> {
+        let (_, l) = tokens.dims2()?;
         if l != self.context_length {
             candle_core::bail!(
                 "text tokens must be [B, {}], found {:?}",
@@ -156,13 +171,27 @@ impl TextTower {
             );
         }
         let ids = tokens.to_dtype(DType::U32)?;
+        let vocab = self.token_embedding.dim(0)?;
+        let max = ids.flatten_all()?.max(0)?.to_scalar::<u32>()? as usize;
+        if max >= vocab {
+            candle_core::bail!("token id {max} is outside the vocabulary of {vocab}");
+        }
+        Ok(ids)
+    }
+
+    /// The tower on the first `l` positions of `ids` [B, context] (u32).
+    fn run(&self, ids: &Tensor, l: usize) -> Result<(Tensor, Tensor)> {
+        let b = ids.dim(0)?;
+        let ids = ids.narrow(1, 0, l)?.contiguous()?;
+        let mask = self.mask.narrow(0, 0, l)?.narrow(1, 0, l)?.contiguous()?;
+        let pos = self.positional_embedding.narrow(0, 0, l)?;
         let x = self
             .token_embedding
             .index_select(&ids.flatten_all()?, 0)?
             .reshape((b, l, ()))?;
-        let mut x = x.broadcast_add(&self.positional_embedding)?;
+        let mut x = x.broadcast_add(&pos)?;
         for block in &self.blocks {
-            x = block.forward(&x, &self.mask)?;
+            x = block.forward(&x, &mask)?;
         }
         let emb = self.ln_final.forward(&x)?;
         // The end token has the largest id, so argmax finds it (first maximum, as torch).
@@ -220,6 +249,22 @@ mod tests {
         assert_eq!(m[2][2], 0.0);
         let ids = Tensor::new(&[[5u32, 9, 9, 0], [1, 2, 3, 4]], &Device::Cpu)?;
         assert_eq!(first_argmax(&ids)?, vec![1, 3]);
+        // Ids beyond the vocabulary and wrong lengths are errors, not panics.
+        let cfg = ClipConfig::tiny();
+        let vb = VarBuilder::from_backend(
+            Box::new(crate::checkpoint::FormulaBackend::new()),
+            DType::F32,
+            Device::Cpu,
+        );
+        let tower = TextTower::new(&cfg, vb)?;
+        let mut bad = vec![0u32; 77];
+        bad[1] = 60000;
+        assert!(tower
+            .forward(&Tensor::from_vec(bad, (1, 77), &Device::Cpu)?)
+            .is_err());
+        assert!(tower
+            .forward(&Tensor::zeros((1, 5), DType::U32, &Device::Cpu)?)
+            .is_err());
         Ok(())
     }
 }

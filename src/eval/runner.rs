@@ -57,16 +57,25 @@ pub fn run_sweep(
     let mut records = Vec::with_capacity(jobs.len());
     let mut reward_sum = 0.0;
     let mut new_episodes = 0usize;
+    let mut resumed_since_new = false;
     for job in &jobs {
         let stored = match opts.store {
             Some(store) => store.get(job)?,
             None => None,
         };
         let rec = match stored {
-            Some(rec) => rec,
+            Some(rec) => {
+                resumed_since_new = true;
+                rec
+            }
             None => {
                 if opts.max_new_episodes.is_some_and(|m| new_episodes >= m) {
                     break;
+                }
+                if resumed_since_new {
+                    // Episodes read back from --out took no time: estimate from new ones only.
+                    progress.reset_eta();
+                    resumed_since_new = false;
                 }
                 progress.set_message(format!(
                     "mean reward {} · {} seed {}",
@@ -114,5 +123,125 @@ fn mean_text(sum: f64, n: usize) -> String {
         "–".to_string()
     } else {
         format!("{:.3}", sum / n as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::sweep::tests::def;
+    use super::*;
+
+    /// Scores each job by its position, counting the episodes it is asked to play.
+    struct Fake {
+        played: Vec<usize>,
+    }
+
+    impl EpisodeSource for Fake {
+        fn run(&mut self, job: &Job) -> Result<EpisodeOutcome, EvalError> {
+            self.played.push(job.index);
+            let r = (job.index % 4) as f64 / 3.0;
+            Ok(EpisodeOutcome {
+                instruction: job.template.clone(),
+                rewards: vec![r],
+                total_reward: r,
+                steps: 1,
+                success: r >= 1.0,
+            })
+        }
+    }
+
+    #[test]
+    fn resumed_run_plays_only_missing_episodes() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = EpisodeStore::open(dir.path(), &def()).unwrap();
+        let bar = ProgressBar::hidden();
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            store: Some(&store),
+            max_new_episodes: Some(4),
+            ..Default::default()
+        };
+        let part = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert_eq!(fake.played, vec![0, 1, 2, 3]);
+        assert!(!part.meta.complete);
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            store: Some(&store),
+            ..Default::default()
+        };
+        let rest = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert_eq!(fake.played, (4..9).collect::<Vec<_>>());
+        assert!(rest.meta.complete);
+        let whole = run_sweep(
+            &def(),
+            &mut Fake { played: vec![] },
+            &RunOptions::default(),
+            &bar,
+        )
+        .unwrap();
+        assert_eq!(
+            (&rest.summary, &rest.episodes),
+            (&whole.summary, &whole.episodes)
+        );
+    }
+
+    #[test]
+    fn shards_sharing_one_folder_complete_the_sweep() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = EpisodeStore::open(dir.path(), &def()).unwrap();
+        let bar = ProgressBar::hidden();
+        for index in 1..=2 {
+            let opts = RunOptions {
+                shard: Some(Shard { index, count: 2 }),
+                store: Some(&store),
+                ..Default::default()
+            };
+            run_sweep(&def(), &mut Fake { played: vec![] }, &opts, &bar).unwrap();
+        }
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            store: Some(&store),
+            ..Default::default()
+        };
+        let all = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert!(fake.played.is_empty(), "{:?}", fake.played);
+        assert!(all.meta.complete && all.episodes.len() == 9);
+    }
+
+    #[test]
+    fn shard_plays_its_slice() {
+        let bar = ProgressBar::hidden();
+        let mut fake = Fake { played: vec![] };
+        let opts = RunOptions {
+            shard: Some(Shard { index: 2, count: 3 }),
+            ..Default::default()
+        };
+        let r = run_sweep(&def(), &mut fake, &opts, &bar).unwrap();
+        assert_eq!(fake.played, vec![1, 4, 7]);
+        assert_eq!(r.meta.finished_episodes, 3);
+        assert_eq!(r.meta.planned_episodes, 9);
+        assert!(r.meta.complete);
+    }
+
+    #[test]
+    fn failing_episode_stops_the_sweep_with_its_error() {
+        struct Broken;
+        impl EpisodeSource for Broken {
+            fn run(&mut self, job: &Job) -> Result<EpisodeOutcome, EvalError> {
+                Err(EvalError::Episode {
+                    task: job.task.clone(),
+                    seed: job.seed,
+                    message: "boom".into(),
+                })
+            }
+        }
+        let err = run_sweep(
+            &def(),
+            &mut Broken,
+            &RunOptions::default(),
+            &ProgressBar::hidden(),
+        )
+        .unwrap_err();
+        assert_eq!(err.to_string(), "task a, seed 10001: boom");
     }
 }

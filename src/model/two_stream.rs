@@ -9,6 +9,9 @@ use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::VarBuilder;
 use std::time::{Duration, Instant};
 
+/// (key, shape) pairs, in request or state-dict order.
+pub type KeyShapes = Vec<(String, Vec<usize>)>;
+
 /// The two modules, parameters under `attention.` and `transport.`.
 pub struct Cliport {
     cfg: ModelConfig,
@@ -39,6 +42,8 @@ pub struct StageTimes {
     pub correlation: Duration,
     pub place_softmax: Duration,
     pub total: Duration,
+    /// Process CPU time (all threads) of the whole act, where the OS reports it.
+    pub cpu_total: Duration,
 }
 
 /// What act() decides, before pixels become poses.
@@ -60,13 +65,29 @@ impl Cliport {
     pub fn new(cfg: &ModelConfig, vb: VarBuilder) -> Result<Self> {
         let attention = Attention::load(vb.pp("attention"), cfg)?;
         let transport = Transport::load(vb.pp("transport"), cfg)?;
-        Ok(Self { cfg: cfg.clone(), attention, transport, shared_text: [false; 2] })
+        Ok(Self {
+            cfg: cfg.clone(),
+            attention,
+            transport,
+            shared_text: [false; 2],
+        })
     }
 
     /// The network on the parity fixtures' formula weights.
     pub fn formula(cfg: &ModelConfig) -> Result<Self> {
-        let backend = crate::checkpoint::FormulaBackend::new();
-        Self::new(cfg, VarBuilder::from_backend(Box::new(backend), DType::F32, Device::Cpu))
+        Ok(Self::formula_with_requests(cfg)?.0)
+    }
+
+    /// As [`Self::formula`], also returning every (key, shape) the model asked for, in order.
+    pub fn formula_with_requests(cfg: &ModelConfig) -> Result<(Self, KeyShapes)> {
+        let backend = std::sync::Arc::new(crate::checkpoint::FormulaBackend::new());
+        let vb = VarBuilder::from_backend(
+            Box::new(SharedBackend(backend.clone())),
+            DType::F32,
+            Device::Cpu,
+        );
+        let m = Self::new(cfg, vb)?;
+        Ok((m, backend.requested()))
     }
 
     pub fn config(&self) -> &ModelConfig {
@@ -92,16 +113,27 @@ impl Cliport {
         } else {
             self.transport.query_semantic().encode_text(tokens)?
         };
-        Ok(EncodedInstruction { attention, key, query })
+        Ok(EncodedInstruction {
+            attention,
+            key,
+            query,
+        })
     }
 
     /// Raw HWC image (`[H][W][6]` f32, RGB 0..255 + heights) → `[1, 6, H, W]`.
     pub fn image_tensor(&self, hwc: &[f32]) -> Result<Tensor> {
         let (h, w) = self.cfg.in_shape;
         if hwc.len() != h * w * 6 {
-            candle_core::bail!("image has {} values, expected {h}×{w}×6 = {}", hwc.len(), h * w * 6);
+            candle_core::bail!(
+                "image has {} values, expected {h}×{w}×6 = {}",
+                hwc.len(),
+                h * w * 6
+            );
         }
-        Tensor::from_slice(hwc, (h, w, 6), &Device::Cpu)?.permute((2, 0, 1))?.unsqueeze(0)?.contiguous()
+        Tensor::from_slice(hwc, (h, w, 6), &Device::Cpu)?
+            .permute((2, 0, 1))?
+            .unsqueeze(0)?
+            .contiguous()
     }
 
     /// Pick logits `[H, W]`.
@@ -110,22 +142,31 @@ impl Cliport {
     }
 
     /// Place logits `[R, H, W]` for a pick pixel.
-    pub fn place_logits(&self, img: &Tensor, pick: Pixel, l: &EncodedInstruction) -> Result<Tensor> {
-        self.transport.forward(img, pick, &l.key, &l.query, self.cfg.bn_mode)
+    pub fn place_logits(
+        &self,
+        img: &Tensor,
+        pick: Pixel,
+        l: &EncodedInstruction,
+    ) -> Result<Tensor> {
+        self.transport
+            .forward(img, pick, &l.key, &l.query, self.cfg.bn_mode)
     }
 
     /// One act(): pick = argmax of the pick softmax, place = argmax over (row, col, rotation)
     /// of the place softmax, first maximum in that order on ties.
-    pub fn decide(&self, img: &Tensor, l: &EncodedInstruction, mut times: StageTimes) -> Result<Decision> {
+    pub fn decide(
+        &self,
+        img: &Tensor,
+        l: &EncodedInstruction,
+        mut times: StageTimes,
+    ) -> Result<Decision> {
         let start = Instant::now();
-        let (h, w) = self.cfg.in_shape;
+        let cpu0 = super::profile::process_cpu_time();
         let t = Instant::now();
         let pick_logits = self.pick_logits(img, l)?;
         times.attention = t.elapsed();
         let t = Instant::now();
-        let pick_probs = softmax(&pick_logits.flatten_all()?.to_vec1::<f32>()?);
-        let pi = argmax_first(pick_probs.iter().copied());
-        let pick = Pixel::new(pi / w, pi % w);
+        let (pick, pick_probs, pick_confidence) = pick_from_logits(&pick_logits)?;
         times.pick_softmax = t.elapsed();
 
         let bn = self.cfg.bn_mode;
@@ -145,22 +186,18 @@ impl Cliport {
         let place_logits = tr.correlate(&TransportFeatures { key, kernel })?;
         times.correlation = t.elapsed();
         let t = Instant::now();
-        let r = tr.n_rotations();
-        let place_probs = softmax(&place_logits.flatten_all()?.to_vec1::<f32>()?);
-        // argmax in (row, col, rotation) order over the [R, H, W] array.
-        let hw = h * w;
-        let order = (0..hw).flat_map(|p| (0..r).map(move |k| k * hw + p));
-        let best = argmax_first(order.clone().map(|i| place_probs[i]));
-        let flat = order.clone().nth(best).unwrap_or(0);
-        let (rot_index, pix) = (flat / hw, flat % hw);
+        let (place, rot_index, place_probs, place_confidence) = place_from_logits(&place_logits)?;
         times.place_softmax = t.elapsed();
         times.total += start.elapsed();
+        if let (Some(a), Some(b)) = (cpu0, super::profile::process_cpu_time()) {
+            times.cpu_total += b.saturating_sub(a);
+        }
         Ok(Decision {
             pick,
-            place: Pixel::new(pix / w, pix % w),
+            place,
             rot_index,
-            pick_confidence: pick_probs[pi],
-            place_confidence: place_probs[flat],
+            pick_confidence,
+            place_confidence,
             pick_probs,
             place_probs,
             times,
@@ -171,10 +208,64 @@ impl Cliport {
     pub fn act(&self, hwc: &[f32], tokens: &Tensor) -> Result<Decision> {
         let start = Instant::now();
         let l = self.encode(tokens)?;
-        let times = StageTimes { encode_text: start.elapsed(), total: start.elapsed(), ..Default::default() };
+        let times = StageTimes {
+            encode_text: start.elapsed(),
+            total: start.elapsed(),
+            ..Default::default()
+        };
         let img = self.image_tensor(hwc)?;
         self.decide(&img, &l, times)
     }
+}
+
+/// Lets the caller keep a handle on the recording formula backend a `VarBuilder` owns.
+struct SharedBackend(std::sync::Arc<crate::checkpoint::FormulaBackend>);
+
+impl candle_nn::var_builder::SimpleBackend for SharedBackend {
+    fn get(
+        &self,
+        s: candle_core::Shape,
+        n: &str,
+        h: candle_nn::Init,
+        d: DType,
+        dev: &Device,
+    ) -> Result<Tensor> {
+        self.0.get(s, n, h, d, dev)
+    }
+    fn get_unchecked(&self, n: &str, d: DType, dev: &Device) -> Result<Tensor> {
+        self.0.get_unchecked(n, d, dev)
+    }
+    fn contains_tensor(&self, n: &str) -> bool {
+        self.0.contains_tensor(n)
+    }
+}
+
+/// Pick from logits `[H, W]`: the first maximum of the softmax → (pixel, probabilities,
+/// confidence).
+pub fn pick_from_logits(logits: &Tensor) -> Result<(Pixel, Vec<f32>, f32)> {
+    let (_, w) = logits.dims2()?;
+    let probs = softmax(&logits.flatten_all()?.to_vec1::<f32>()?);
+    let i = argmax_first(probs.iter().copied());
+    let conf = probs[i];
+    Ok((Pixel::new(i / w, i % w), probs, conf))
+}
+
+/// Place from logits `[R, H, W]`: the first maximum in (row, col, rotation) order of the
+/// softmax over everything → (pixel, rotation index, probabilities `[R, H, W]`, confidence).
+pub fn place_from_logits(logits: &Tensor) -> Result<(Pixel, usize, Vec<f32>, f32)> {
+    let (r, _, w) = logits.dims3()?;
+    let probs = softmax(&logits.flatten_all()?.to_vec1::<f32>()?);
+    let hw = probs.len() / r.max(1);
+    let at = |i: usize| (i % r) * hw + i / r;
+    let best = argmax_first((0..probs.len()).map(|i| probs[at(i)]));
+    let flat = at(best);
+    let (rot, pix) = (flat / hw, flat % hw);
+    Ok((
+        Pixel::new(pix / w, pix % w),
+        rot,
+        probs.clone(),
+        probs[flat],
+    ))
 }
 
 /// Softmax over all entries (float32, max-subtracted, as PyTorch).
