@@ -4,6 +4,7 @@ mod bench;
 mod convert;
 mod demos;
 mod eval;
+mod export;
 mod inspect;
 mod merge;
 mod pretrain_clip;
@@ -38,6 +39,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Pretrain a small "tabletop CLIP" contrastively on simulator renders.
     PretrainClip(pretrain_clip::PretrainClipArgs),
+    /// Turn a `cliport train` checkpoint into a self-contained weights folder.
+    Export(export::ExportArgs),
     /// Convert an original CLIPort checkpoint (.ckpt) into a safetensors file.
     Convert(convert::ConvertArgs),
     /// List a weight file's tensors and say which model preset it matches.
@@ -60,6 +63,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Bench(args) => bench::main(args),
         Command::Train(args) => train::main(args),
         Command::PretrainClip(args) => pretrain_clip::main(args),
+        Command::Export(args) => export::main(args),
         Command::Convert(args) => convert::run(&args),
         Command::Inspect(args) => inspect::run(&args),
         Command::Tokenize(args) => tokenize::run(&args),

@@ -13,6 +13,7 @@ pub mod clip_data;
 pub mod contrastive;
 pub mod correlation;
 mod error;
+pub mod export;
 pub mod init;
 pub mod loss;
 pub mod params;

@@ -288,15 +288,31 @@ pub fn checkpoint_step(dir: &Path) -> Result<u64, TrainError> {
     Ok(read_state(dir)?.step)
 }
 
-/// The network of a checkpoint folder, ready for inference (its config's BatchNorm mode).
-pub fn load_checkpoint_model(dir: &Path) -> Result<Cliport, TrainError> {
+/// A checkpoint folder's settings, step and every tensor of its network (frozen CLIP copies
+/// included) under the original key names.
+pub fn load_checkpoint_state(
+    dir: &Path,
+) -> Result<
+    (
+        TrainSettings,
+        u64,
+        std::collections::BTreeMap<String, Tensor>,
+    ),
+    TrainError,
+> {
     let state = read_state(dir)?;
     let store = ParamStore::transporter(state.settings.clip.frozen(dir)?, state.settings.seed);
     store.load(read_map(&dir.join("model.safetensors"))?)?;
     Cliport::new(&state.settings.model, store.var_builder())?;
-    let map: HashMap<String, Tensor> = store.full_state()?.into_iter().collect();
+    Ok((state.settings, state.step, store.full_state()?))
+}
+
+/// The network of a checkpoint folder, ready for inference (its config's BatchNorm mode).
+pub fn load_checkpoint_model(dir: &Path) -> Result<Cliport, TrainError> {
+    let (settings, _, full) = load_checkpoint_state(dir)?;
+    let map: HashMap<String, Tensor> = full.into_iter().collect();
     let mut m = Cliport::new(
-        &state.settings.model,
+        &settings.model,
         VarBuilder::from_tensors(map, DType::F32, &Device::Cpu),
     )?;
     m.set_shared_text(true, true);
