@@ -36,6 +36,11 @@ pub struct TrainArgs {
     /// AdamW decoupled weight decay (0 = the original's Adam).
     #[arg(long, default_value_t = 0.0)]
     weight_decay: f64,
+    /// AdamW epsilon. The original's losses are means over all 51 200 (pick) and R·51 200
+    /// (place) entries, so gradients of early layers are ~1e-9 and the default 1e-8 damps
+    /// their updates; 1e-12 makes every update scale-free.
+    #[arg(long, default_value_t = 1e-8)]
+    adam_eps: f64,
     /// Seed of the initial weights, of the record drawn at each step and its augmentation.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -134,6 +139,7 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
             optim: AdamWParams {
                 lr: args.lr,
                 weight_decay: args.weight_decay,
+                eps: args.adam_eps,
                 ..Default::default()
             },
             seed: args.seed,
