@@ -30,6 +30,7 @@ pub mod model;
 pub mod render;
 pub mod sim;
 pub mod tasks;
+pub mod train;
 pub mod viz;
 
 pub use agent::{Action, Agent, CliportAgent, Pose};

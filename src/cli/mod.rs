@@ -4,11 +4,14 @@ mod bench;
 mod convert;
 mod demos;
 mod eval;
+mod export;
 mod inspect;
 mod merge;
+mod pretrain_clip;
 mod run;
 mod tokenize;
 mod tokenizer;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -32,6 +35,12 @@ enum Command {
     Demos(demos::DemosArgs),
     /// Time the stages: tabletop, CLIP, model, evaluation throughput.
     Bench(bench::BenchArgs),
+    /// Fine-tune the CLIPort streams (CLIP frozen) on oracle demonstrations.
+    Train(train::TrainArgs),
+    /// Pretrain a small "tabletop CLIP" contrastively on simulator renders.
+    PretrainClip(pretrain_clip::PretrainClipArgs),
+    /// Turn a `cliport train` checkpoint into a self-contained weights folder.
+    Export(export::ExportArgs),
     /// Convert an original CLIPort checkpoint (.ckpt) into a safetensors file.
     Convert(convert::ConvertArgs),
     /// List a weight file's tensors and say which model preset it matches.
@@ -52,6 +61,9 @@ pub fn main() -> std::process::ExitCode {
         Command::Merge(args) => merge::run(args),
         Command::Demos(args) => demos::main(args),
         Command::Bench(args) => bench::main(args),
+        Command::Train(args) => train::main(args),
+        Command::PretrainClip(args) => pretrain_clip::main(args),
+        Command::Export(args) => export::main(args),
         Command::Convert(args) => convert::run(&args),
         Command::Inspect(args) => inspect::run(&args),
         Command::Tokenize(args) => tokenize::run(&args),
