@@ -1,11 +1,14 @@
 //! Model speed: `cargo bench --bench model`.
 //!
 //! Criterion times the attention and transport forwards of the `tiny` preset (cheap enough
-//! for a busy machine). With `CLIPORT_BENCH_FULL=1` it first runs one full act() of the
+//! for a busy machine), and our convolution fast paths against candle's `conv2d` on shapes of
+//! the model's streams. With `CLIPORT_BENCH_FULL=1` it first runs one full act() of the
 //! `cliport` preset on formula weights and prints the per-stage wall and CPU times and the
 //! peak RSS (the original: ≈35 s wall / 23 s CPU per act, 5.7 GiB peak).
 
+use candle_core::Module;
 use candle_core::{Device, Tensor};
+use cliport::model::conv::Conv2d;
 use cliport::model::profile::{peak_rss_bytes, process_cpu_time, rss_bytes};
 use cliport::model::{Cliport, ModelConfig};
 use cliport::render::Pixel;
@@ -82,5 +85,24 @@ fn main() {
                 .unwrap()
         })
     });
+    // (batch, in, out, side, kernel): a full-width 3×3 and 1×1 on the 320² padded input, the
+    // 36 rotated 64² crops of the query stream, a deep low-resolution 3×3.
+    for &(b, ci, co, side, k) in &[
+        (1, 64, 64, 320, 3),
+        (1, 64, 64, 320, 1),
+        (36, 64, 64, 64, 3),
+        (1, 256, 256, 80, 3),
+    ] {
+        let x = Tensor::ones((b, ci, side, side), candle_core::DType::F32, &Device::Cpu).unwrap();
+        let w = Tensor::ones((co, ci, k, k), candle_core::DType::F32, &Device::Cpu).unwrap();
+        let conv = Conv2d::new(w.clone(), None, 1, k / 2).unwrap();
+        let name = format!("conv/b{b}_{ci}to{co}_{side}px_k{k}");
+        c.bench_function(&format!("{name}/ours"), |bch| {
+            bch.iter(|| conv.forward(&x).unwrap())
+        });
+        c.bench_function(&format!("{name}/candle"), |bch| {
+            bch.iter(|| x.conv2d(&w, k / 2, 1, 1, 1).unwrap())
+        });
+    }
     c.final_summary();
 }

@@ -345,14 +345,3 @@ fn fidelity_against_the_original_renders() {
         );
     }
 }
-
-/// Prints the fidelity for 1, 2 and 3 rays per cell axis (`--ignored`, for tuning).
-#[test]
-#[ignore]
-fn fidelity_by_subsampling() {
-    for name in ["packing-boxes-pairs-seed0", "packing-boxes-pairs-seed2"] {
-        for s in 1..=4 {
-            compare(name, RaySampling::Grid(s));
-        }
-    }
-}

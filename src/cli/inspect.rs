@@ -16,7 +16,7 @@ pub struct InspectArgs {
 }
 
 pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
-    let sd = cliport::model::load::read_raw(&args.file)
+    let sd = cliport::checkpoint::read_raw(&args.file)
         .with_context(|| format!("reading {}", args.file.display()))?;
     let mut by_dtype: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     for (k, t) in sd.iter() {

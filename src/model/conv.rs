@@ -246,36 +246,3 @@ mod tests {
         }
     }
 }
-
-#[cfg(test)]
-mod speed {
-    use super::*;
-    use candle_core::Device;
-
-    /// `cargo test --release --lib model::conv::speed -- --ignored --nocapture`
-    #[test]
-    #[ignore]
-    fn conv_speed() {
-        let dev = Device::Cpu;
-        for &(b, c, o, h, k) in &[
-            (1, 64, 64, 320, 3),
-            (1, 256, 256, 80, 3),
-            (36, 64, 64, 64, 3),
-            (1, 64, 64, 320, 1),
-            (1, 2048, 1024, 20, 3),
-        ] {
-            let x = Tensor::ones((b, c, h, h), candle_core::DType::F32, &dev).unwrap();
-            let w = Tensor::ones((o, c, k, k), candle_core::DType::F32, &dev).unwrap();
-            let conv = Conv2d::new(w.clone(), None, 1, k / 2).unwrap();
-            let cpu = crate::model::profile::process_cpu_time;
-            let t = cpu().unwrap();
-            let _ = conv.forward(&x).unwrap();
-            let ours = cpu().unwrap() - t;
-            let t = cpu().unwrap();
-            let _ = x.conv2d(&w, k / 2, 1, 1, 1).unwrap();
-            let theirs = cpu().unwrap() - t;
-            let gf = 2.0 * (b * o * c * k * k * h * h) as f64 / 1e9;
-            println!("CPU time b{b} {c}->{o} {h}² k{k}: ours {ours:?} ({:.1} GF/s), candle {theirs:?} ({:.1} GF/s)", gf / ours.as_secs_f64(), gf / theirs.as_secs_f64());
-        }
-    }
-}

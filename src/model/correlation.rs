@@ -1,19 +1,30 @@
-//! The transport's cross-correlation of the key map with the 36 rotated query kernels
-//! (`F.conv2d(key, kernel, padding=p)`, spec §9 step 5), computed exactly through FFTs.
+//! The transport's cross-correlation of the key map with the rotated query kernels
+//! (`F.conv2d(key, kernel, padding=p)`, spec §9 step 5), computed exactly through FFTs, with a
+//! backward pass so that training goes through the same op as acting.
 //!
-//! The direct correlation costs 2·36·3·64²·385·225 ≈ 77 GFLOP; in the frequency domain it is
-//! ~75 complex 2-D FFTs of 448×288 (under 1 GFLOP), in float64 so the result agrees with the
-//! direct sum to ~1e-12 relative — far below the float32 rounding of the reference.
+//! The direct correlation costs 2·36·3·64²·385·225 ≈ 77 GFLOP forward (twice that backward),
+//! whatever the stream width; in the frequency domain it is ~75 complex 2-D FFTs of 448×288
+//! (under 1 GFLOP), in float64 so the result agrees with the direct sum to ~1e-12 relative —
+//! far below the float32 rounding of the reference:
+//!
+//! * forward `out[o] = IFFT(Σ_c conj K̂[o,c] · L̂[c])`, `L` the zero-padded key;
+//! * `∂key[c] = IFFT(Σ_o Ĝ[o] · K̂[o,c])` read in the un-padded window (a true convolution);
+//! * `∂kernel[o,c] = IFFT(L̂[c] · conj Ĝ[o])` read in the kernel window.
+//!
+//! The transform size is the padded key, `(H+2p) × (W+2p)`; no product wraps around at that size
+//! because every output and kernel fits inside it. Two real planes share one complex transform.
 
-use candle_core::{DType, Result, Tensor};
+use candle_core::{CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
 use rustfft::num_complex::Complex64;
 use rustfft::{Fft, FftPlanner};
 use std::sync::Arc;
 
+type Spec = Vec<Complex64>;
+
 /// How the correlation is computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum CorrelationMethod {
-    /// Exact, through float64 FFTs (default).
+    /// Exact, through float64 FFTs, differentiable (default).
     Fft,
     /// `conv2d` as the original does it (slow: ~77 GFLOP per act at full size).
     Direct,
@@ -21,7 +32,8 @@ pub enum CorrelationMethod {
 
 /// The transport's place logits from the key map `[1, C, H+2p, W+2p]` and the kernels
 /// `[R, C, 2p, 2p]` (spec §9 step 5): correlation with padding `p`, bilinear resize back to
-/// the key's size (align_corners=False), and the crop `p..−p` → `[R, H, W]`.
+/// the key's size (align_corners=False), and the crop `p..−p` → `[R, H, W]`. Differentiable
+/// with either method.
 pub fn place_logits(
     key: &Tensor,
     kernel: &Tensor,
@@ -41,114 +53,117 @@ pub fn place_logits(
 
 /// `out[o, y, x] = Σ_c Σ_{i,j} keypad[c, y+i, x+j] · kernel[o, c, i, j]`, where `keypad` is
 /// `key` zero-padded by `pad` on every side: `key [1, C, H, W]`, `kernel [O, C, kh, kw]` →
-/// `[1, O, H+2p−kh+1, W+2p−kw+1]`, same as `key.conv2d(kernel, pad, 1, 1, 1)`.
+/// `[1, O, H+2p−kh+1, W+2p−kw+1]`, same as `key.conv2d(kernel, pad, 1, 1, 1)`, differentiable
+/// in both arguments.
 pub fn correlate_fft(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor> {
-    let (b, c, h, w) = key.dims4()?;
-    let (o, ck, kh, kw) = kernel.dims4()?;
-    if b != 1 || c != ck || kh > h + 2 * pad || kw > w + 2 * pad {
-        candle_core::bail!(
-            "correlate_fft: key {:?} and kernel {:?} do not fit",
-            key.dims(),
-            kernel.dims()
-        );
-    }
-    let (n1, n2) = (h + 2 * pad, w + 2 * pad);
-    let (ho, wo) = (n1 - kh + 1, n2 - kw + 1);
-    let key_v: Vec<f64> = key.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-    let ker_v: Vec<f64> = kernel.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-
-    let plan = Plan::new(n1, n2);
-    // Spectra of the padded key channels, packed two real channels per complex transform.
-    let key_spec: Vec<Vec<Complex64>> = {
-        let plane = |ci: usize| -> Vec<f64> {
-            let mut p = vec![0.0; n1 * n2];
-            for y in 0..h {
-                let src = &key_v[(ci * h + y) * w..(ci * h + y + 1) * w];
-                p[(y + pad) * n2 + pad..(y + pad) * n2 + pad + w].copy_from_slice(src);
-            }
-            p
-        };
-        let planes: Vec<Vec<f64>> = (0..c).map(plane).collect();
-        plan.real_spectra(&planes, n1)
-    };
-
-    // Per output channel: Σ_c conj(K̂[o,c]) · L̂[c]; two outputs share one inverse transform.
-    let out_pairs: Vec<usize> = (0..o).step_by(2).collect();
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-        .clamp(1, 8);
-    let chunk = out_pairs.len().div_ceil(threads).max(1);
-    let mut out = vec![0f32; o * ho * wo];
-    let results: Vec<(usize, Vec<f32>)> = std::thread::scope(|s| {
-        let handles: Vec<_> = out_pairs
-            .chunks(chunk)
-            .map(|pairs| {
-                let (plan, key_spec, ker_v) = (&plan, &key_spec, &ker_v);
-                s.spawn(move || {
-                    let mut res = Vec::new();
-                    for &o0 in pairs {
-                        let outs: Vec<usize> = (o0..(o0 + 2).min(o)).collect();
-                        let mut acc = vec![Complex64::new(0.0, 0.0); n1 * n2];
-                        for (slot, &oi) in outs.iter().enumerate() {
-                            let planes: Vec<Vec<f64>> = (0..c)
-                                .map(|ci| {
-                                    let mut p = vec![0.0; n1 * n2];
-                                    for y in 0..kh {
-                                        let base = ((oi * c + ci) * kh + y) * kw;
-                                        p[y * n2..y * n2 + kw]
-                                            .copy_from_slice(&ker_v[base..base + kw]);
-                                    }
-                                    p
-                                })
-                                .collect();
-                            let spec = plan.real_spectra(&planes, kh);
-                            // Output oi goes to the real part (slot 0) or the imaginary part (slot 1).
-                            let unit = if slot == 0 {
-                                Complex64::new(1.0, 0.0)
-                            } else {
-                                Complex64::new(0.0, 1.0)
-                            };
-                            for ci in 0..c {
-                                for ((a, k), l) in acc.iter_mut().zip(&spec[ci]).zip(&key_spec[ci])
-                                {
-                                    *a += unit * (k.conj() * l);
-                                }
-                            }
-                        }
-                        plan.inverse(&mut acc);
-                        let scale = 1.0 / (n1 * n2) as f64;
-                        for (slot, &oi) in outs.iter().enumerate() {
-                            let mut plane = vec![0f32; ho * wo];
-                            for y in 0..ho {
-                                for x in 0..wo {
-                                    let v = acc[y * n2 + x];
-                                    plane[y * wo + x] =
-                                        ((if slot == 0 { v.re } else { v.im }) * scale) as f32;
-                                }
-                            }
-                            res.push((oi, plane));
-                        }
-                    }
-                    res
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
-    if results.len() != o {
-        candle_core::bail!("correlate_fft: a worker thread failed");
-    }
-    for (oi, plane) in results {
-        out[oi * ho * wo..(oi + 1) * ho * wo].copy_from_slice(&plane);
-    }
-    Tensor::from_vec(out, (1, o, ho, wo), key.device())
+    key.contiguous()?
+        .apply_op2(&kernel.contiguous()?, FftCorrelation { pad })
 }
 
-/// Forward/inverse plans of one 2-D size.
+struct FftCorrelation {
+    pad: usize,
+}
+
+/// Sizes of one correlation.
+#[derive(Clone, Copy)]
+struct Dims {
+    c: usize,
+    h: usize,
+    w: usize,
+    o: usize,
+    kh: usize,
+    kw: usize,
+    pad: usize,
+}
+
+impl Dims {
+    fn n1(&self) -> usize {
+        self.h + 2 * self.pad
+    }
+    fn n2(&self) -> usize {
+        self.w + 2 * self.pad
+    }
+    fn ho(&self) -> usize {
+        self.n1() + 1 - self.kh
+    }
+    fn wo(&self) -> usize {
+        self.n2() + 1 - self.kw
+    }
+}
+
+fn dims_of(key: &[usize], kernel: &[usize], pad: usize) -> Result<Dims> {
+    let (&[b, c, h, w], &[o, ck, kh, kw]) = (key, kernel) else {
+        candle_core::bail!("fft correlation: key {key:?} and kernel {kernel:?} must be 4-D");
+    };
+    if b != 1 || c != ck || kh > h + 2 * pad || kw > w + 2 * pad || kh == 0 || kw == 0 {
+        candle_core::bail!("fft correlation: key {key:?} and kernel {kernel:?} do not fit (batch 1, same channels)");
+    }
+    Ok(Dims {
+        c,
+        h,
+        w,
+        o,
+        kh,
+        kw,
+        pad,
+    })
+}
+
+fn f64_values(t: &Tensor) -> Result<Vec<f64>> {
+    t.to_dtype(DType::F64)?.flatten_all()?.to_vec1()
+}
+
+fn contiguous_f32(s: &CpuStorage, l: &Layout) -> Result<Vec<f64>> {
+    let data = match s {
+        CpuStorage::F32(v) => v,
+        _ => candle_core::bail!("fft correlation: only f32 inputs are supported"),
+    };
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(data[a..b].iter().map(|&v| v as f64).collect()),
+        None => candle_core::bail!("fft correlation: inputs must be contiguous"),
+    }
+}
+
+impl CustomOp2 for FftCorrelation {
+    fn name(&self) -> &'static str {
+        "fft-correlation"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let d = dims_of(l1.dims(), l2.dims(), self.pad)?;
+        let key = contiguous_f32(s1, l1)?;
+        let ker = contiguous_f32(s2, l2)?;
+        let out = forward(&d, &key, &ker);
+        Ok((CpuStorage::F32(out), Shape::from((1, d.o, d.ho(), d.wo()))))
+    }
+
+    fn bwd(
+        &self,
+        key: &Tensor,
+        kernel: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let d = dims_of(key.dims(), kernel.dims(), self.pad)?;
+        let (gk, gker) = backward(
+            &d,
+            &f64_values(key)?,
+            &f64_values(kernel)?,
+            &f64_values(grad)?,
+        );
+        let gk = Tensor::from_vec(gk, key.shape(), key.device())?;
+        let gker = Tensor::from_vec(gker, kernel.shape(), kernel.device())?;
+        Ok((Some(gk), Some(gker)))
+    }
+}
+
+/// 2-D transforms of one size with pruned passes.
 struct Plan {
     n1: usize,
     n2: usize,
@@ -171,109 +186,368 @@ impl Plan {
         }
     }
 
-    /// In-place 2-D transform of `a` (`n1 × n2` row-major) whose rows ≥ `rows` are zero.
+    /// Forward transform of `a` whose rows ≥ `rows` are zero.
     fn forward(&self, a: &mut [Complex64], rows: usize) {
         for r in a.chunks_mut(self.n2).take(rows) {
             self.row_f.process(r);
         }
-        self.columns(a, &self.col_f);
-    }
-
-    fn inverse(&self, a: &mut [Complex64]) {
-        self.columns(a, &self.col_i);
-        for r in a.chunks_mut(self.n2) {
-            self.row_i.process(r);
-        }
-    }
-
-    fn columns(&self, a: &mut [Complex64], f: &Arc<dyn Fft<f64>>) {
-        let mut col = vec![Complex64::new(0.0, 0.0); self.n1];
+        let mut col = vec![Complex64::default(); self.n1];
         for x in 0..self.n2 {
             for y in 0..self.n1 {
                 col[y] = a[y * self.n2 + x];
             }
-            f.process(&mut col);
+            self.col_f.process(&mut col);
             for y in 0..self.n1 {
                 a[y * self.n2 + x] = col[y];
             }
         }
     }
 
-    /// Spectra of real planes (non-zero only in their first `rows` rows), two per transform:
-    /// with Z = FFT(p + i·q), P[k] = (Z[k] + conj Z[−k])/2 and Q[k] = (Z[k] − conj Z[−k])/(2i).
-    fn real_spectra(&self, planes: &[Vec<f64>], rows: usize) -> Vec<Vec<Complex64>> {
-        let (n1, n2) = (self.n1, self.n2);
-        let mut out = Vec::with_capacity(planes.len());
-        for pair in planes.chunks(2) {
-            let mut z: Vec<Complex64> = match pair {
-                [p, q] => p
-                    .iter()
-                    .zip(q)
-                    .map(|(&a, &b)| Complex64::new(a, b))
-                    .collect(),
-                [p] => p.iter().map(|&a| Complex64::new(a, 0.0)).collect(),
-                _ => unreachable!("chunks(2)"),
-            };
-            self.forward(&mut z, rows);
-            if pair.len() == 1 {
-                out.push(z);
-                continue;
+    /// Unscaled inverse transform, exact only in rows `r0 .. r0+nr` (the rows read back).
+    fn inverse_rows(&self, a: &mut [Complex64], r0: usize, nr: usize) {
+        let mut col = vec![Complex64::default(); self.n1];
+        for x in 0..self.n2 {
+            for y in 0..self.n1 {
+                col[y] = a[y * self.n2 + x];
             }
-            let mut p = vec![Complex64::new(0.0, 0.0); n1 * n2];
-            let mut q = vec![Complex64::new(0.0, 0.0); n1 * n2];
-            for y in 0..n1 {
-                for x in 0..n2 {
-                    let zk = z[y * n2 + x];
-                    let zm = z[((n1 - y) % n1) * n2 + (n2 - x) % n2].conj();
-                    p[y * n2 + x] = (zk + zm) * 0.5;
-                    q[y * n2 + x] = (zk - zm) * Complex64::new(0.0, -0.5);
+            self.col_i.process(&mut col);
+            for y in r0..r0 + nr {
+                a[y * self.n2 + x] = col[y];
+            }
+        }
+        for r in a.chunks_mut(self.n2).skip(r0).take(nr) {
+            self.row_i.process(r);
+        }
+    }
+
+    /// Spectra of two real planes (`None` = zero) given as `(values, rows, cols, row offset,
+    /// col offset)` in an `n1 × n2` grid, through one complex transform.
+    fn pair(&self, a: Option<Embed>, b: Option<Embed>) -> (Spec, Spec) {
+        let (n1, n2) = (self.n1, self.n2);
+        let mut z = vec![Complex64::default(); n1 * n2];
+        let mut rows = 0;
+        for (slot, e) in [a, b].into_iter().enumerate() {
+            let Some(e) = e else { continue };
+            rows = rows.max(e.r0 + e.h);
+            for y in 0..e.h {
+                for x in 0..e.w {
+                    let v = e.v[y * e.w + x];
+                    let cell = &mut z[(y + e.r0) * n2 + x + e.c0];
+                    if slot == 0 {
+                        cell.re = v;
+                    } else {
+                        cell.im = v;
+                    }
                 }
             }
+        }
+        self.forward(&mut z, rows);
+        let mut p = vec![Complex64::default(); n1 * n2];
+        let mut q = vec![Complex64::default(); n1 * n2];
+        for y in 0..n1 {
+            for x in 0..n2 {
+                let zk = z[y * n2 + x];
+                let zm = z[((n1 - y) % n1) * n2 + (n2 - x) % n2].conj();
+                p[y * n2 + x] = (zk + zm) * 0.5;
+                q[y * n2 + x] = (zk - zm) * Complex64::new(0.0, -0.5);
+            }
+        }
+        (p, q)
+    }
+
+    /// Spectra of many real planes, two per transform.
+    fn spectra(&self, planes: Vec<Embed>) -> Vec<Spec> {
+        let mut out = Vec::with_capacity(planes.len());
+        let mut it = planes.into_iter();
+        while let Some(a) = it.next() {
+            let b = it.next();
+            let has_b = b.is_some();
+            let (p, q) = self.pair(Some(a), b);
             out.push(p);
-            out.push(q);
+            if has_b {
+                out.push(q);
+            }
         }
         out
     }
 }
 
+/// A real plane placed at an offset of the transform grid.
+struct Embed<'a> {
+    v: &'a [f64],
+    h: usize,
+    w: usize,
+    r0: usize,
+    c0: usize,
+}
+
+fn key_planes<'a>(d: &Dims, key: &'a [f64]) -> Vec<Embed<'a>> {
+    (0..d.c)
+        .map(|c| Embed {
+            v: &key[c * d.h * d.w..(c + 1) * d.h * d.w],
+            h: d.h,
+            w: d.w,
+            r0: d.pad,
+            c0: d.pad,
+        })
+        .collect()
+}
+
+fn kernel_planes<'a>(d: &Dims, ker: &'a [f64], o: usize) -> Vec<Embed<'a>> {
+    let n = d.kh * d.kw;
+    (0..d.c)
+        .map(|c| Embed {
+            v: &ker[(o * d.c + c) * n..(o * d.c + c + 1) * n],
+            h: d.kh,
+            w: d.kw,
+            r0: 0,
+            c0: 0,
+        })
+        .collect()
+}
+
+fn threads() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .clamp(1, 8)
+}
+
+/// Runs `f` on chunks of the output-channel pairs `(o0, o1?)` in parallel.
+fn over_pairs<T: Send>(o: usize, f: impl Fn(&[usize]) -> T + Sync) -> Vec<T> {
+    let pairs: Vec<usize> = (0..o).step_by(2).collect();
+    let chunk = pairs.len().div_ceil(threads()).max(1);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = pairs.chunks(chunk).map(|ch| s.spawn(|| f(ch))).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("fft correlation worker panicked"))
+            .collect()
+    })
+}
+
+fn forward(d: &Dims, key: &[f64], ker: &[f64]) -> Vec<f32> {
+    let plan = Plan::new(d.n1(), d.n2());
+    let (n2, ho, wo) = (d.n2(), d.ho(), d.wo());
+    let l = plan.spectra(key_planes(d, key));
+    let scale = 1.0 / (d.n1() * n2) as f64;
+    let parts = over_pairs(d.o, |pairs| {
+        let mut res = Vec::new();
+        for &o0 in pairs {
+            let outs: Vec<usize> = (o0..(o0 + 2).min(d.o)).collect();
+            let mut acc = vec![Complex64::default(); d.n1() * n2];
+            for (slot, &oi) in outs.iter().enumerate() {
+                let k = plan.spectra(kernel_planes(d, ker, oi));
+                let unit = if slot == 0 {
+                    Complex64::new(1.0, 0.0)
+                } else {
+                    Complex64::new(0.0, 1.0)
+                };
+                for c in 0..d.c {
+                    for ((a, kk), ll) in acc.iter_mut().zip(&k[c]).zip(&l[c]) {
+                        *a += unit * (kk.conj() * ll);
+                    }
+                }
+            }
+            plan.inverse_rows(&mut acc, 0, ho);
+            for (slot, &oi) in outs.iter().enumerate() {
+                let mut plane = vec![0f32; ho * wo];
+                for y in 0..ho {
+                    for x in 0..wo {
+                        let v = acc[y * n2 + x];
+                        plane[y * wo + x] = ((if slot == 0 { v.re } else { v.im }) * scale) as f32;
+                    }
+                }
+                res.push((oi, plane));
+            }
+        }
+        res
+    });
+    let mut out = vec![0f32; d.o * ho * wo];
+    for (oi, plane) in parts.into_iter().flatten() {
+        out[oi * ho * wo..(oi + 1) * ho * wo].copy_from_slice(&plane);
+    }
+    out
+}
+
+/// (∂key, ∂kernel) as float32 values in the inputs' layouts.
+fn backward(d: &Dims, key: &[f64], ker: &[f64], grad: &[f64]) -> (Vec<f32>, Vec<f32>) {
+    let plan = Plan::new(d.n1(), d.n2());
+    let (n1, n2, ho, wo) = (d.n1(), d.n2(), d.ho(), d.wo());
+    let scale = 1.0 / (n1 * n2) as f64;
+    let l = plan.spectra(key_planes(d, key));
+    let kn = d.kh * d.kw;
+    // Each worker: its share of Σ_o Ĝ[o]·K̂[o,c] and its ∂kernel planes.
+    let parts = over_pairs(d.o, |pairs| {
+        let mut dkey_acc = vec![vec![Complex64::default(); n1 * n2]; d.c];
+        let mut dker = Vec::new();
+        for &o0 in pairs {
+            let outs: Vec<usize> = (o0..(o0 + 2).min(d.o)).collect();
+            let g_planes: Vec<Embed> = outs
+                .iter()
+                .map(|&oi| Embed {
+                    v: &grad[oi * ho * wo..(oi + 1) * ho * wo],
+                    h: ho,
+                    w: wo,
+                    r0: 0,
+                    c0: 0,
+                })
+                .collect();
+            let g = plan.spectra(g_planes);
+            for (slot, &oi) in outs.iter().enumerate() {
+                let k = plan.spectra(kernel_planes(d, ker, oi));
+                for c in 0..d.c {
+                    for ((a, kk), gg) in dkey_acc[c].iter_mut().zip(&k[c]).zip(&g[slot]) {
+                        *a += gg * kk;
+                    }
+                }
+            }
+            // ∂kernel[oi, c] for every c, two (o, c) planes per inverse transform.
+            let jobs: Vec<(usize, usize, usize)> = outs
+                .iter()
+                .enumerate()
+                .flat_map(|(slot, &oi)| (0..d.c).map(move |c| (slot, oi, c)))
+                .collect();
+            for job in jobs.chunks(2) {
+                let mut acc = vec![Complex64::default(); n1 * n2];
+                for (j, &(slot, _, c)) in job.iter().enumerate() {
+                    let unit = if j == 0 {
+                        Complex64::new(1.0, 0.0)
+                    } else {
+                        Complex64::new(0.0, 1.0)
+                    };
+                    for ((a, ll), gg) in acc.iter_mut().zip(&l[c]).zip(&g[slot]) {
+                        *a += unit * (ll * gg.conj());
+                    }
+                }
+                plan.inverse_rows(&mut acc, 0, d.kh);
+                for (j, &(_, oi, c)) in job.iter().enumerate() {
+                    let mut plane = vec![0f32; kn];
+                    for y in 0..d.kh {
+                        for x in 0..d.kw {
+                            let v = acc[y * n2 + x];
+                            plane[y * d.kw + x] =
+                                ((if j == 0 { v.re } else { v.im }) * scale) as f32;
+                        }
+                    }
+                    dker.push((oi * d.c + c, plane));
+                }
+            }
+        }
+        (dkey_acc, dker)
+    });
+    let mut dkey_spec = vec![vec![Complex64::default(); n1 * n2]; d.c];
+    let mut dker = vec![0f32; d.o * d.c * kn];
+    for (acc, planes) in parts {
+        for (total, part) in dkey_spec.iter_mut().zip(acc) {
+            for (t, p) in total.iter_mut().zip(part) {
+                *t += p;
+            }
+        }
+        for (i, plane) in planes {
+            dker[i * kn..(i + 1) * kn].copy_from_slice(&plane);
+        }
+    }
+    // ∂key: channels two per inverse, read in the un-padded window.
+    let mut dkey = vec![0f32; d.c * d.h * d.w];
+    let chans: Vec<usize> = (0..d.c).collect();
+    for pair in chans.chunks(2) {
+        let mut acc = vec![Complex64::default(); n1 * n2];
+        for (j, &c) in pair.iter().enumerate() {
+            let unit = if j == 0 {
+                Complex64::new(1.0, 0.0)
+            } else {
+                Complex64::new(0.0, 1.0)
+            };
+            for (a, s) in acc.iter_mut().zip(&dkey_spec[c]) {
+                *a += unit * s;
+            }
+        }
+        plan.inverse_rows(&mut acc, d.pad, d.h);
+        for (j, &c) in pair.iter().enumerate() {
+            for y in 0..d.h {
+                for x in 0..d.w {
+                    let v = acc[(y + d.pad) * n2 + x + d.pad];
+                    dkey[(c * d.h + y) * d.w + x] =
+                        ((if j == 0 { v.re } else { v.im }) * scale) as f32;
+                }
+            }
+        }
+    }
+    (dkey, dker)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::Device;
+    use candle_core::{Device, Var};
+
+    fn values(n: usize, seed: u64) -> Vec<f32> {
+        (0..n as u64)
+            .map(|i| crate::checkpoint::formula_value("x", &[3, 3], seed * 7919 + i))
+            .collect()
+    }
+
+    fn max_rel(a: &Tensor, b: &Tensor) -> f32 {
+        let m = b
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        let d = (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        d / m
+    }
 
     #[test]
-    fn fft_correlation_equals_direct_conv2d() {
+    fn forward_and_gradients_equal_conv2d() {
         let dev = Device::Cpu;
-        let f = |n: usize, s: u64| -> Vec<f32> {
-            (0..n as u64)
-                .map(|i| crate::checkpoint::formula_value("x", &[3, 3], s * 7919 + i))
-                .collect()
-        };
-        let key = Tensor::from_vec(f(3 * 20 * 13, 1), (1, 3, 20, 13), &dev).unwrap();
-        let ker = Tensor::from_vec(f(5 * 3 * 8 * 8, 2), (5, 3, 8, 8), &dev).unwrap();
-        let ours = correlate_fft(&key, &ker, 4).unwrap();
-        let direct = key.conv2d(&ker, 4, 1, 1, 1).unwrap();
-        assert_eq!(ours.dims(), direct.dims());
-        let m = direct
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        let d = (ours - direct)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        // The direct float32 sum itself carries ~1e-7 relative rounding.
-        assert!(d / m < 2e-6, "{d} of {m}");
+        for &(c, h, w, o, k, pad) in &[
+            (3, 20, 13, 5, 8, 4),
+            (2, 9, 11, 4, 4, 2),
+            (3, 12, 12, 1, 6, 3),
+        ] {
+            let key = Var::from_vec(values(c * h * w, 1), (1, c, h, w), &dev).unwrap();
+            let ker = Var::from_vec(values(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
+            let ours = correlate_fft(key.as_tensor(), ker.as_tensor(), pad).unwrap();
+            let direct = key.conv2d(&ker, pad, 1, 1, 1).unwrap();
+            assert_eq!(ours.dims(), direct.dims());
+            assert!(max_rel(&ours, &direct) < 2e-6);
+            // A loss weighting every output differently exercises all gradient entries.
+            let wts =
+                Tensor::from_vec(values(direct.elem_count(), 3), direct.shape(), &dev).unwrap();
+            let g1 = (ours * &wts)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let g2 = (direct * &wts)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            for v in [&key, &ker] {
+                let (a, b) = (g1.get(v).unwrap(), g2.get(v).unwrap());
+                assert!(
+                    max_rel(a, b) < 2e-5,
+                    "gradient differs by {}",
+                    max_rel(a, b)
+                );
+            }
+        }
     }
 }

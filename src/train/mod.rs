@@ -2,7 +2,6 @@
 //! contrastive pretraining of a small "tabletop CLIP" (`cliport pretrain-clip`).
 //!
 //! * [`params`] serves the model code its tensors (trainable `Var`s, frozen CLIP constants);
-//! * [`correlation`] is the place correlation with a backward pass (FFT both ways);
 //! * [`sample`] draws seeded, augmented training records; [`loss`] the one-hot cross-entropy;
 //! * [`adamw`] the optimiser with saveable state; [`trainer`] one step, checkpoints, resume;
 //! * [`validate`] mean reward of the oracle-free agent on val-split episodes;
@@ -11,7 +10,6 @@
 pub mod adamw;
 pub mod clip_data;
 pub mod contrastive;
-pub mod correlation;
 mod error;
 pub mod export;
 pub mod init;

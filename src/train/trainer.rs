@@ -6,12 +6,12 @@
 //! the frozen CLIP comes from). [`load_checkpoint_model`] turns one back into a [`Cliport`].
 
 use super::adamw::{AdamW, AdamWParams};
-use super::correlation;
 use super::loss::{pick_loss, place_loss};
 use super::params::{FrozenClip, ParamStore};
 use super::sample::Sample;
 use super::TrainError;
 use crate::clip::ClipTokenizer;
+use crate::model::correlation::{place_logits, CorrelationMethod};
 use crate::model::{BnMode, Cliport, EncodedInstruction, ModelConfig};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
@@ -207,7 +207,12 @@ impl Trainer {
         let f = model
             .transport
             .features(&img, s.pick, &l.key, &l.query, BnMode::Batch)?;
-        let place = correlation::place_logits(&f.key, &f.kernel, self.settings.model.pad_size())?;
+        let place = place_logits(
+            &f.key,
+            &f.kernel,
+            self.settings.model.pad_size(),
+            CorrelationMethod::Fft,
+        )?;
         let ql = place_loss(&place, s.rot, s.place.row, s.place.col)?;
         Ok(((pl.loss + ql.loss)?, pl.nll, ql.nll))
     }
