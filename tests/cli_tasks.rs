@@ -31,7 +31,20 @@ fn run_grounds_the_instruction_and_prints_each_step() {
         "{out}"
     );
     assert!(out.contains("final score: 1.000"), "{out}");
-    assert!(err.is_empty(), "{err}");
+    // No bundle ships yet: the expert acts, and the user is told so.
+    assert!(out.contains("agent: oracle (the scripted expert)"), "{out}");
+    assert!(err.contains("note: no learned bundle ships"), "{err}");
+    let (ok, out, err) = cliport(&[
+        "run",
+        "--agent",
+        "oracle",
+        "pack the gray blocks in the brown box",
+    ]);
+    assert!(ok && out.contains("agent: oracle"), "{err}");
+    assert!(
+        err.is_empty(),
+        "asked for the oracle: nothing to note, got {err}"
+    );
 }
 
 #[test]

@@ -64,6 +64,23 @@ fn agent_from_args(args: &RunArgs) -> anyhow::Result<Option<Box<dyn Agent>>> {
     Ok(build_agent(&spec)?)
 }
 
+/// Who acts, as the first lines of the output say it.
+fn agent_line(args: &RunArgs) -> String {
+    match (&args.weights, &args.checkpoint) {
+        (Some(w), _) => format!("cliport (weights {})", w.display()),
+        (None, Some(c)) => format!("cliport (checkpoint {})", c.display()),
+        (None, None) => {
+            if args.agent.is_none() {
+                eprintln!(
+                    "note: no learned bundle ships in weights/ yet, so the scripted expert acts; \
+                     give --weights DIR or --checkpoint FILE to run the learned agent"
+                );
+            }
+            "oracle (the scripted expert)".to_string()
+        }
+    }
+}
+
 fn describe(a: &Action) -> String {
     let p = |pose: &cliport::agent::Pose| {
         format!(
@@ -132,6 +149,7 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
     let template = (!grounding.slots.is_empty() && !args.instruction.contains(['{', '}']))
         .then(|| args.instruction.clone());
     println!("task: {} (seed {})", grounding.task, args.seed);
+    println!("agent: {}", agent_line(&args));
     println!("goal: {}", task.instruction());
     let opts = EpisodeOptions {
         max_steps: args.max_steps.map(|n| n as usize),
