@@ -135,10 +135,11 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
     );
     let mut log = std::fs::File::create(args.out.join("log.jsonl"))?;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let eval = |t: &ClipTrainer,
+    let eval = |t: &mut ClipTrainer,
                 log: &mut std::fs::File,
                 step: u64|
      -> anyhow::Result<(f64, f64)> {
+        t.calibrate_batch_norms(&train, args.batch)?;
         let all = t.retrieval_accuracy(&held_out, &classes)?;
         let co = t.retrieval_accuracy(&held_co, &colour_objects)?;
         writeln!(
@@ -149,7 +150,7 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
         )?;
         Ok((all, co))
     };
-    let (a0, c0) = eval(&trainer, &mut log, 0)?;
+    let (a0, c0) = eval(&mut trainer, &mut log, 0)?;
     eprintln!("step 0: zero-shot top-1 {a0:.3} of {} classes, {c0:.3} of {} colour×object classes (chance {:.3} / {:.3})",
         classes.len(), colour_objects.len(), 1.0 / classes.len() as f64, 1.0 / colour_objects.len() as f64);
     let bar = ProgressBar::new(args.steps);
@@ -190,7 +191,7 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
             t.elapsed().as_secs_f64()
         ));
         if s % args.eval_every.max(1) == 0 || s == args.steps {
-            let (a, c) = eval(&trainer, &mut log, s)?;
+            let (a, c) = eval(&mut trainer, &mut log, s)?;
             bar.println(format!("step {s}: loss {loss:.3}; zero-shot top-1 {a:.3} (all {} classes), {c:.3} (colour×object, {})", classes.len(), colour_objects.len()));
         }
     }

@@ -19,6 +19,7 @@ pub use clean::clean_prompt;
 pub use config::ClipConfig;
 pub use error::ClipError;
 pub use model::Clip;
+pub use resnet::{BatchStats, BnBatchStat};
 pub use source::{build, read_config, ClipSource, LoadedClip, CLIP_FILES, DEFAULT_CKPT_PREFIX};
 pub use tokenizer::{
     build_tokenizer_json, bytes_to_unicode, read_merges, ClipTokenizer, CONTEXT_LENGTH, EOT_TOKEN,

@@ -2,7 +2,7 @@
 //! with OpenAI's state-dict names under the given `VarBuilder`.
 
 use super::config::ClipConfig;
-use super::resnet::ModifiedResNet;
+use super::resnet::{BatchStats, ModifiedResNet};
 use super::text::TextTower;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
@@ -20,12 +20,26 @@ impl Clip {
     /// `token_embedding.weight`, `positional_embedding`, `ln_final.…`, `text_projection`,
     /// `logit_scale`). BatchNorm `num_batches_tracked` entries are not read.
     pub fn new(cfg: &ClipConfig, vb: VarBuilder) -> Result<Self> {
+        Self::build(cfg, vb, None)
+    }
+
+    /// The same CLIP with the image tower's BatchNorms in training mode (batch statistics,
+    /// reported to `stats`): what contrastive pretraining from scratch trains through.
+    pub fn new_training(cfg: &ClipConfig, vb: VarBuilder, stats: &BatchStats) -> Result<Self> {
+        Self::build(cfg, vb, Some(stats))
+    }
+
+    fn build(cfg: &ClipConfig, vb: VarBuilder, train: Option<&BatchStats>) -> Result<Self> {
         if let Err(why) = cfg.validate() {
             candle_core::bail!("invalid CLIP config: {why}");
         }
+        let visual = match train {
+            Some(stats) => ModifiedResNet::new_training(cfg, vb.pp("visual"), stats)?,
+            None => ModifiedResNet::new(cfg, vb.pp("visual"))?,
+        };
         Ok(Self {
             cfg: cfg.clone(),
-            visual: ModifiedResNet::new(cfg, vb.pp("visual"))?,
+            visual,
             text: TextTower::new(cfg, vb.clone())?,
             logit_scale: vb.get((), "logit_scale")?,
         })

@@ -3,12 +3,84 @@
 //! has no such model. The tower is frozen, so every BatchNorm (always in eval mode for CLIP, see
 //! model.md §11) is folded into the convolution before it at load time:
 //! `w' = w·γ/√(σ²+ε)`, `b' = β − μ·γ/√(σ²+ε)`.
+//!
+//! Pretraining a tower from scratch (`cliport pretrain-clip`) builds it with
+//! [`ModifiedResNet::new_training`] instead: every BatchNorm then normalises with the statistics
+//! of the current batch (PyTorch's training mode, differentiable) and reports them to a
+//! [`BatchStats`] sink, from which the trainer keeps the running statistics that the folded,
+//! frozen tower uses afterwards.
 
 use super::config::ClipConfig;
-use candle_core::{DType, Module, Result, Tensor};
+use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{Linear, VarBuilder};
+use std::sync::{Arc, Mutex};
 
 const BN_EPS: f64 = 1e-5;
+
+/// One BatchNorm's batch statistics: its prefix (e.g. `visual.layer1.0.bn2`), the per-channel
+/// mean and the unbiased variance (detached), as PyTorch folds them into its running averages.
+#[derive(Debug, Clone)]
+pub struct BnBatchStat {
+    pub prefix: String,
+    pub mean: Tensor,
+    pub var: Tensor,
+    /// Values per channel the statistics were taken over (batch × height × width).
+    pub count: usize,
+}
+
+/// Where a training-mode tower reports the statistics of each forward pass.
+#[derive(Debug, Clone, Default)]
+pub struct BatchStats(Arc<Mutex<Vec<BnBatchStat>>>);
+
+impl BatchStats {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The statistics reported since the last call, in forward order.
+    pub fn take(&self) -> Vec<BnBatchStat> {
+        std::mem::take(&mut *self.0.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    fn push(&self, s: BnBatchStat) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).push(s);
+    }
+}
+
+/// A training-mode BatchNorm: γ, β and where to report batch statistics.
+struct TrainBn {
+    gamma: Tensor,
+    beta: Tensor,
+    prefix: String,
+    sink: BatchStats,
+}
+
+impl TrainBn {
+    fn forward(&self, y: &Tensor) -> Result<Tensor> {
+        let (b, c, h, w) = y.dims4()?;
+        let n = b * h * w;
+        if n < 2 {
+            candle_core::bail!("batch-statistics BatchNorm needs more than one value per channel");
+        }
+        let flat = y.transpose(0, 1)?.reshape((c, n))?;
+        let mean = flat.mean_keepdim(D::Minus1)?;
+        let centred = flat.broadcast_sub(&mean)?;
+        let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
+        self.sink.push(BnBatchStat {
+            prefix: self.prefix.clone(),
+            mean: mean.flatten_all()?.detach(),
+            var: (var.flatten_all()? * (n as f64 / (n - 1) as f64))?.detach(),
+            count: n,
+        });
+        let shape = (1, c, 1, 1);
+        let normed = y
+            .broadcast_sub(&mean.reshape(shape)?)?
+            .broadcast_div(&(var.reshape(shape)? + BN_EPS)?.sqrt()?)?;
+        normed
+            .broadcast_mul(&self.gamma.reshape(shape)?)?
+            .broadcast_add(&self.beta.reshape(shape)?)
+    }
+}
 
 /// A bias-free convolution followed by an eval-mode BatchNorm, folded into one conv with bias.
 ///
@@ -20,14 +92,18 @@ struct ConvBn {
     weight: Tensor,
     /// The weight as [O, k·k·C] with (ky, kx, c) column order, for the matmul path.
     matrix: Tensor,
-    bias: Tensor,
+    /// The folded BatchNorm's bias (eval mode); `None` in training mode.
+    bias: Option<Tensor>,
+    /// Training mode: the BatchNorm applied after the (unfolded) convolution.
+    train_bn: Option<TrainBn>,
     k: usize,
     stride: usize,
     padding: usize,
 }
 
 impl ConvBn {
-    /// conv weight `conv.weight` under `vb_conv`, BatchNorm under `vb_bn`.
+    /// conv weight `conv.weight` under `vb_conv`, BatchNorm under `vb_bn`; with `train`, the
+    /// BatchNorm normalises with batch statistics and reports them there.
     fn new(
         cin: usize,
         cout: usize,
@@ -35,6 +111,7 @@ impl ConvBn {
         stride: usize,
         vb_conv: VarBuilder,
         vb_bn: VarBuilder,
+        train: Option<&BatchStats>,
     ) -> Result<Self> {
         let w = vb_conv
             .get((cout, cin, k, k), "weight")?
@@ -42,12 +119,31 @@ impl ConvBn {
         let get = |n: &str| vb_bn.get(cout, n)?.to_dtype(DType::F32);
         let (gamma, beta) = (get("weight")?, get("bias")?);
         let (mean, var) = (get("running_mean")?, get("running_var")?);
-        let scale = (gamma / (var + BN_EPS)?.sqrt()?)?;
-        let bias = (beta - (mean * &scale)?)?;
         let dtype = vb_conv.dtype();
-        let weight = w
-            .broadcast_mul(&scale.reshape((cout, 1, 1, 1))?)?
-            .to_dtype(dtype)?;
+        let (weight, bias, train_bn) = match train {
+            Some(sink) => (
+                w.to_dtype(dtype)?,
+                None,
+                Some(TrainBn {
+                    gamma,
+                    beta,
+                    prefix: vb_bn.prefix(),
+                    sink: sink.clone(),
+                }),
+            ),
+            None => {
+                let scale = (gamma / (var + BN_EPS)?.sqrt()?)?;
+                let bias = (beta - (mean * &scale)?)?;
+                let weight = w
+                    .broadcast_mul(&scale.reshape((cout, 1, 1, 1))?)?
+                    .to_dtype(dtype)?;
+                (
+                    weight,
+                    Some(bias.reshape((1, cout, 1, 1))?.to_dtype(dtype)?),
+                    None,
+                )
+            }
+        };
         let matrix = weight
             .permute((0, 2, 3, 1))?
             .contiguous()?
@@ -55,7 +151,8 @@ impl ConvBn {
         Ok(Self {
             weight,
             matrix,
-            bias: bias.reshape((1, cout, 1, 1))?.to_dtype(dtype)?,
+            bias,
+            train_bn,
             k,
             stride,
             padding: k / 2,
@@ -87,7 +184,11 @@ impl ConvBn {
         } else {
             x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?
         };
-        out.broadcast_add(&self.bias)
+        match (&self.bias, &self.train_bn) {
+            (_, Some(bn)) => bn.forward(&out),
+            (Some(bias), None) => out.broadcast_add(bias),
+            (None, None) => Ok(out),
+        }
     }
 }
 
@@ -101,18 +202,35 @@ struct Bottleneck {
 }
 
 impl Bottleneck {
-    fn new(inplanes: usize, planes: usize, stride: usize, vb: VarBuilder) -> Result<Self> {
+    fn new(
+        inplanes: usize,
+        planes: usize,
+        stride: usize,
+        vb: VarBuilder,
+        train: Option<&BatchStats>,
+    ) -> Result<Self> {
         let out = planes * 4;
         let downsample = if stride > 1 || inplanes != out {
             let d = vb.pp("downsample");
-            Some(ConvBn::new(inplanes, out, 1, 1, d.pp("0"), d.pp("1"))?)
+            Some(ConvBn::new(
+                inplanes,
+                out,
+                1,
+                1,
+                d.pp("0"),
+                d.pp("1"),
+                train,
+            )?)
         } else {
             None
         };
+        let conv = |cin, cout, k, c: &str, b: &str| {
+            ConvBn::new(cin, cout, k, 1, vb.pp(c), vb.pp(b), train)
+        };
         Ok(Self {
-            conv1: ConvBn::new(inplanes, planes, 1, 1, vb.pp("conv1"), vb.pp("bn1"))?,
-            conv2: ConvBn::new(planes, planes, 3, 1, vb.pp("conv2"), vb.pp("bn2"))?,
-            conv3: ConvBn::new(planes, out, 1, 1, vb.pp("conv3"), vb.pp("bn3"))?,
+            conv1: conv(inplanes, planes, 1, "conv1", "bn1")?,
+            conv2: conv(planes, planes, 3, "conv2", "bn2")?,
+            conv3: conv(planes, out, 1, "conv3", "bn3")?,
             downsample,
             stride,
         })
@@ -204,13 +322,22 @@ pub struct ModifiedResNet {
 }
 
 impl ModifiedResNet {
-    /// Parameters under `vb` (the `visual` prefix of a CLIP state dict).
+    /// Parameters under `vb` (the `visual` prefix of a CLIP state dict), BatchNorms folded.
     pub fn new(cfg: &ClipConfig, vb: VarBuilder) -> Result<Self> {
+        Self::build(cfg, vb, None)
+    }
+
+    /// The same tower with training-mode BatchNorms (batch statistics, reported to `stats`).
+    pub fn new_training(cfg: &ClipConfig, vb: VarBuilder, stats: &BatchStats) -> Result<Self> {
+        Self::build(cfg, vb, Some(stats))
+    }
+
+    fn build(cfg: &ClipConfig, vb: VarBuilder, train: Option<&BatchStats>) -> Result<Self> {
         let w = cfg.vision_width;
         let stem = [
-            ConvBn::new(3, w / 2, 3, 2, vb.pp("conv1"), vb.pp("bn1"))?,
-            ConvBn::new(w / 2, w / 2, 3, 1, vb.pp("conv2"), vb.pp("bn2"))?,
-            ConvBn::new(w / 2, w, 3, 1, vb.pp("conv3"), vb.pp("bn3"))?,
+            ConvBn::new(3, w / 2, 3, 2, vb.pp("conv1"), vb.pp("bn1"), train)?,
+            ConvBn::new(w / 2, w / 2, 3, 1, vb.pp("conv2"), vb.pp("bn2"), train)?,
+            ConvBn::new(w / 2, w, 3, 1, vb.pp("conv3"), vb.pp("bn3"), train)?,
         ];
         let mut inplanes = w;
         let mut layers = Vec::new();
@@ -221,7 +348,7 @@ impl ModifiedResNet {
             let mut stage = Vec::with_capacity(blocks);
             for b in 0..blocks {
                 let s = if b == 0 { stride } else { 1 };
-                stage.push(Bottleneck::new(inplanes, planes, s, vbl.pp(b))?);
+                stage.push(Bottleneck::new(inplanes, planes, s, vbl.pp(b), train)?);
                 inplanes = planes * 4;
             }
             layers.push(stage);

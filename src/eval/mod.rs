@@ -20,9 +20,9 @@ mod sim_source;
 mod store;
 mod summary;
 mod sweep;
-mod template;
 mod throughput;
 
+pub use crate::tasks::{Template, TemplateError};
 pub use agent_spec::{build_agent, resolve_weights, AgentSpec, BUNDLE_WEIGHTS};
 pub use atomic::atomic_write;
 pub use error::EvalError;
@@ -38,5 +38,4 @@ pub use sim_source::SimEpisodes;
 pub use store::{EpisodeStore, StoreError};
 pub use summary::{summarize, SummaryRow};
 pub use sweep::{Job, SweepDef, TaskTemplates};
-pub use template::{Template, TemplateError};
 pub use throughput::{eval_throughput, Throughput};

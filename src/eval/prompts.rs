@@ -5,7 +5,7 @@
 //! A folder holds one file per family: `packing-boxes-pairs.txt` serves every task whose name
 //! is `packing-boxes-pairs` or starts with `packing-boxes-pairs-` (the longest match wins).
 
-use super::template::{Template, TemplateError};
+use crate::tasks::{Template, TemplateError};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 

@@ -2,46 +2,16 @@
 //! and slot values (what `cliport run "<instruction>"` does).
 
 use super::config::{variant, variants, Family, VariantConfig};
+use super::template::{Piece, Template};
 use super::{palette, Slots, TaskError};
 
-/// One piece of a parsed template.
-#[derive(Debug, Clone, PartialEq)]
-enum Piece {
-    Text(String),
-    Slot(String),
-}
-
 fn parse(template: &str) -> Result<Vec<Piece>, TaskError> {
-    let bad = |reason: &str| TaskError::Template {
-        template: template.to_string(),
-        reason: reason.to_string(),
-    };
-    let mut out = Vec::new();
-    let mut rest = template;
-    while let Some(open) = rest.find('{') {
-        if open > 0 {
-            out.push(Piece::Text(rest[..open].to_string()));
-        }
-        let after = &rest[open + 1..];
-        let close = after
-            .find('}')
-            .ok_or_else(|| bad("a `{` has no matching `}`"))?;
-        let name = after[..close].trim();
-        if name.is_empty() || name.contains('{') {
-            return Err(bad(
-                "empty or nested placeholder; write `{colors}`-style names",
-            ));
-        }
-        out.push(Piece::Slot(name.to_string()));
-        rest = &after[close + 1..];
-    }
-    if rest.contains('}') {
-        return Err(bad("a `}` has no matching `{`"));
-    }
-    if !rest.is_empty() {
-        out.push(Piece::Text(rest.to_string()));
-    }
-    Ok(out)
+    Template::parse(template)
+        .map(|t| t.pieces())
+        .map_err(|e| TaskError::Template {
+            template: template.to_string(),
+            reason: e.to_string(),
+        })
 }
 
 /// The placeholder names of a template, in order.

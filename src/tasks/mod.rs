@@ -17,6 +17,7 @@ mod palette;
 mod partition;
 mod placement;
 mod split;
+mod template;
 mod variant_task;
 
 use std::collections::BTreeMap;
@@ -30,6 +31,7 @@ pub use palette::{palette, Palette};
 pub use partition::kd_partition;
 pub use placement::{free_mask, random_pose, random_size};
 pub use split::{split_seeds, Split, FIRST_TEST_SEED};
+pub use template::{Template, TemplateError};
 pub use variant_task::VariantTask;
 
 use crate::agent::Action;

@@ -156,6 +156,28 @@ impl ParamStore {
         Ok(())
     }
 
+    /// A buffer's current value (BatchNorm running statistics), once the model has asked for it.
+    pub fn buffer(&self, name: &str) -> Option<Tensor> {
+        self.lock().buffers.get(name).cloned()
+    }
+
+    /// Replaces a buffer the model has asked for (same shape); the next build reads it.
+    pub fn set_buffer(&self, name: &str, value: Tensor) -> Result<()> {
+        let mut t = self.lock();
+        match t.buffers.get(name) {
+            Some(old) if old.dims() == value.dims() => {
+                t.buffers.insert(name.to_string(), value.detach());
+                Ok(())
+            }
+            Some(old) => candle_core::bail!(
+                "{name}: a buffer of shape {:?} cannot take {:?}",
+                old.dims(),
+                value.dims()
+            ),
+            None => candle_core::bail!("{name}: no such buffer in the parameter store"),
+        }
+    }
+
     fn lock(&self) -> std::sync::MutexGuard<'_, Tables> {
         // A poisoned lock only means another thread panicked mid-insert; the maps stay usable.
         self.inner.tables.lock().unwrap_or_else(|e| e.into_inner())

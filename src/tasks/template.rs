@@ -1,9 +1,18 @@
-//! Instruction templates: text with named placeholders such as `{colors}` or `{bowl_color}`.
+//! Instruction templates: text with named placeholders such as `{colors}` or `{bowl_color}` —
+//! the tasks' own (filled from a goal, matched against a free instruction) and the prompt sets
+//! of evaluation sweeps, parsed by this one parser.
 //!
 //! Syntax: a placeholder is `{name}` with `name` made of ASCII letters, digits and `_` (not
 //! starting with a digit). Braces appear only as placeholders; any other `{` or `}` is an error.
 
 use std::collections::BTreeMap;
+
+/// One piece of a template: literal text or a placeholder name.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) enum Piece {
+    Text(String),
+    Slot(String),
+}
 
 /// A parsed template.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -80,6 +89,26 @@ impl Template {
     /// Placeholder names in order of first appearance, each once.
     pub fn placeholders(&self) -> &[String] {
         &self.placeholders
+    }
+
+    /// The template as literal text and placeholders, in order.
+    pub(crate) fn pieces(&self) -> Vec<Piece> {
+        let mut out = Vec::new();
+        let mut rest = self.text.as_str();
+        // Parsing guaranteed well-formed braces with names inside.
+        while let Some(open) = rest.find('{') {
+            if open > 0 {
+                out.push(Piece::Text(rest[..open].to_string()));
+            }
+            let after = &rest[open + 1..];
+            let close = after.find('}').unwrap_or(after.len());
+            out.push(Piece::Slot(after[..close].to_string()));
+            rest = after.get(close + 1..).unwrap_or("");
+        }
+        if !rest.is_empty() {
+            out.push(Piece::Text(rest.to_string()));
+        }
+        out
     }
 
     /// Replaces every `{name}` with `slots[name]`.
@@ -161,6 +190,24 @@ mod tests {
             Err(TemplateError::BadName { .. })
         ));
         assert_eq!(Template::parse("   ").unwrap_err(), TemplateError::Empty);
+    }
+
+    #[test]
+    fn pieces_alternate_text_and_slots() {
+        let t = Template::parse("put the {a} in {b}").unwrap();
+        assert_eq!(
+            t.pieces(),
+            [
+                Piece::Text("put the ".into()),
+                Piece::Slot("a".into()),
+                Piece::Text(" in ".into()),
+                Piece::Slot("b".into()),
+            ]
+        );
+        assert_eq!(
+            Template::parse("{a}").unwrap().pieces(),
+            [Piece::Slot("a".into())]
+        );
     }
 
     #[test]
