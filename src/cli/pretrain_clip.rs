@@ -6,13 +6,12 @@
 use anyhow::{bail, Context};
 use clap::Args;
 use cliport::clip::ClipConfig;
-use cliport::train::clip_data::{render, Render, Thing};
+use cliport::train::clip_data::{draw_batch, group_by_kind, render, Render, Thing};
 use cliport::train::contrastive::ClipTrainer;
 use cliport::train::AdamWParams;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::collections::HashSet;
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -33,6 +32,10 @@ pub struct PretrainClipArgs {
     /// Pairs per batch (all of different classes, so no caption is a false negative).
     #[arg(long, default_value_t = 32)]
     batch: usize,
+    /// Colours of one kind (block, bowl, a shape) drawn together into a batch: hard negatives
+    /// that differ only in colour (1 = classes drawn independently).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..))]
+    per_kind: u64,
     /// AdamW learning rate.
     #[arg(long, default_value_t = 5e-4)]
     lr: f64,
@@ -122,6 +125,7 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
         t0.elapsed().as_secs_f64()
     );
 
+    let by_kind = group_by_kind(&train);
     let optim = AdamWParams {
         lr: args.lr,
         weight_decay: args.weight_decay,
@@ -162,14 +166,12 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
     );
     let t_train = std::time::Instant::now();
     while trainer.step() < args.steps {
-        let mut seen = HashSet::new();
-        let mut batch: Vec<&Render> = Vec::new();
-        while batch.len() < args.batch.min(classes.len()) {
-            let r = &train[rng.random_range(0..train.len())];
-            if seen.insert(r.thing.clone()) {
-                batch.push(r);
-            }
-        }
+        let batch = draw_batch(
+            &by_kind,
+            args.batch.min(classes.len()),
+            args.per_kind as usize,
+            &mut rng,
+        );
         let captions: Vec<String> = batch
             .iter()
             .map(|r| {

@@ -8,6 +8,7 @@ use crate::sim::World;
 use crate::tasks::palette;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::collections::{BTreeMap, HashSet};
 
 /// What a render shows (its class for retrieval).
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -37,12 +38,24 @@ impl Thing {
         out
     }
 
+    /// What the thing is, colour aside (`block`, `bowl`, a shape name, `brown box`): batches
+    /// group several colours of one kind so that colour, not only shape, tells pairs apart.
+    pub fn kind(&self) -> &str {
+        match self {
+            Thing::Block { .. } => "block",
+            Thing::Bowl { .. } => "bowl",
+            Thing::Shape { shape, .. } => shape,
+            Thing::BrownBox => "brown box",
+        }
+    }
+
     /// The canonical caption (used for zero-shot retrieval).
     pub fn caption(&self) -> String {
         self.captions()[0].clone()
     }
 
-    /// Paraphrases (training picks one at random).
+    /// Paraphrases (training picks one at random). Every one names the colour, so two things
+    /// of one kind in a batch are never both described by one caption.
     pub fn captions(&self) -> Vec<String> {
         match self {
             Thing::Block { color: c } => vec![
@@ -51,7 +64,6 @@ impl Thing {
                 format!("the {c} block"),
                 format!("a photo of a {c} block"),
                 format!("pick up the {c} block"),
-                format!("the {c} box"),
             ],
             Thing::Bowl { color: c } => vec![
                 format!("a {c} bowl"),
@@ -62,8 +74,8 @@ impl Thing {
             Thing::Shape { color: c, shape: s } => vec![
                 format!("a {c} {s}"),
                 format!("the {c} {s}"),
-                format!("a {s}"),
-                format!("pack the {s} in the box"),
+                format!("a {c} {s} shape"),
+                format!("pack the {c} {s} in the box"),
             ],
             Thing::BrownBox => vec![
                 "the brown box".into(),
@@ -73,6 +85,43 @@ impl Thing {
             ],
         }
     }
+}
+
+/// Renders grouped by [`Thing::kind`] (kinds in name order).
+pub fn group_by_kind(renders: &[Render]) -> Vec<Vec<&Render>> {
+    let mut by_kind: BTreeMap<&str, Vec<&Render>> = BTreeMap::new();
+    for r in renders {
+        by_kind.entry(r.thing.kind()).or_default().push(r);
+    }
+    by_kind.into_values().collect()
+}
+
+/// Up to `size` renders of distinct classes: a random kind, then up to `per_kind` of its
+/// renders (distinct colours), again until the batch is full. Grouping makes colour, not only
+/// shape, tell the pairs of a batch apart: drawn independently, a from-scratch tower learns
+/// shapes and barely colours (18 % colour × object retrieval after 1250 steps, 64 % with 4 per
+/// kind after 300).
+pub fn draw_batch<'a>(
+    by_kind: &[Vec<&'a Render>],
+    size: usize,
+    per_kind: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<&'a Render> {
+    let mut seen = HashSet::new();
+    let mut batch = Vec::with_capacity(size);
+    let mut tries = 0;
+    let kinds: Vec<&Vec<&Render>> = by_kind.iter().filter(|k| !k.is_empty()).collect();
+    while batch.len() < size && tries < 100 * size.max(1) && !kinds.is_empty() {
+        let kind = kinds[rng.random_range(0..kinds.len())];
+        for _ in 0..per_kind.max(1) {
+            tries += 1;
+            let r = kind[rng.random_range(0..kind.len())];
+            if batch.len() < size && seen.insert(&r.thing) {
+                batch.push(r);
+            }
+        }
+    }
+    batch
 }
 
 /// One crop: RGB `[3, size, size]` in 0..1 (channel-major) and its class.
@@ -137,5 +186,57 @@ pub fn render(thing: &Thing, seed: u64, size: usize) -> Render {
     Render {
         rgb: out,
         thing: thing.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_caption_names_the_colour() {
+        for t in Thing::all() {
+            if let Thing::Block { color } | Thing::Bowl { color } | Thing::Shape { color, .. } = &t
+            {
+                for c in t.captions() {
+                    assert!(c.contains(color.as_str()), "{c:?} of {t:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn batches_hold_distinct_classes_grouped_by_kind() {
+        let renders: Vec<Render> = Thing::all()
+            .into_iter()
+            .enumerate()
+            .map(|(i, t)| Render {
+                rgb: vec![i as f32],
+                thing: t,
+            })
+            .collect();
+        let groups = group_by_kind(&renders);
+        assert!(groups.iter().all(|g| {
+            let k = g[0].thing.kind();
+            g.iter().all(|r| r.thing.kind() == k)
+        }));
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for per_kind in [1, 4] {
+            let b = draw_batch(&groups, 32, per_kind, &mut rng);
+            assert_eq!(b.len(), 32);
+            let distinct: HashSet<&Thing> = b.iter().map(|r| &r.thing).collect();
+            assert_eq!(distinct.len(), 32, "no class twice (no false negatives)");
+            let kinds: HashSet<&str> = b.iter().map(|r| r.thing.kind()).collect();
+            if per_kind == 4 {
+                assert!(
+                    kinds.len() <= 10,
+                    "{} kinds in a grouped batch",
+                    kinds.len()
+                );
+            }
+        }
+        // Fewer classes than asked: all of them, no endless loop.
+        let few = group_by_kind(&renders[..3]);
+        assert_eq!(draw_batch(&few, 32, 4, &mut rng).len(), 3);
     }
 }
