@@ -123,14 +123,7 @@ fn resume_continues_like_an_uninterrupted_run() {
     );
     assert_eq!(wa.len(), wb.len());
     for (k, ta) in &wa {
-        let d = (ta - &wb[k])
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = cliport::model::compare::max_abs_diff(ta, &wb[k]).unwrap();
         assert!(d < 1e-5, "{k} differs by {d}");
     }
     // A missing checkpoint is an error, not a fresh start.

@@ -199,19 +199,6 @@ mod tests {
         Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
     }
 
-    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    }
-
     #[test]
     fn fast_paths_match_candle_conv() {
         for &(k, s, p, b, c, o, h, w) in &[
@@ -238,9 +225,9 @@ mod tests {
                 .broadcast_add(&bias.reshape((1, o, 1, 1)).unwrap())
                 .unwrap();
             assert_eq!(ours.dims(), reference.dims(), "k{k} s{s}");
-            let d = max_diff(&ours, &reference);
+            let d = crate::model::compare::max_abs_diff(&ours, &reference).unwrap();
             assert!(d < 1e-5, "k{k} s{s} b{b}: {d}");
-            let d = max_diff(&ours_tracked, &reference);
+            let d = crate::model::compare::max_abs_diff(&ours_tracked, &reference).unwrap();
             assert!(d < 1e-5, "tracked k{k} s{s} b{b}: {d}");
             assert_eq!(ours.dtype(), DType::F32);
         }

@@ -488,29 +488,6 @@ mod tests {
             .collect()
     }
 
-    fn max_rel(a: &Tensor, b: &Tensor) -> f32 {
-        let m = b
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        let d = (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        d / m
-    }
-
     #[test]
     fn forward_and_gradients_equal_conv2d() {
         let dev = Device::Cpu;
@@ -524,7 +501,7 @@ mod tests {
             let ours = correlate_fft(key.as_tensor(), ker.as_tensor(), pad).unwrap();
             let direct = key.conv2d(&ker, pad, 1, 1, 1).unwrap();
             assert_eq!(ours.dims(), direct.dims());
-            assert!(max_rel(&ours, &direct) < 2e-6);
+            assert!(crate::model::compare::max_rel_diff(&ours, &direct).unwrap() < 2e-6);
             // A loss weighting every output differently exercises all gradient entries.
             let wts =
                 Tensor::from_vec(values(direct.elem_count(), 3), direct.shape(), &dev).unwrap();
@@ -543,9 +520,9 @@ mod tests {
             for v in [&key, &ker] {
                 let (a, b) = (g1.get(v).unwrap(), g2.get(v).unwrap());
                 assert!(
-                    max_rel(a, b) < 2e-5,
+                    crate::model::compare::max_rel_diff(a, b).unwrap() < 2e-5,
                     "gradient differs by {}",
-                    max_rel(a, b)
+                    crate::model::compare::max_rel_diff(a, b).unwrap()
                 );
             }
         }

@@ -4,6 +4,7 @@
 
 pub mod attention;
 pub mod blocks;
+pub mod compare;
 pub mod config;
 pub mod conv;
 pub mod correlation;

@@ -260,25 +260,6 @@ mod tests {
             .collect()
     }
 
-    fn max_rel(a: &Tensor, b: &Tensor) -> f32 {
-        let m = b
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        let d = (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        d / m
-    }
-
     #[test]
     fn calibrated_frozen_tower_equals_the_training_tower_on_its_batch() {
         let mut t = ClipTrainer::new(small_cfg(), 3, AdamWParams::default()).unwrap();
@@ -306,7 +287,7 @@ mod tests {
             t.store.set_buffer(&name, biased).unwrap();
         }
         let got = t.model().unwrap().encode_image(&img).unwrap();
-        let d = max_rel(&got, &want);
+        let d = crate::model::compare::max_rel_diff(&got, &want).unwrap();
         assert!(
             d < 1e-4,
             "folded eval tower differs from the training tower by {d}"
