@@ -129,3 +129,40 @@ fn resume_continues_like_an_uninterrupted_run() {
     // A missing checkpoint is an error, not a fresh start.
     assert!(Trainer::resume(&tmp.path().join("nope")).is_err());
 }
+
+#[test]
+fn bad_train_input_is_refused_before_the_run_folder_appears() {
+    let tmp = tempfile::tempdir().unwrap();
+    let demos = tmp.path().join("demos");
+    std::fs::create_dir_all(&demos).unwrap();
+    write_demos(&demos, 1);
+    let run = |extra: &[&str]| {
+        let out = tmp.path().join("run");
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_cliport"))
+            .args(["train", "--data", demos.to_str().unwrap()])
+            .args(["--out", out.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+            out.exists(),
+        )
+    };
+    for (extra, says) in [
+        (&["--preset", "huge"][..], "unknown --preset `huge`"),
+        (&["--rotations", "0"][..], "--rotations must be at least 1"),
+        (
+            &["--clip", "/no/such/clip.safetensors"][..],
+            "cannot read --clip",
+        ),
+        (&["--resume"][..], "has no `latest` checkpoint"),
+    ] {
+        let (ok, err, left) = run(extra);
+        assert!(!ok && err.contains(says), "{extra:?}: {err}");
+        assert!(!left, "{extra:?} left a run folder behind");
+        let said = err.matches("No such file").count();
+        assert!(said <= 1, "a cause said twice: {err}");
+    }
+}

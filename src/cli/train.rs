@@ -103,8 +103,6 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
                 args.out.display()
             );
         }
-        std::fs::create_dir_all(&args.out)
-            .with_context(|| format!("cannot create `{}`", args.out.display()))?;
         let mut model = ModelConfig::preset(&args.preset).with_context(|| {
             format!(
                 "unknown --preset `{}`; known: {}",
@@ -118,15 +116,32 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
             }
             model.n_rotations = r;
         }
+        if let Some(file) = &args.clip {
+            if !file.is_file() {
+                bail!("cannot read --clip `{}`: no such file", file.display());
+            }
+            let sidecar = file.with_file_name("clip.json");
+            if sidecar.exists() {
+                let text = std::fs::read_to_string(&sidecar)
+                    .with_context(|| format!("cannot read `{}`", sidecar.display()))?;
+                model.clip = serde_json::from_str(&text)
+                    .with_context(|| format!("`{}` is not a CLIP config", sidecar.display()))?;
+            }
+        }
+        // Everything checkable is checked: only now does the run folder appear, and a failure
+        // while setting it up removes what this call created.
+        let created = !args.out.exists();
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("cannot create `{}`", args.out.display()))?;
+        let undo = |e: anyhow::Error| {
+            if created {
+                let _ = std::fs::remove_dir_all(&args.out);
+            }
+            e
+        };
         let clip = match &args.clip {
             Some(file) => {
-                let sidecar = file.with_file_name("clip.json");
-                if sidecar.exists() {
-                    let text = std::fs::read_to_string(&sidecar)?;
-                    model.clip = serde_json::from_str(&text)
-                        .with_context(|| format!("`{}` is not a CLIP config", sidecar.display()))?;
-                }
-                copy_atomic(file, &args.out.join("clip.safetensors"))?;
+                copy_atomic(file, &args.out.join("clip.safetensors")).map_err(undo)?;
                 ClipSource::File(PathBuf::from("../clip.safetensors"))
             }
             None => {
@@ -150,9 +165,10 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
         write_atomic(
             &args.out.join("config.json"),
             serde_json::to_string_pretty(&config)?.as_bytes(),
-        )?;
+        )
+        .map_err(undo)?;
         // The relative CLIP path is resolved from a checkpoint folder inside --out.
-        Trainer::new(settings, &args.out.join("ckpt"))?
+        Trainer::new(settings, &args.out.join("ckpt")).map_err(|e| undo(e.into()))?
     };
     let start = trainer.step();
     let log_path = args.out.join("log.jsonl");
