@@ -166,3 +166,73 @@ fn bad_train_input_is_refused_before_the_run_folder_appears() {
         assert!(said <= 1, "a cause said twice: {err}");
     }
 }
+
+/// The `fast` preset sees the observation 2× coarser: it trains on observation labels, exports
+/// a folder whose `config.json` (not key detection: its keys equal `tiny`'s) rebuilds it, and
+/// acts in observation pixels with full-size affordance maps.
+#[test]
+fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
+    use cliport::agent::{Agent, CliportAgent};
+    use cliport::eval::{build_agent, bundle_config, AgentSpec};
+    use cliport::render::{OBS_H, OBS_W};
+    let tmp = tempfile::tempdir().unwrap();
+    let demos = tmp.path().join("demos");
+    std::fs::create_dir_all(&demos).unwrap();
+    write_demos(&demos, 1);
+    let pool = DemoPool::open(std::slice::from_ref(&demos), None).unwrap();
+    let mut s = settings(1e-4, 2);
+    s.model = ModelConfig {
+        n_rotations: 2,
+        ..ModelConfig::fast()
+    };
+    let mut trainer = Trainer::new(s.clone(), &tmp.path().join("run")).unwrap();
+    let sample = pool.draw(s.seed, 0, 2, true).unwrap();
+    let st = trainer.train_step(&sample).unwrap();
+    assert!(st.loss.is_finite() && st.pick_nll.is_finite());
+    let ckpt = tmp.path().join("run/ckpt-1");
+    trainer.save(&ckpt).unwrap();
+    let bundle = tmp.path().join("bundle");
+    cliport::train::export::export(&ckpt, &bundle, false).unwrap();
+    let file = bundle.join("model.safetensors");
+    let cfg = bundle_config(&file)
+        .unwrap()
+        .expect("the folder states its config");
+    assert_eq!(
+        (cfg.obs_stride, cfg.n_rotations, cfg.in_shape),
+        (2, 2, (160, 80))
+    );
+    let (mut agent, _) = CliportAgent::load(&file, Some(&cfg)).unwrap();
+    let mut task = cliport::tasks::make_task_in(TASK, Split::Test).unwrap();
+    let mut world = cliport::sim::World::new();
+    task.reset(&mut world, 10001).unwrap();
+    let obs = world.observe();
+    let a = agent.act(&obs, &task.instruction()).unwrap();
+    for p in [a.pick_px, a.place_px] {
+        assert!(p.row < OBS_H && p.col < OBS_W, "{p:?}");
+        assert_eq!(
+            (p.row % 2, p.col % 2),
+            (1, 1),
+            "centre of a 2×2 block: {p:?}"
+        );
+    }
+    assert!(a.rot_index < 2);
+    let aff = agent.affordances().unwrap();
+    assert_eq!(
+        (aff.pick.len(), aff.place.len()),
+        (OBS_H * OBS_W, OBS_H * OBS_W)
+    );
+    // The same folder through the commands' one constructor.
+    let spec = AgentSpec::Cliport {
+        weights: Some(bundle.clone()),
+        checkpoint: None,
+    };
+    let mut built = build_agent(&spec).unwrap().expect("a learned agent");
+    let b = built.act(&obs, &task.instruction()).unwrap();
+    assert_eq!(
+        (b.pick_px, b.place_px, b.rot_index),
+        (a.pick_px, a.place_px, a.rot_index)
+    );
+    // A broken config.json is an error naming it, not a silent fallback.
+    std::fs::write(bundle.join("config.json"), "{").unwrap();
+    assert!(build_agent(&spec).is_err());
+}

@@ -3,6 +3,7 @@
 
 use super::{Action, Affordances, Agent, AgentError, Pose};
 use crate::clip::ClipTokenizer;
+use crate::model::input_grid;
 use crate::model::{
     load_cliport, Cliport, Decision, EncodedInstruction, LoadError, LoadReport, ModelConfig,
     StageTimes,
@@ -120,21 +121,26 @@ impl Agent for CliportAgent {
     fn act(&mut self, obs: &Observation, instruction: &str) -> Result<Action, AgentError> {
         let (l, encode_time) = self.encoded(instruction)?;
         let hwc = obs.to_input_hwc();
-        let img = self.model.image_tensor(&hwc).map_err(model_err)?;
+        let stride = self.model.config().obs_stride;
+        let input = input_grid::model_input(&hwc, stride).map_err(model_err)?;
+        let img = self.model.image_tensor(&input).map_err(model_err)?;
         let times = StageTimes {
             encode_text: encode_time,
             total: encode_time,
             ..Default::default()
         };
-        let d = self.model.decide(&img, &l, times).map_err(model_err)?;
+        let mut d = self.model.decide(&img, &l, times).map_err(model_err)?;
+        // Pixels of the model's grid → pixels of the observation.
+        d.pick = input_grid::to_observation(d.pick, stride);
+        d.place = input_grid::to_observation(d.place, stride);
         let r = self.model.config().n_rotations;
         let action = decision_to_action(&d, &hwc, r);
         let hw = d.pick_probs.len();
         let place = d.place_probs[d.rot_index * hw..(d.rot_index + 1) * hw].to_vec();
         self.last_times = Some(d.times.clone());
         self.affordances = Some(Affordances {
-            pick: d.pick_probs,
-            place,
+            pick: input_grid::to_observation_map(&d.pick_probs, stride),
+            place: input_grid::to_observation_map(&place, stride),
             place_rot: d.rot_index,
         });
         Ok(action)

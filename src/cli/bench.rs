@@ -26,7 +26,7 @@ pub struct BenchArgs {
     /// `--checkpoint` is given).
     #[arg(long, default_value = "tabletop", value_delimiter = ',')]
     stages: Vec<String>,
-    /// Model preset for the `model` stage: cliport (the original size), small or tiny.
+    /// Model preset for the `model` stage: cliport (the original size), small, tiny or fast.
     #[arg(long, default_value = "cliport")]
     preset: String,
     /// Weights for the `model` and `eval` stages (our safetensors or an original .ckpt).

@@ -19,7 +19,8 @@ pub struct TrainArgs {
     /// Run folder: checkpoints `ckpt-NNNNNNN/`, `best/`, `latest`, `log.jsonl`, `config.json`.
     #[arg(long)]
     out: PathBuf,
-    /// Model size: `tiny` (tiny CLIP, 1/16 width), `small` (CLIP RN50, 1/4 width) or `cliport`.
+    /// Model size: `tiny` (tiny CLIP, 1/16 width), `fast` (`tiny` on the observation 2× coarser,
+    /// crop 32, 12 rotations), `small` (CLIP RN50, 1/4 width) or `cliport`.
     #[arg(long, default_value = "tiny")]
     preset: String,
     /// Frozen CLIP weights (safetensors with OpenAI names, e.g. from `cliport pretrain-clip`;

@@ -2,10 +2,13 @@
 
 use super::error::EvalError;
 use crate::agent::{Agent, CliportAgent};
+use crate::model::ModelConfig;
 use std::path::{Path, PathBuf};
 
 /// The weight file a bundle folder is expected to hold.
 pub const BUNDLE_WEIGHTS: &str = "model.safetensors";
+/// The model configuration of a weights folder (beside [`BUNDLE_WEIGHTS`]).
+pub const BUNDLE_CONFIG: &str = "config.json";
 
 /// The agent asked for on the command line.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -104,6 +107,23 @@ pub fn resolve_weights(
     }
 }
 
+/// The model configuration a weights folder states: `config.json` beside its
+/// `model.safetensors` (what `cliport export` writes, with the rotation count and input grid a
+/// key list cannot show). `None` for other files: their preset is detected from the keys.
+pub fn bundle_config(weights_file: &Path) -> Result<Option<ModelConfig>, EvalError> {
+    if weights_file.file_name().is_none_or(|n| n != BUNDLE_WEIGHTS) {
+        return Ok(None);
+    }
+    let path = weights_file.with_file_name(BUNDLE_CONFIG);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).map_err(|e| weights_error(&path, e.to_string()))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| weights_error(&path, format!("not a CLIPort model config: {e}")))
+}
+
 /// Builds the agent for `spec`; `None` stands for the scripted expert (the episode loop's
 /// `Policy::Oracle`). This is the single place where the learned agent is constructed, for
 /// `eval`, `run` and `bench` alike.
@@ -115,8 +135,9 @@ pub fn build_agent(spec: &AgentSpec) -> Result<Option<Box<dyn Agent>>, EvalError
             checkpoint,
         } => {
             let path = resolve_weights(weights.as_deref(), checkpoint.as_deref())?;
+            let cfg = bundle_config(&path)?;
             let (agent, _report) =
-                CliportAgent::load(&path, None).map_err(|source| EvalError::ModelLoad {
+                CliportAgent::load(&path, cfg.as_ref()).map_err(|source| EvalError::ModelLoad {
                     path: path.clone(),
                     source: Box::new(source),
                 })?;

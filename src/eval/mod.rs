@@ -23,7 +23,9 @@ mod sweep;
 mod throughput;
 
 pub use crate::tasks::{Template, TemplateError};
-pub use agent_spec::{build_agent, resolve_weights, AgentSpec, BUNDLE_WEIGHTS};
+pub use agent_spec::{
+    build_agent, bundle_config, resolve_weights, AgentSpec, BUNDLE_CONFIG, BUNDLE_WEIGHTS,
+};
 pub use atomic::atomic_write;
 pub use error::EvalError;
 pub use merge::{merge_reports, MergeError};

@@ -32,6 +32,14 @@ pub struct ModelConfig {
     pub bn_mode: BnMode,
     /// How the transport correlation is computed.
     pub correlation: CorrelationMethod,
+    /// The observation is seen subsampled by this stride (1 = as the original: `in_shape` is
+    /// the 320×160 observation); see [`super::input_grid`].
+    #[serde(default = "one")]
+    pub obs_stride: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl ModelConfig {
@@ -49,6 +57,7 @@ impl ModelConfig {
             trans_out_dim: 3,
             bn_mode: BnMode::Batch,
             correlation: CorrelationMethod::Fft,
+            obs_stride: 1,
         }
     }
 
@@ -72,9 +81,22 @@ impl ModelConfig {
         }
     }
 
+    /// The `tiny` network on the observation subsampled 2× (160×80 cells of 6.25 mm, crop 32)
+    /// with 12 place rotations: the size a CPU trains and runs quickly.
+    pub fn fast() -> Self {
+        Self {
+            name: "fast".into(),
+            in_shape: (160, 80),
+            crop_size: 32,
+            n_rotations: 12,
+            obs_stride: 2,
+            ..Self::tiny()
+        }
+    }
+
     /// The preset names [`Self::preset`] knows.
     pub fn preset_names() -> &'static [&'static str] {
-        &["cliport", "small", "tiny"]
+        &["cliport", "small", "tiny", "fast"]
     }
 
     /// A preset by name; `None` for an unknown name (see [`Self::preset_names`]).
@@ -83,6 +105,7 @@ impl ModelConfig {
             "cliport" => Some(Self::cliport()),
             "small" => Some(Self::small()),
             "tiny" => Some(Self::tiny()),
+            "fast" => Some(Self::fast()),
             _ => None,
         }
     }

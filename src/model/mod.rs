@@ -10,6 +10,7 @@ pub mod conv;
 pub mod correlation;
 pub mod fusion;
 pub mod im2col;
+pub mod input_grid;
 pub mod keys;
 pub mod lingunet;
 pub mod load;

@@ -12,6 +12,7 @@ use super::sample::Sample;
 use super::TrainError;
 use crate::clip::ClipTokenizer;
 use crate::model::correlation::{place_logits, CorrelationMethod};
+use crate::model::input_grid;
 use crate::model::{BnMode, Cliport, EncodedInstruction, ModelConfig};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
@@ -200,20 +201,26 @@ impl Trainer {
 
     fn losses(&mut self, model: &Cliport, s: &Sample) -> Result<(Tensor, f32, f32), TrainError> {
         let l = self.encoded(model, &s.instruction)?;
-        let img = model.image_tensor(&s.image)?;
+        // Labels are observation pixels; the model may see a coarser grid.
+        let stride = self.settings.model.obs_stride;
+        let img = model.image_tensor(&input_grid::model_input(&s.image, stride)?)?;
+        let (pick_px, place_px) = (
+            input_grid::to_model(s.pick, stride),
+            input_grid::to_model(s.place, stride),
+        );
         // Training mode: every BatchNorm normalises with the statistics of the current call.
         let pick = model.attention.forward(&img, &l.attention, BnMode::Batch)?;
-        let pl = pick_loss(&pick, s.pick.row, s.pick.col)?;
+        let pl = pick_loss(&pick, pick_px.row, pick_px.col)?;
         let f = model
             .transport
-            .features(&img, s.pick, &l.key, &l.query, BnMode::Batch)?;
+            .features(&img, pick_px, &l.key, &l.query, BnMode::Batch)?;
         let place = place_logits(
             &f.key,
             &f.kernel,
             self.settings.model.pad_size(),
             CorrelationMethod::Fft,
         )?;
-        let ql = place_loss(&place, s.rot, s.place.row, s.place.col)?;
+        let ql = place_loss(&place, s.rot, place_px.row, place_px.col)?;
         Ok(((pl.loss + ql.loss)?, pl.nll, ql.nll))
     }
 
