@@ -18,7 +18,7 @@ pub fn model_input(hwc: &[f32], stride: usize) -> Result<Vec<f32>> {
     if stride <= 1 {
         return Ok(hwc.to_vec());
     }
-    if OBS_H % stride != 0 || OBS_W % stride != 0 {
+    if !OBS_H.is_multiple_of(stride) || !OBS_W.is_multiple_of(stride) {
         candle_core::bail!("stride {stride} does not divide the {OBS_H}×{OBS_W} observation");
     }
     let (h, w) = (OBS_H / stride, OBS_W / stride);
