@@ -11,7 +11,8 @@
 //! frozen tower uses afterwards.
 
 use super::config::ClipConfig;
-use candle_core::{DType, Module, Result, Tensor, D};
+use crate::model::norm::{batch_statistics, BatchNorm2d};
+use candle_core::{DType, Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use std::sync::{Arc, Mutex};
 
@@ -47,38 +48,29 @@ impl BatchStats {
     }
 }
 
-/// A training-mode BatchNorm: γ, β and where to report batch statistics.
+/// A training-mode BatchNorm (the model's [`BatchNorm2d`] on batch statistics) that reports
+/// the statistics of each call.
 struct TrainBn {
-    gamma: Tensor,
-    beta: Tensor,
+    bn: BatchNorm2d,
     prefix: String,
     sink: BatchStats,
 }
 
 impl TrainBn {
     fn forward(&self, y: &Tensor) -> Result<Tensor> {
-        let (b, c, h, w) = y.dims4()?;
+        let (b, _, h, w) = y.dims4()?;
         let n = b * h * w;
         if n < 2 {
             candle_core::bail!("batch-statistics BatchNorm needs more than one value per channel");
         }
-        let flat = y.transpose(0, 1)?.reshape((c, n))?;
-        let mean = flat.mean_keepdim(D::Minus1)?;
-        let centred = flat.broadcast_sub(&mean)?;
-        let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
+        let (mean, var) = batch_statistics(y)?;
         self.sink.push(BnBatchStat {
             prefix: self.prefix.clone(),
-            mean: mean.flatten_all()?.detach(),
-            var: (var.flatten_all()? * (n as f64 / (n - 1) as f64))?.detach(),
+            mean: mean.detach(),
+            var: (&var * (n as f64 / (n - 1) as f64))?.detach(),
             count: n,
         });
-        let shape = (1, c, 1, 1);
-        let normed = y
-            .broadcast_sub(&mean.reshape(shape)?)?
-            .broadcast_div(&(var.reshape(shape)? + BN_EPS)?.sqrt()?)?;
-        normed
-            .broadcast_mul(&self.gamma.reshape(shape)?)?
-            .broadcast_add(&self.beta.reshape(shape)?)
+        self.bn.normalise(y, &mean, &var)
     }
 }
 
@@ -116,22 +108,21 @@ impl ConvBn {
         let w = vb_conv
             .get((cout, cin, k, k), "weight")?
             .to_dtype(DType::F32)?;
-        let get = |n: &str| vb_bn.get(cout, n)?.to_dtype(DType::F32);
-        let (gamma, beta) = (get("weight")?, get("bias")?);
-        let (mean, var) = (get("running_mean")?, get("running_var")?);
         let dtype = vb_conv.dtype();
         let (weight, bias, train_bn) = match train {
             Some(sink) => (
                 w.to_dtype(dtype)?,
                 None,
                 Some(TrainBn {
-                    gamma,
-                    beta,
+                    bn: BatchNorm2d::load(vb_bn.clone(), cout)?,
                     prefix: vb_bn.prefix(),
                     sink: sink.clone(),
                 }),
             ),
             None => {
+                let get = |n: &str| vb_bn.get(cout, n)?.to_dtype(DType::F32);
+                let (gamma, beta) = (get("weight")?, get("bias")?);
+                let (mean, var) = (get("running_mean")?, get("running_var")?);
                 let scale = (gamma / (var + BN_EPS)?.sqrt()?)?;
                 let bias = (beta - (mean * &scale)?)?;
                 let weight = w

@@ -38,26 +38,34 @@ impl BatchNorm2d {
 
     /// Normalises `x [N, C, H, W]` with the statistics `mode` selects.
     pub fn forward(&self, x: &Tensor, mode: BnMode) -> Result<Tensor> {
-        let c = self.weight.dim(0)?;
         let (mean, var) = match mode {
             BnMode::Running => (self.running_mean.clone(), self.running_var.clone()),
-            BnMode::Batch => {
-                // Statistics accumulated in float64, as PyTorch's CPU kernel does.
-                let x64 = x
-                    .to_dtype(DType::F64)?
-                    .transpose(0, 1)?
-                    .contiguous()?
-                    .flatten_from(1)?;
-                let mean = x64.mean(1)?;
-                let var = x64.broadcast_sub(&mean.unsqueeze(1)?)?.sqr()?.mean(1)?;
-                (mean.to_dtype(x.dtype())?, var.to_dtype(x.dtype())?)
-            }
+            BnMode::Batch => batch_statistics(x)?,
         };
+        self.normalise(x, &mean, &var)
+    }
+
+    /// `x` normalised with the given per-channel mean and variance, then scaled and shifted.
+    pub fn normalise(&self, x: &Tensor, mean: &Tensor, var: &Tensor) -> Result<Tensor> {
+        let c = self.weight.dim(0)?;
         let scale = (self.weight.clone() / (var + self.eps)?.sqrt()?)?;
-        let shift = (&self.bias - (&mean * &scale)?)?;
+        let shift = (&self.bias - (mean * &scale)?)?;
         x.broadcast_mul(&scale.reshape((1, c, 1, 1))?)?
             .broadcast_add(&shift.reshape((1, c, 1, 1))?)
     }
+}
+
+/// Per-channel mean and biased variance of `x [N, C, H, W]` over N×H×W (differentiable),
+/// accumulated in float64 as PyTorch's CPU kernel does.
+pub fn batch_statistics(x: &Tensor) -> Result<(Tensor, Tensor)> {
+    let x64 = x
+        .to_dtype(DType::F64)?
+        .transpose(0, 1)?
+        .contiguous()?
+        .flatten_from(1)?;
+    let mean = x64.mean(1)?;
+    let var = x64.broadcast_sub(&mean.unsqueeze(1)?)?.sqr()?.mean(1)?;
+    Ok((mean.to_dtype(x.dtype())?, var.to_dtype(x.dtype())?))
 }
 
 #[cfg(test)]
