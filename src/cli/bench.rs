@@ -171,14 +171,10 @@ fn bench_model(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
     use cliport::model::{profile, ModelConfig};
     let built = Instant::now();
     let (mut agent, weights) = match &args.checkpoint {
-        Some(p) => {
-            // A weights folder's config.json states what the keys cannot (rotations, grid).
-            let cfg = cliport::eval::bundle_config(p)?;
-            (
-                CliportAgent::load(p, cfg.as_ref())?.0,
-                p.display().to_string(),
-            )
-        }
+        Some(p) => (
+            cliport::eval::load_cliport_agent(p)?,
+            p.display().to_string(),
+        ),
         None => {
             let cfg = ModelConfig::preset(&args.preset).ok_or_else(|| {
                 anyhow::anyhow!(

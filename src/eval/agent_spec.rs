@@ -124,6 +124,18 @@ pub fn bundle_config(weights_file: &Path) -> Result<Option<ModelConfig>, EvalErr
         .map_err(|e| weights_error(&path, format!("not a CLIPort model config: {e}")))
 }
 
+/// The learned agent from a weight file, with the configuration its folder states
+/// ([`bundle_config`]) or else the preset its keys match.
+pub fn load_cliport_agent(path: &Path) -> Result<CliportAgent, EvalError> {
+    let cfg = bundle_config(path)?;
+    CliportAgent::load(path, cfg.as_ref())
+        .map(|(agent, _report)| agent)
+        .map_err(|source| EvalError::ModelLoad {
+            path: path.to_path_buf(),
+            source: Box::new(source),
+        })
+}
+
 /// Builds the agent for `spec`; `None` stands for the scripted expert (the episode loop's
 /// `Policy::Oracle`). This is the single place where the learned agent is constructed, for
 /// `eval`, `run` and `bench` alike.
@@ -135,13 +147,7 @@ pub fn build_agent(spec: &AgentSpec) -> Result<Option<Box<dyn Agent>>, EvalError
             checkpoint,
         } => {
             let path = resolve_weights(weights.as_deref(), checkpoint.as_deref())?;
-            let cfg = bundle_config(&path)?;
-            let (agent, _report) =
-                CliportAgent::load(&path, cfg.as_ref()).map_err(|source| EvalError::ModelLoad {
-                    path: path.clone(),
-                    source: Box::new(source),
-                })?;
-            Ok(Some(Box::new(agent)))
+            Ok(Some(Box::new(load_cliport_agent(&path)?)))
         }
     }
 }

@@ -24,7 +24,8 @@ mod throughput;
 
 pub use crate::tasks::{Template, TemplateError};
 pub use agent_spec::{
-    build_agent, bundle_config, resolve_weights, AgentSpec, BUNDLE_CONFIG, BUNDLE_WEIGHTS,
+    build_agent, bundle_config, load_cliport_agent, resolve_weights, AgentSpec, BUNDLE_CONFIG,
+    BUNDLE_WEIGHTS,
 };
 pub use atomic::atomic_write;
 pub use error::EvalError;

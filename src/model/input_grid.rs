@@ -6,9 +6,11 @@
 
 use crate::render::{Pixel, OBS_H, OBS_W};
 use candle_core::Result;
+use std::borrow::Cow;
 
-/// The model input for a full observation `hwc` (`OBS_H × OBS_W × 6`, RGB + heights ×3).
-pub fn model_input(hwc: &[f32], stride: usize) -> Result<Vec<f32>> {
+/// The model input for a full observation `hwc` (`OBS_H × OBS_W × 6`, RGB + heights ×3): the
+/// observation itself (borrowed) at stride 1.
+pub fn model_input(hwc: &[f32], stride: usize) -> Result<Cow<'_, [f32]>> {
     if hwc.len() != OBS_H * OBS_W * 6 {
         candle_core::bail!(
             "observation has {} values, expected {OBS_H}×{OBS_W}×6",
@@ -16,7 +18,7 @@ pub fn model_input(hwc: &[f32], stride: usize) -> Result<Vec<f32>> {
         );
     }
     if stride <= 1 {
-        return Ok(hwc.to_vec());
+        return Ok(Cow::Borrowed(hwc));
     }
     if !OBS_H.is_multiple_of(stride) || !OBS_W.is_multiple_of(stride) {
         candle_core::bail!("stride {stride} does not divide the {OBS_H}×{OBS_W} observation");
@@ -41,7 +43,7 @@ pub fn model_input(hwc: &[f32], stride: usize) -> Result<Vec<f32>> {
             }
         }
     }
-    Ok(out)
+    Ok(Cow::Owned(out))
 }
 
 /// The coarse cell holding observation pixel `p`.
@@ -91,7 +93,7 @@ mod tests {
         assert_eq!(x[0], 15.0);
         assert_eq!(&x[3..6], &[0.04; 3]);
         assert_eq!(x[6..12], [0.0; 6], "the next block is empty");
-        assert_eq!(model_input(&hwc, 1).unwrap(), hwc);
+        assert_eq!(*model_input(&hwc, 1).unwrap(), *hwc);
         assert!(model_input(&hwc[1..], 2).is_err());
         assert!(model_input(&hwc, 3).is_err(), "3 does not divide 160");
     }
