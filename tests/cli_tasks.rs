@@ -16,6 +16,7 @@ fn cliport(args: &[&str]) -> (bool, String, String) {
 
 #[test]
 fn run_grounds_the_instruction_and_prints_each_step() {
+    // The README's command: the shipped bundle acts.
     let (ok, out, err) = cliport(&["run", "pack the gray blocks in the brown box"]);
     assert!(ok, "{err}");
     assert!(
@@ -27,13 +28,15 @@ fn run_grounds_the_instruction_and_prints_each_step() {
         "{out}"
     );
     assert!(
-        out.contains("step 1: pick px (row ") && out.contains("yaw ") && out.contains("conf 1.00"),
+        out.contains("agent: cliport (weights ") && out.contains("weights/tabletop-fast)"),
         "{out}"
     );
-    assert!(out.contains("final score: 1.000"), "{out}");
-    // No bundle ships yet: the expert acts, and the user is told so.
-    assert!(out.contains("agent: oracle (the scripted expert)"), "{out}");
-    assert!(err.contains("note: no learned bundle ships"), "{err}");
+    assert!(
+        out.contains("step 1: pick px (row ") && out.contains("yaw ") && out.contains("conf "),
+        "{out}"
+    );
+    assert!(out.contains("final score: "), "{out}");
+    // The expert on request: it solves the scene, and there is nothing to note.
     let (ok, out, err) = cliport(&[
         "run",
         "--agent",
@@ -42,9 +45,30 @@ fn run_grounds_the_instruction_and_prints_each_step() {
     ]);
     assert!(ok && out.contains("agent: oracle"), "{err}");
     assert!(
+        out.contains("conf 1.00") && out.contains("final score: 1.000"),
+        "{out}"
+    );
+    assert!(
         err.is_empty(),
         "asked for the oracle: nothing to note, got {err}"
     );
+}
+
+#[test]
+fn the_weights_folder_named_by_the_environment_must_hold_weights() {
+    let empty = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_cliport"))
+        .args(["run", "pack the gray blocks in the brown box"])
+        .env("CLIPORT_WEIGHTS", empty.path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("$CLIPORT_WEIGHTS names a folder without model.safetensors"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]

@@ -130,6 +130,60 @@ fn resume_continues_like_an_uninterrupted_run() {
     assert!(Trainer::resume(&tmp.path().join("nope")).is_err());
 }
 
+/// `--resume --lr X`: the resumed run steps with the new rate (Adam's update is proportional
+/// to it, with the moments it resumed) and its next checkpoints keep it.
+#[test]
+fn a_learning_rate_set_on_resume_scales_the_update_and_is_kept() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("demos");
+    std::fs::create_dir_all(&data).unwrap();
+    write_demos(&data, 1);
+    let pool = DemoPool::open(&[data], None).unwrap();
+    let s = settings(1e-4, 2);
+    let draw = |step: u64| {
+        pool.draw(s.seed, step, s.model.n_rotations, s.augment)
+            .unwrap()
+    };
+    let mut a = Trainer::new(s.clone(), tmp.path()).unwrap();
+    a.train_step(&draw(0)).unwrap();
+    let ckpt = tmp.path().join("ckpt-1");
+    a.save(&ckpt).unwrap();
+    let start = a.store().trained_state().unwrap();
+    let delta = |lr: Option<f64>| {
+        let mut t = Trainer::resume(&ckpt).unwrap();
+        if let Some(lr) = lr {
+            t.set_lr(lr);
+        }
+        t.train_step(&draw(1)).unwrap();
+        let w = t.store().trained_state().unwrap();
+        (t, w)
+    };
+    let (_, same) = delta(None);
+    let (faster, ten) = delta(Some(1e-3));
+    let key = start
+        .keys()
+        .find(|k| k.ends_with("weight") && k.contains("conv"))
+        .expect("a conv weight")
+        .clone();
+    let d1 = (&same[&key] - &start[&key])
+        .unwrap()
+        .abs()
+        .unwrap()
+        .sum_all()
+        .unwrap();
+    let d10 = (&ten[&key] - &start[&key])
+        .unwrap()
+        .abs()
+        .unwrap()
+        .sum_all()
+        .unwrap();
+    let ratio = d10.to_scalar::<f32>().unwrap() / d1.to_scalar::<f32>().unwrap();
+    assert!((ratio - 10.0).abs() < 0.05, "{key}: update ratio {ratio}");
+    let next = tmp.path().join("ckpt-2");
+    faster.save(&next).unwrap();
+    assert_eq!(Trainer::resume(&next).unwrap().settings().optim.lr, 1e-3);
+}
+
 #[test]
 fn bad_train_input_is_refused_before_the_run_folder_appears() {
     let tmp = tempfile::tempdir().unwrap();
@@ -153,6 +207,7 @@ fn bad_train_input_is_refused_before_the_run_folder_appears() {
     for (extra, says) in [
         (&["--preset", "huge"][..], "unknown --preset `huge`"),
         (&["--rotations", "0"][..], "--rotations must be at least 1"),
+        (&["--lr", "0"][..], "--lr must be a positive number"),
         (
             &["--clip", "/no/such/clip.safetensors"][..],
             "cannot read --clip",

@@ -22,7 +22,8 @@ pub enum SplitArg {
 pub enum AgentArg {
     /// The scripted expert (reads the simulator; ignores the instruction).
     Oracle,
-    /// The learned CLIPort agent (needs --weights DIR or --checkpoint FILE).
+    /// The learned CLIPort agent (--weights DIR or --checkpoint FILE; default: the shipped
+    /// bundle in weights/tabletop-fast, or $CLIPORT_WEIGHTS).
     Cliport,
 }
 

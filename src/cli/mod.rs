@@ -19,6 +19,10 @@ use clap::{Parser, Subcommand};
 #[derive(Parser)]
 #[command(name = "cliport", version, about, long_about = None)]
 struct Cli {
+    /// Threads for the tensor work (default: every core). The small shipped bundle acts
+    /// fastest on 1 thread: its operations are too short to split well.
+    #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
+    threads: Option<u16>,
     #[command(subcommand)]
     command: Command,
 }
@@ -55,6 +59,11 @@ enum Command {
 
 pub fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        // Read once, when candle builds its thread pools (no tensor work has happened yet, and
+        // no other thread exists that could read the environment concurrently).
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    }
     let result: anyhow::Result<()> = match cli.command {
         Command::Run(args) => run::main(args),
         Command::Eval(args) => eval::run(args),

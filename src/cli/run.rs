@@ -5,7 +5,7 @@ use anyhow::Context;
 use clap::Args;
 use cliport::agent::{Action, Agent};
 use cliport::episode::{run_prepared_episode, EpisodeOptions, Policy, StepRecord};
-use cliport::eval::{build_agent, AgentSpec};
+use cliport::eval::{build_agent, default_bundle, AgentSpec, DEFAULT_BUNDLE};
 use cliport::sim::World;
 use cliport::tasks::{ground_instruction, make_task, FIRST_TEST_SEED};
 use cliport::viz::EpisodeRecorder;
@@ -17,11 +17,13 @@ pub struct RunArgs {
     /// bowl", "pack the heart in the brown box". The task whose templates match is chosen and its
     /// scene is built to contain what the instruction names.
     instruction: String,
-    /// Who acts: `oracle` (the scripted expert) or `cliport` (the learned agent). Default:
-    /// `cliport` when --weights or --checkpoint is given, else `oracle`.
+    /// Who acts: `cliport` (the learned agent) or `oracle` (the scripted expert). Default:
+    /// `cliport` with --weights/--checkpoint, else with the bundle shipped in
+    /// weights/tabletop-fast (or $CLIPORT_WEIGHTS); `oracle` when there is none.
     #[arg(long)]
     agent: Option<String>,
-    /// Weights folder for `--agent cliport`.
+    /// Weights folder for `--agent cliport` (config.json, model.safetensors, tokenizer.json);
+    /// default: the shipped bundle.
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Checkpoint file for `--agent cliport`.
@@ -43,42 +45,53 @@ pub struct RunArgs {
     save_dir: Option<PathBuf>,
 }
 
-/// The agent named on the command line; `None` = the scripted expert.
-fn agent_from_args(args: &RunArgs) -> anyhow::Result<Option<Box<dyn Agent>>> {
-    let default = if args.weights.is_some() || args.checkpoint.is_some() {
-        "cliport"
-    } else {
-        "oracle"
-    };
-    let spec = match args.agent.as_deref().unwrap_or(default) {
-        "oracle" if default == "cliport" => anyhow::bail!(
+/// Who acts and how the output names it: the agent `None` = the scripted expert. With no
+/// `--agent`, `--weights` or `--checkpoint`, the shipped bundle acts when there is one.
+fn agent_from_args(args: &RunArgs) -> anyhow::Result<(Option<Box<dyn Agent>>, String)> {
+    let named = args.weights.is_some() || args.checkpoint.is_some();
+    let spec = match args.agent.as_deref() {
+        Some("oracle") if named => anyhow::bail!(
             "--weights/--checkpoint only apply to --agent cliport (the oracle needs no weights)"
         ),
-        "oracle" => AgentSpec::Oracle,
-        "cliport" => AgentSpec::Cliport {
+        Some("oracle") => AgentSpec::Oracle,
+        Some("cliport") => AgentSpec::Cliport {
             weights: args.weights.clone(),
             checkpoint: args.checkpoint.clone(),
         },
-        other => anyhow::bail!("unknown agent `{other}`; expected `oracle` or `cliport`"),
-    };
-    Ok(build_agent(&spec)?)
-}
-
-/// Who acts, as the first lines of the output say it.
-fn agent_line(args: &RunArgs) -> String {
-    match (&args.weights, &args.checkpoint) {
-        (Some(w), _) => format!("cliport (weights {})", w.display()),
-        (None, Some(c)) => format!("cliport (checkpoint {})", c.display()),
-        (None, None) => {
-            if args.agent.is_none() {
+        Some(other) => anyhow::bail!("unknown agent `{other}`; expected `oracle` or `cliport`"),
+        None if named => AgentSpec::Cliport {
+            weights: args.weights.clone(),
+            checkpoint: args.checkpoint.clone(),
+        },
+        None => match default_bundle()? {
+            Some(dir) => AgentSpec::Cliport {
+                weights: Some(dir),
+                checkpoint: None,
+            },
+            None => {
                 eprintln!(
-                    "note: no learned bundle ships in weights/ yet, so the scripted expert acts; \
-                     give --weights DIR or --checkpoint FILE to run the learned agent"
+                    "note: no learned bundle found in weights/{DEFAULT_BUNDLE}, so the scripted \
+                     expert acts; give --weights DIR or --checkpoint FILE to run the learned agent"
                 );
+                AgentSpec::Oracle
             }
-            "oracle (the scripted expert)".to_string()
-        }
-    }
+        },
+    };
+    let line = match &spec {
+        AgentSpec::Oracle => "oracle (the scripted expert)".to_string(),
+        AgentSpec::Cliport {
+            weights: Some(w), ..
+        } => format!("cliport (weights {})", w.display()),
+        AgentSpec::Cliport {
+            checkpoint: Some(c),
+            ..
+        } => format!("cliport (checkpoint {})", c.display()),
+        AgentSpec::Cliport { .. } => format!(
+            "cliport (weights {})",
+            spec.weights_label().unwrap_or_default()
+        ),
+    };
+    Ok((build_agent(&spec)?, line))
 }
 
 fn describe(a: &Action) -> String {
@@ -132,7 +145,7 @@ fn checked_instruction(text: &str) -> anyhow::Result<String> {
 
 pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
     args.instruction = checked_instruction(&args.instruction)?;
-    let mut agent = agent_from_args(&args)?;
+    let (mut agent, agent_line) = agent_from_args(&args)?;
     let grounding = ground_instruction(&args.instruction, args.task.as_deref())?;
     for w in &grounding.warnings {
         eprintln!("warning: {w}");
@@ -149,7 +162,7 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
     let template = (!grounding.slots.is_empty() && !args.instruction.contains(['{', '}']))
         .then(|| args.instruction.clone());
     println!("task: {} (seed {})", grounding.task, args.seed);
-    println!("agent: {}", agent_line(&args));
+    println!("agent: {agent_line}");
     println!("goal: {}", task.instruction());
     let opts = EpisodeOptions {
         max_steps: args.max_steps.map(|n| n as usize),

@@ -31,9 +31,11 @@ pub struct TrainArgs {
     /// Total steps (batch size 1); with --resume, the run continues up to this step.
     #[arg(long, default_value_t = 1000)]
     steps: u64,
-    /// AdamW learning rate (the original: Adam at 1e-4).
-    #[arg(long, default_value_t = 1e-4)]
-    lr: f64,
+    /// AdamW learning rate (the original: Adam at 1e-4) [default: 1e-4]. With --resume it
+    /// replaces the run's rate from the resumed step on (a step schedule); without, the run
+    /// keeps its own.
+    #[arg(long)]
+    lr: Option<f64>,
     /// AdamW decoupled weight decay (0 = the original's Adam).
     #[arg(long, default_value_t = 0.0)]
     weight_decay: f64,
@@ -77,6 +79,16 @@ struct Best {
     val_mean: f64,
 }
 
+/// The original's Adam learning rate.
+const DEFAULT_LR: f64 = 1e-4;
+
+fn check_lr(lr: f64) -> anyhow::Result<()> {
+    if !(lr.is_finite() && lr > 0.0) {
+        bail!("--lr must be a positive number (found {lr})");
+    }
+    Ok(())
+}
+
 pub fn main(args: TrainArgs) -> anyhow::Result<()> {
     let pool = DemoPool::open(&args.data, args.demos)?;
     let val_tasks = if args.val_tasks.is_empty() {
@@ -93,9 +105,18 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
             )
         })?;
         let dir = args.out.join(name.trim());
-        let t = Trainer::resume(&dir)
+        let mut t = Trainer::resume(&dir)
             .with_context(|| format!("cannot resume from `{}`", dir.display()))?;
         eprintln!("resuming from `{}` at step {}", dir.display(), t.step());
+        if let Some(lr) = args.lr {
+            check_lr(lr)?;
+            eprintln!(
+                "learning rate {} → {lr} from step {}",
+                t.settings().optim.lr,
+                t.step()
+            );
+            t.set_lr(lr);
+        }
         t
     } else {
         if latest_file.exists() {
@@ -111,6 +132,9 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
                 ModelConfig::preset_names().join(", ")
             )
         })?;
+        if let Some(lr) = args.lr {
+            check_lr(lr)?;
+        }
         if let Some(r) = args.rotations {
             if r == 0 {
                 bail!("--rotations must be at least 1");
@@ -153,7 +177,7 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
         let settings = TrainSettings {
             model,
             optim: AdamWParams {
-                lr: args.lr,
+                lr: args.lr.unwrap_or(DEFAULT_LR),
                 weight_decay: args.weight_decay,
                 eps: args.adam_eps,
                 ..Default::default()

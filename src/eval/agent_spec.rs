@@ -2,13 +2,46 @@
 
 use super::error::EvalError;
 use crate::agent::{Agent, CliportAgent};
-use crate::model::ModelConfig;
+use crate::clip::ClipTokenizer;
+use crate::model::{load_cliport, LoadError, ModelConfig};
 use std::path::{Path, PathBuf};
 
 /// The weight file a bundle folder is expected to hold.
 pub const BUNDLE_WEIGHTS: &str = "model.safetensors";
 /// The model configuration of a weights folder (beside [`BUNDLE_WEIGHTS`]).
 pub const BUNDLE_CONFIG: &str = "config.json";
+/// The CLIP tokenizer of a weights folder (the bundled one is used when it is absent).
+pub const BUNDLE_TOKENIZER: &str = "tokenizer.json";
+/// The folder under `weights/` that holds the shipped bundle (what `cliport run` uses when no
+/// weights are named).
+pub const DEFAULT_BUNDLE: &str = "tabletop-fast";
+/// Names another default bundle folder (it must hold `model.safetensors`).
+pub const WEIGHTS_ENV: &str = "CLIPORT_WEIGHTS";
+
+/// The shipped bundle: `$CLIPORT_WEIGHTS` when set (an error if it holds no weights), else
+/// `weights/tabletop-fast` under the current folder, else under the source tree this binary
+/// was built from. `None` when neither holds a `model.safetensors`.
+pub fn default_bundle() -> Result<Option<PathBuf>, EvalError> {
+    if let Some(dir) = std::env::var_os(WEIGHTS_ENV) {
+        let dir = PathBuf::from(dir);
+        if !dir.join(BUNDLE_WEIGHTS).is_file() {
+            return Err(weights_error(
+                &dir,
+                format!("${WEIGHTS_ENV} names a folder without {BUNDLE_WEIGHTS}"),
+            ));
+        }
+        return Ok(Some(dir));
+    }
+    let candidates = [
+        PathBuf::from("weights").join(DEFAULT_BUNDLE),
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("weights")
+            .join(DEFAULT_BUNDLE),
+    ];
+    Ok(candidates
+        .into_iter()
+        .find(|d| d.join(BUNDLE_WEIGHTS).is_file()))
+}
 
 /// The agent asked for on the command line.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -43,7 +76,10 @@ impl AgentSpec {
                 checkpoint: Some(c),
                 ..
             } => Some(c.display().to_string()),
-            Self::Cliport { .. } => Some("none".to_string()),
+            Self::Cliport { .. } => Some(match default_bundle() {
+                Ok(Some(d)) => d.display().to_string(),
+                _ => "none".to_string(),
+            }),
         }
     }
 }
@@ -56,7 +92,8 @@ fn weights_error(path: &Path, message: impl Into<String>) -> EvalError {
 }
 
 /// The weight file `--weights DIR` / `--checkpoint FILE` point to: the checkpoint as given;
-/// for a folder its `model.safetensors`, else its only `.safetensors` / `.ckpt` file.
+/// for a folder its `model.safetensors`, else its only `.safetensors` / `.ckpt` file; with
+/// neither, the shipped bundle's ([`default_bundle`]).
 pub fn resolve_weights(
     weights: Option<&Path>,
     checkpoint: Option<&Path>,
@@ -103,7 +140,10 @@ pub fn resolve_weights(
                 )),
             }
         }
-        (None, None) => Err(EvalError::NoWeights),
+        (None, None) => match default_bundle()? {
+            Some(dir) => Ok(dir.join(BUNDLE_WEIGHTS)),
+            None => Err(EvalError::NoWeights),
+        },
     }
 }
 
@@ -126,14 +166,23 @@ pub fn bundle_config(weights_file: &Path) -> Result<Option<ModelConfig>, EvalErr
 
 /// The learned agent from a weight file, with the configuration its folder states
 /// ([`bundle_config`]) or else the preset its keys match.
+/// A `tokenizer.json` beside the weights replaces the bundled tokenizer.
 pub fn load_cliport_agent(path: &Path) -> Result<CliportAgent, EvalError> {
     let cfg = bundle_config(path)?;
-    CliportAgent::load(path, cfg.as_ref())
-        .map(|(agent, _report)| agent)
-        .map_err(|source| EvalError::ModelLoad {
-            path: path.to_path_buf(),
-            source: Box::new(source),
-        })
+    let load_error = |source| EvalError::ModelLoad {
+        path: path.to_path_buf(),
+        source: Box::new(source),
+    };
+    let tok_file = path.with_file_name(BUNDLE_TOKENIZER);
+    let tokenizer =
+        if path.file_name().is_some_and(|n| n == BUNDLE_WEIGHTS) && tok_file.is_file() {
+            ClipTokenizer::from_file(&tok_file)
+        } else {
+            ClipTokenizer::bundled()
+        }
+        .map_err(|e| load_error(LoadError::Tokenizer(e.to_string())))?;
+    let (model, _report) = load_cliport(path, cfg.as_ref()).map_err(load_error)?;
+    Ok(CliportAgent::new(model, tokenizer))
 }
 
 /// Builds the agent for `spec`; `None` stands for the scripted expert (the episode loop's
@@ -177,10 +226,16 @@ mod tests {
     fn weights_resolve_in_folders_and_fail_clearly() {
         let dir = tempfile::tempdir().unwrap();
         let d = dir.path();
-        assert!(matches!(
-            resolve_weights(None, None),
-            Err(EvalError::NoWeights)
-        ));
+        match default_bundle().unwrap() {
+            Some(bundle) => assert_eq!(
+                resolve_weights(None, None).unwrap(),
+                bundle.join(BUNDLE_WEIGHTS)
+            ),
+            None => assert!(matches!(
+                resolve_weights(None, None),
+                Err(EvalError::NoWeights)
+            )),
+        }
         let err = resolve_weights(Some(d), None).unwrap_err().to_string();
         assert!(err.contains("holds no model.safetensors"), "{err}");
         std::fs::write(d.join("a.ckpt"), b"x").unwrap();

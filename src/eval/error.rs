@@ -26,7 +26,7 @@ pub enum EvalError {
     NoEpisodes(usize),
     #[error("--first-seed {first} with {episodes} episodes runs past the largest seed; choose a smaller first seed")]
     SeedOverflow { first: u64, episodes: usize },
-    #[error("--agent cliport needs weights: --weights DIR (a bundle folder holding model.safetensors) or --checkpoint FILE (an original .ckpt or a .safetensors file)")]
+    #[error("--agent cliport needs weights and no bundle was found in weights/tabletop-fast: give --weights DIR (a bundle folder holding model.safetensors), --checkpoint FILE (an original .ckpt or a .safetensors file) or set $CLIPORT_WEIGHTS")]
     NoWeights,
     #[error("{path}: {message}")]
     Weights {

@@ -24,8 +24,8 @@ mod throughput;
 
 pub use crate::tasks::{Template, TemplateError};
 pub use agent_spec::{
-    build_agent, bundle_config, load_cliport_agent, resolve_weights, AgentSpec, BUNDLE_CONFIG,
-    BUNDLE_WEIGHTS,
+    build_agent, bundle_config, default_bundle, load_cliport_agent, resolve_weights, AgentSpec,
+    BUNDLE_CONFIG, BUNDLE_TOKENIZER, BUNDLE_WEIGHTS, DEFAULT_BUNDLE, WEIGHTS_ENV,
 };
 pub use atomic::atomic_write;
 pub use error::EvalError;

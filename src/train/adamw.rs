@@ -43,6 +43,10 @@ pub struct AdamW {
 }
 
 impl AdamW {
+    pub fn set_lr(&mut self, lr: f64) {
+        self.params.lr = lr;
+    }
+
     pub fn new(vars: Vec<(String, Var)>, params: AdamWParams) -> Result<Self> {
         let slots = vars
             .into_iter()

@@ -141,6 +141,12 @@ impl Trainer {
         &self.settings
     }
 
+    /// Changes the learning rate from the next step on (kept in the next checkpoints).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.settings.optim.lr = lr;
+        self.opt.set_lr(lr);
+    }
+
     /// Steps taken so far.
     pub fn step(&self) -> u64 {
         self.step
