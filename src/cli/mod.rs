@@ -19,8 +19,9 @@ use clap::{Parser, Subcommand};
 #[derive(Parser)]
 #[command(name = "cliport", version, about, long_about = None)]
 struct Cli {
-    /// Threads for the tensor work (default: every core). The small shipped bundle acts
-    /// fastest on 1 thread: its operations are too short to split well.
+    /// Threads each tensor operation may use (default: every core). act() runs its key stream
+    /// beside the attention stream already; the small shipped bundle acts fastest with 1, as
+    /// its operations are too short to split well.
     #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
     threads: Option<u16>,
     #[command(subcommand)]

@@ -306,6 +306,8 @@ fn kernel_planes<'a>(d: &Dims, ker: &'a [f64], o: usize) -> Vec<Embed<'a>> {
         .collect()
 }
 
+/// Every core, at most 8: the correlation runs alone, after the streams (which run side by
+/// side, each with candle's thread count).
 fn threads() -> usize {
     std::thread::available_parallelism()
         .map(|n| n.get())

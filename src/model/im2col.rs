@@ -34,10 +34,8 @@ pub fn conv2d_im2col(x: &Tensor, w_mat: &Tensor, k: usize, s: usize, p: usize) -
     let vrows = b * ho; // virtual rows: (image, output row)
     let rows_per_band = (BAND_ELEMS / (kk * wo).max(1)).clamp(1, vrows);
     let mut out = vec![0f32; b * o * ho * wo];
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-        .clamp(1, 8);
+    // candle's thread count (`RAYON_NUM_THREADS`, `cliport --threads`), not every core.
+    let threads = candle_core::utils::get_num_threads().clamp(1, 8);
     with_slice(&x, |xd| {
         let mut vr0 = 0;
         while vr0 < vrows {

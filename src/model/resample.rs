@@ -143,10 +143,8 @@ fn resize_direct(x: &Tensor, h: usize, w: usize, align_corners: bool) -> Result<
             }
         }
     };
-    let threads = std::thread::available_parallelism()
-        .map(|v| v.get())
-        .unwrap_or(1)
-        .clamp(1, 8);
+    // candle's thread count (`RAYON_NUM_THREADS`, `cliport --threads`), not every core.
+    let threads = candle_core::utils::get_num_threads().clamp(1, 8);
     let threads = if planes * h * w < 1 << 16 { 1 } else { threads };
     let per = planes.div_ceil(threads).max(1);
     std::thread::scope(|sc| {

@@ -162,26 +162,41 @@ impl Cliport {
     ) -> Result<Decision> {
         let start = Instant::now();
         let cpu0 = super::profile::process_cpu_time();
-        let t = Instant::now();
-        let pick_logits = self.pick_logits(img, l)?;
-        times.attention = t.elapsed();
-        let t = Instant::now();
-        let (pick, pick_probs, pick_confidence) = pick_from_logits(&pick_logits)?;
-        times.pick_softmax = t.elapsed();
-
         let bn = self.cfg.bn_mode;
         let tr = &self.transport;
         let t = Instant::now();
         let padded = tr.padded(img)?;
-        let crops = tr.crops(&padded, pick)?;
         times.crops = t.elapsed();
-        let t = Instant::now();
-        let kernel = tr.kernel(&crops, &l.query, bn)?;
-        drop(crops);
-        times.query = t.elapsed();
-        let t = Instant::now();
-        let key = tr.key(&padded, &l.key, bn)?;
-        times.key = t.elapsed();
+        // The key stream does not depend on the pick: it runs on a second thread beside the
+        // attention and query streams (the same operations, so the same numbers).
+        let (picked, kernel, key) = std::thread::scope(|scope| {
+            let key_job = scope.spawn(|| {
+                let t = Instant::now();
+                tr.key(&padded, &l.key, bn).map(|k| (k, t.elapsed()))
+            });
+            let picked = (|| {
+                let t = Instant::now();
+                let pick_logits = self.pick_logits(img, l)?;
+                times.attention = t.elapsed();
+                let t = Instant::now();
+                let picked = pick_from_logits(&pick_logits)?;
+                times.pick_softmax = t.elapsed();
+                let t = Instant::now();
+                let crops = tr.crops(&padded, picked.0)?;
+                times.crops += t.elapsed();
+                let t = Instant::now();
+                let kernel = tr.kernel(&crops, &l.query, bn)?;
+                times.query = t.elapsed();
+                Ok::<_, candle_core::Error>((picked, kernel))
+            })();
+            let keyed = key_job
+                .join()
+                .map_err(|_| candle_core::Error::Msg("the key stream thread panicked".into()))?;
+            let ((picked, kernel), (key, key_time)) = (picked?, keyed?);
+            times.key = key_time;
+            Ok::<_, candle_core::Error>((picked, kernel, key))
+        })?;
+        let (pick, pick_probs, pick_confidence) = picked;
         let t = Instant::now();
         let place_logits = tr.correlate(&TransportFeatures { key, kernel })?;
         times.correlation = t.elapsed();
