@@ -184,6 +184,44 @@ fn a_learning_rate_set_on_resume_scales_the_update_and_is_kept() {
     assert_eq!(Trainer::resume(&next).unwrap().settings().optim.lr, 1e-3);
 }
 
+/// `--init-from CKPT`: a new run (step 0) starts from another run's trained weights, over
+/// another frozen CLIP if asked; a checkpoint of another network is refused.
+#[test]
+fn a_run_can_start_from_another_runs_weights() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("demos");
+    std::fs::create_dir_all(&data).unwrap();
+    write_demos(&data, 1);
+    let pool = DemoPool::open(&[data], None).unwrap();
+    let s = settings(1e-4, 2);
+    let mut a = Trainer::new(s.clone(), tmp.path()).unwrap();
+    a.train_step(&pool.draw(s.seed, 0, 2, true).unwrap()).unwrap();
+    let ckpt = tmp.path().join("ckpt-1");
+    a.save(&ckpt).unwrap();
+    let mut other = s.clone();
+    other.clip = ClipSource::Random { seed: 99 };
+    let b = Trainer::init_from(other, tmp.path(), &ckpt).unwrap();
+    assert_eq!(b.step(), 0);
+    let (wa, wb) = (
+        a.store().trained_state().unwrap(),
+        b.store().trained_state().unwrap(),
+    );
+    assert_eq!(wa.len(), wb.len());
+    for (k, ta) in &wa {
+        let d = cliport::model::compare::max_abs_diff(ta, &wb[k]).unwrap();
+        assert_eq!(d, 0.0, "{k} differs by {d}");
+    }
+    let fresh = Trainer::new(s.clone(), tmp.path()).unwrap();
+    let wf = fresh.store().trained_state().unwrap();
+    assert!(wa
+        .iter()
+        .any(|(k, t)| cliport::model::compare::max_abs_diff(t, &wf[k]).unwrap() > 0.0));
+    let mut wider = s.clone();
+    wider.model.n_rotations = 4;
+    let err = Trainer::init_from(wider, tmp.path(), &ckpt).err().unwrap();
+    assert!(err.to_string().contains("2 rotations"), "{err}");
+}
+
 #[test]
 fn bad_train_input_is_refused_before_the_run_folder_appears() {
     let tmp = tempfile::tempdir().unwrap();

@@ -52,12 +52,27 @@ pub struct PretrainClipArgs {
     eval_every: u64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Add two-object scenes captioned with the tasks' instructions (a block beside a bowl:
+    /// "put the red blocks in a green bowl"; two blocks: "pack all the red and blue blocks
+    /// into the brown box"), grouped so a batch differs in the second colour.
+    #[arg(long)]
+    scenes: bool,
+    /// Render at the model's input grid: a cell is N×N observation pixels, colour averaged
+    /// (2 for the `fast` preset; 1 = full resolution).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=4))]
+    obs_stride: u64,
 }
 
 /// Seeds of held-out renders start here (training renders use 0..).
 const EVAL_SEED_BASE: u64 = 1 << 40;
 
-fn render_set(classes: &[Thing], n: usize, base: u64, size: usize, what: &str) -> Vec<Render> {
+fn render_set(
+    classes: &[Thing],
+    n: usize,
+    base: u64,
+    (size, stride): (usize, usize),
+    what: &str,
+) -> Vec<Render> {
     let bar = ProgressBar::new(n as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
@@ -67,7 +82,7 @@ fn render_set(classes: &[Thing], n: usize, base: u64, size: usize, what: &str) -
     let out = (0..n)
         .map(|i| {
             bar.inc(1);
-            render(&classes[i % classes.len()], base + i as u64, size)
+            render(&classes[i % classes.len()], base + i as u64, size, stride)
         })
         .collect();
     bar.finish_and_clear();
@@ -97,16 +112,31 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create `{}`", args.out.display()))?;
     let size = cfg.image_resolution;
-    let classes = Thing::all();
+    let stride = args.obs_stride as usize;
+    if size * stride > 160 {
+        bail!(
+            "--resolution {size} × --obs-stride {stride} is wider than the 160-column observation"
+        );
+    }
+    let mut classes = Thing::all();
+    if args.scenes {
+        classes.extend(Thing::scenes());
+    }
     let t0 = std::time::Instant::now();
-    let train = render_set(&classes, args.renders, 0, size, "training");
+    let train = render_set(&classes, args.renders, 0, (size, stride), "training");
     let held_out = render_set(
         &classes,
         args.eval_renders,
         EVAL_SEED_BASE,
-        size,
+        (size, stride),
         "held-out",
     );
+    let scene_classes: Vec<Thing> = classes.iter().filter(|c| c.is_scene()).cloned().collect();
+    let held_scenes: Vec<Render> = held_out
+        .iter()
+        .filter(|r| r.thing.is_scene())
+        .cloned()
+        .collect();
     let colour_objects: Vec<Thing> = classes
         .iter()
         .filter(|c| matches!(c, Thing::Block { .. } | Thing::Bowl { .. }))
@@ -146,12 +176,19 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
         t.calibrate_batch_norms(&train, args.batch)?;
         let all = t.retrieval_accuracy(&held_out, &classes)?;
         let co = t.retrieval_accuracy(&held_co, &colour_objects)?;
-        writeln!(
-            log,
-            "{}",
-            serde_json::json!({"step": step, "retrieval_all": all, "classes_all": classes.len(),
-            "retrieval_colour_x_object": co, "classes_colour_x_object": colour_objects.len(), "held_out": held_out.len()})
-        )?;
+        let mut line = serde_json::json!({"step": step, "retrieval_all": all, "classes_all": classes.len(),
+            "retrieval_colour_x_object": co, "classes_colour_x_object": colour_objects.len(), "held_out": held_out.len()});
+        if !scene_classes.is_empty() {
+            let sc = t.retrieval_accuracy(&held_scenes, &scene_classes)?;
+            line["retrieval_scenes"] = sc.into();
+            line["classes_scenes"] = scene_classes.len().into();
+            eprintln!(
+                "step {step}: two-object scenes {sc:.3} of {} classes (chance {:.3})",
+                scene_classes.len(),
+                1.0 / scene_classes.len() as f64
+            );
+        }
+        writeln!(log, "{line}")?;
         Ok((all, co))
     };
     let (a0, c0) = eval(&mut trainer, &mut log, 0)?;

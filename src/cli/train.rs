@@ -68,6 +68,11 @@ pub struct TrainArgs {
     /// Tasks to validate on (default: the tasks of the --data folders).
     #[arg(long = "val-task")]
     val_tasks: Vec<String>,
+    /// Start a new run from the trained weights of another run's checkpoint folder (e.g.
+    /// RUN/ckpt-0006000), with a fresh optimiser at step 0: to fine-tune over another --clip or
+    /// other data. The network (preset, rotations) is the checkpoint's.
+    #[arg(long, value_name = "CKPT", conflicts_with = "resume")]
+    init_from: Option<PathBuf>,
     /// Continue the run in --out from its latest checkpoint (weights, optimiser moments, step).
     #[arg(long)]
     resume: bool,
@@ -125,13 +130,17 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
                 args.out.display()
             );
         }
-        let mut model = ModelConfig::preset(&args.preset).with_context(|| {
-            format!(
-                "unknown --preset `{}`; known: {}",
-                args.preset,
-                ModelConfig::preset_names().join(", ")
-            )
-        })?;
+        let mut model = match &args.init_from {
+            Some(ckpt) => Trainer::model_of_checkpoint(ckpt)
+                .with_context(|| format!("--init-from `{}`", ckpt.display()))?,
+            None => ModelConfig::preset(&args.preset).with_context(|| {
+                format!(
+                    "unknown --preset `{}`; known: {}",
+                    args.preset,
+                    ModelConfig::preset_names().join(", ")
+                )
+            })?,
+        };
         if let Some(lr) = args.lr {
             check_lr(lr)?;
         }
@@ -186,14 +195,19 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
             augment: !args.no_augment,
             clip,
         };
-        let config = serde_json::json!({ "settings": settings, "data": args.data, "demos_per_folder": pool.counts() });
+        let config = serde_json::json!({ "settings": settings, "data": args.data, "demos_per_folder": pool.counts(), "init_from": args.init_from });
         write_atomic(
             &args.out.join("config.json"),
             serde_json::to_string_pretty(&config)?.as_bytes(),
         )
         .map_err(undo)?;
         // The relative CLIP path is resolved from a checkpoint folder inside --out.
-        Trainer::new(settings, &args.out.join("ckpt")).map_err(|e| undo(e.into()))?
+        let base = args.out.join("ckpt");
+        match &args.init_from {
+            Some(ckpt) => Trainer::init_from(settings, &base, ckpt),
+            None => Trainer::new(settings, &base),
+        }
+        .map_err(|e| undo(e.into()))?
     };
     let start = trainer.step();
     let log_path = args.out.join("log.jsonl");

@@ -1,6 +1,7 @@
 //! Image–text pairs for the tabletop CLIP: single objects rendered by our simulator (every
 //! palette colour × block / bowl / kitting shape, and the brown box), cropped around the object,
-//! each with paraphrased captions.
+//! each with paraphrased captions; and two-object scenes (a block beside a bowl, two blocks)
+//! with the tasks' instructions as captions, so the sentence feature must keep both colours.
 
 use crate::agent::Pose;
 use crate::render::{world_to_pixel, OBS_H, OBS_W};
@@ -17,6 +18,10 @@ pub enum Thing {
     Bowl { color: String },
     Shape { color: String, shape: String },
     BrownBox,
+    /// A `block`-coloured block beside a `bowl`-coloured bowl (put-block-in-bowl).
+    BlockAndBowl { block: String, bowl: String },
+    /// Blocks of two colours, `a` < `b` (packing-boxes-pairs names them in either order).
+    TwoBlocks { a: String, b: String },
 }
 
 impl Thing {
@@ -38,14 +43,49 @@ impl Thing {
         out
     }
 
+    /// The two-object scenes: every ordered pair of distinct colours for a block beside a bowl,
+    /// every unordered pair for two blocks.
+    pub fn scenes() -> Vec<Thing> {
+        let pal = palette();
+        let names: Vec<String> = pal.names().map(|c| c.to_string()).collect();
+        let mut out = Vec::new();
+        for a in &names {
+            for b in &names {
+                if a == b {
+                    continue;
+                }
+                out.push(Thing::BlockAndBowl {
+                    block: a.clone(),
+                    bowl: b.clone(),
+                });
+                if a < b {
+                    out.push(Thing::TwoBlocks {
+                        a: a.clone(),
+                        b: b.clone(),
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether this is a two-object scene.
+    pub fn is_scene(&self) -> bool {
+        matches!(self, Thing::BlockAndBowl { .. } | Thing::TwoBlocks { .. })
+    }
+
     /// What the thing is, colour aside (`block`, `bowl`, a shape name, `brown box`): batches
     /// group several colours of one kind so that colour, not only shape, tells pairs apart.
-    pub fn kind(&self) -> &str {
+    /// A scene's kind keeps its first colour, so a group differs only in the second one: the
+    /// words a sentence feature loses first.
+    pub fn kind(&self) -> String {
         match self {
-            Thing::Block { .. } => "block",
-            Thing::Bowl { .. } => "bowl",
-            Thing::Shape { shape, .. } => shape,
-            Thing::BrownBox => "brown box",
+            Thing::Block { .. } => "block".into(),
+            Thing::Bowl { .. } => "bowl".into(),
+            Thing::Shape { shape, .. } => shape.clone(),
+            Thing::BrownBox => "brown box".into(),
+            Thing::BlockAndBowl { block, .. } => format!("{block} block and a bowl"),
+            Thing::TwoBlocks { a, .. } => format!("{a} and another block"),
         }
     }
 
@@ -83,13 +123,25 @@ impl Thing {
                 "a brown box".into(),
                 "the box".into(),
             ],
+            Thing::BlockAndBowl { block: a, bowl: b } => vec![
+                format!("put the {a} blocks in a {b} bowl"),
+                format!("put the {a} block in the {b} bowl"),
+                format!("place the {a} blocks in a {b} bowl"),
+                format!("a {a} block and a {b} bowl"),
+            ],
+            Thing::TwoBlocks { a, b } => vec![
+                format!("pack all the {a} and {b} blocks into the brown box"),
+                format!("pack all the {b} and {a} blocks into the brown box"),
+                format!("a {a} block and a {b} block"),
+                format!("the {b} and {a} blocks"),
+            ],
         }
     }
 }
 
 /// Renders grouped by [`Thing::kind`] (kinds in name order).
 pub fn group_by_kind(renders: &[Render]) -> Vec<Vec<&Render>> {
-    let mut by_kind: BTreeMap<&str, Vec<&Render>> = BTreeMap::new();
+    let mut by_kind: BTreeMap<String, Vec<&Render>> = BTreeMap::new();
     for r in renders {
         by_kind.entry(r.thing.kind()).or_default().push(r);
     }
@@ -131,24 +183,43 @@ pub struct Render {
     pub thing: Thing,
 }
 
-/// Renders `thing` alone on the table at a seeded random pose and crops a `size × size`
-/// window around it (jittered by up to `size/8` pixels).
-pub fn render(thing: &Thing, seed: u64, size: usize) -> Render {
+/// Renders `thing` on the empty table at a seeded random pose and crops a window of
+/// `size × size` cells around it (jittered by up to `size/8` cells). A cell is `stride × stride`
+/// observation pixels with their colour averaged, as the model's input grid sees it
+/// (`ModelConfig::obs_stride`). A scene's two objects stand 8–11 cm apart in a random direction,
+/// the window centred between them.
+pub fn render(thing: &Thing, seed: u64, size: usize, stride: usize) -> Render {
+    let stride = stride.max(1);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let pal = palette();
     let mut world = World::new();
     let (x, y) = (rng.random_range(0.35..0.65), rng.random_range(-0.35..0.35));
-    let yaw = rng.random_range(0.0..std::f64::consts::TAU);
     let rgb = |c: &str| pal.rgb(c).unwrap_or([128, 128, 128]);
+    let block = |world: &mut World, rng: &mut ChaCha8Rng, at: (f64, f64), color: &str| {
+        let s = rng.random_range(0.03..0.06);
+        let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+        world.add_fixed_cuboid(
+            [s, s, 0.04],
+            Pose::from_yaw([at.0, at.1, 0.02], yaw),
+            rgb(color),
+        );
+    };
+    let bowl = |world: &mut World, rng: &mut ChaCha8Rng, at: (f64, f64), color: &str| {
+        let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+        world.add_fixed_bowl(Pose::from_yaw([at.0, at.1, 0.0], yaw), rgb(color));
+    };
+    // The two places of a scene, on either side of (x, y).
+    let apart = |rng: &mut ChaCha8Rng| {
+        let d = rng.random_range(0.08..0.11) / 2.0;
+        let a = rng.random_range(0.0..std::f64::consts::TAU);
+        let (dx, dy) = (d * a.cos(), d * a.sin());
+        ((x + dx, y + dy), (x - dx, y - dy))
+    };
     match thing {
-        Thing::Block { color } => {
-            let s = rng.random_range(0.03..0.06);
-            world.add_fixed_cuboid([s, s, 0.04], Pose::from_yaw([x, y, 0.02], yaw), rgb(color));
-        }
-        Thing::Bowl { color } => {
-            world.add_fixed_bowl(Pose::from_yaw([x, y, 0.0], yaw), rgb(color));
-        }
+        Thing::Block { color } => block(&mut world, &mut rng, (x, y), color),
+        Thing::Bowl { color } => bowl(&mut world, &mut rng, (x, y), color),
         Thing::Shape { color, shape } => {
+            let yaw = rng.random_range(0.0..std::f64::consts::TAU);
             let i = pal.shape_index(shape).unwrap_or(0);
             world.add_kit_shape(
                 i,
@@ -159,6 +230,7 @@ pub fn render(thing: &Thing, seed: u64, size: usize) -> Render {
             );
         }
         Thing::BrownBox => {
+            let yaw = rng.random_range(0.0..std::f64::consts::TAU);
             let (a, b) = (rng.random_range(0.08..0.16), rng.random_range(0.08..0.16));
             world.add_container(
                 [a, b, 0.05],
@@ -166,20 +238,36 @@ pub fn render(thing: &Thing, seed: u64, size: usize) -> Render {
                 pal.container,
             );
         }
+        Thing::BlockAndBowl { block: c1, bowl: c2 } => {
+            let (p, q) = apart(&mut rng);
+            block(&mut world, &mut rng, p, c1);
+            bowl(&mut world, &mut rng, q, c2);
+        }
+        Thing::TwoBlocks { a, b } => {
+            let (p, q) = apart(&mut rng);
+            block(&mut world, &mut rng, p, a);
+            block(&mut world, &mut rng, q, b);
+        }
     }
     let obs = world.observe();
     let centre = world_to_pixel(x, y);
-    let j = (size / 8) as i64;
-    let r0 = (centre.row as i64 - size as i64 / 2 + rng.random_range(-j..=j))
-        .clamp(0, (OBS_H - size) as i64) as usize;
-    let c0 = (centre.col as i64 - size as i64 / 2 + rng.random_range(-j..=j))
-        .clamp(0, (OBS_W - size) as i64) as usize;
+    let span = size * stride;
+    let j = (span / 8) as i64;
+    let r0 = (centre.row as i64 - span as i64 / 2 + rng.random_range(-j..=j))
+        .clamp(0, (OBS_H - span) as i64) as usize;
+    let c0 = (centre.col as i64 - span as i64 / 2 + rng.random_range(-j..=j))
+        .clamp(0, (OBS_W - span) as i64) as usize;
     let mut out = vec![0f32; 3 * size * size];
+    let inv = 1.0 / (255.0 * (stride * stride) as f32);
     for r in 0..size {
         for c in 0..size {
-            let px = obs.rgb(r0 + r, c0 + c);
-            for ch in 0..3 {
-                out[(ch * size + r) * size + c] = px[ch] as f32 / 255.0;
+            for dr in 0..stride {
+                for dc in 0..stride {
+                    let px = obs.rgb(r0 + r * stride + dr, c0 + c * stride + dc);
+                    for ch in 0..3 {
+                        out[(ch * size + r) * size + c] += px[ch] as f32 * inv;
+                    }
+                }
             }
         }
     }
@@ -195,14 +283,60 @@ mod tests {
 
     #[test]
     fn every_caption_names_the_colour() {
-        for t in Thing::all() {
-            if let Thing::Block { color } | Thing::Bowl { color } | Thing::Shape { color, .. } = &t
-            {
-                for c in t.captions() {
-                    assert!(c.contains(color.as_str()), "{c:?} of {t:?}");
+        for t in Thing::all().into_iter().chain(Thing::scenes()) {
+            let colours: Vec<&String> = match &t {
+                Thing::Block { color } | Thing::Bowl { color } | Thing::Shape { color, .. } => {
+                    vec![color]
+                }
+                Thing::BlockAndBowl { block, bowl } => vec![block, bowl],
+                Thing::TwoBlocks { a, b } => vec![a, b],
+                Thing::BrownBox => vec![],
+            };
+            for c in t.captions() {
+                for colour in &colours {
+                    assert!(c.contains(colour.as_str()), "{c:?} of {t:?}");
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_scene_shows_both_colours_and_a_group_shares_the_first() {
+        let pal = palette();
+        let t = Thing::BlockAndBowl {
+            block: "red".into(),
+            bowl: "green".into(),
+        };
+        for stride in [1, 2] {
+            let r = render(&t, 7, 64, stride);
+            let n = 64 * 64;
+            let near = |rgb: [u8; 3]| {
+                (0..n)
+                    .filter(|&i| {
+                        (0..3).all(|ch| (r.rgb[ch * n + i] * 255.0 - rgb[ch] as f32).abs() < 40.0)
+                    })
+                    .count()
+            };
+            let (red, green) = (pal.rgb("red").unwrap(), pal.rgb("green").unwrap());
+            assert!(
+                near(red) > 10 && near(green) > 10,
+                "stride {stride}: red {} green {} cells",
+                near(red),
+                near(green)
+            );
+        }
+        let scenes = Thing::scenes();
+        let k = pal.names().count();
+        assert_eq!(scenes.len(), k * (k - 1) + k * (k - 1) / 2);
+        assert!(scenes.iter().all(Thing::is_scene));
+        assert_eq!(
+            t.kind(),
+            Thing::BlockAndBowl {
+                block: "red".into(),
+                bowl: "blue".into()
+            }
+            .kind()
+        );
     }
 
     #[test]
@@ -226,7 +360,7 @@ mod tests {
             assert_eq!(b.len(), 32);
             let distinct: HashSet<&Thing> = b.iter().map(|r| &r.thing).collect();
             assert_eq!(distinct.len(), 32, "no class twice (no false negatives)");
-            let kinds: HashSet<&str> = b.iter().map(|r| r.thing.kind()).collect();
+            let kinds: HashSet<String> = b.iter().map(|r| r.thing.kind()).collect();
             if per_kind == 4 {
                 assert!(
                     kinds.len() <= 10,

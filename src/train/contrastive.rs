@@ -256,7 +256,7 @@ mod tests {
             .into_iter()
             .take(n)
             .enumerate()
-            .map(|(i, t)| render(&t, i as u64, 32))
+            .map(|(i, t)| render(&t, i as u64, 32, 1))
             .collect()
     }
 

@@ -266,6 +266,36 @@ impl Trainer {
         replace_dir(&tmp, dir)
     }
 
+    /// A fresh run (step 0, fresh optimiser) whose initial trainable weights are those of
+    /// another run's checkpoint folder: fine-tuning on other data or over another frozen CLIP.
+    /// The checkpoint must be of the same network (`settings.model`, CLIP aside).
+    pub fn init_from(settings: TrainSettings, base: &Path, ckpt: &Path) -> Result<Self, TrainError> {
+        let state = read_state(ckpt)?;
+        let mut theirs = state.settings.model.clone();
+        theirs.clip = settings.model.clip.clone();
+        if theirs != settings.model {
+            return Err(TrainError::BadCheckpoint {
+                path: ckpt.to_path_buf(),
+                why: format!(
+                    "it holds a `{}` network ({} rotations, grid {:?}), not this run's `{}` ({} rotations, grid {:?})",
+                    theirs.name,
+                    theirs.n_rotations,
+                    theirs.in_shape,
+                    settings.model.name,
+                    settings.model.n_rotations,
+                    settings.model.in_shape
+                ),
+            });
+        }
+        let weights = read_map(&ckpt.join("model.safetensors"))?;
+        Self::build(settings, base, Some(weights), 0, None)
+    }
+
+    /// The network configuration a checkpoint folder was trained with.
+    pub fn model_of_checkpoint(ckpt: &Path) -> Result<ModelConfig, TrainError> {
+        Ok(read_state(ckpt)?.settings.model)
+    }
+
     /// Continues from a checkpoint folder written by [`Self::save`].
     pub fn resume(dir: &Path) -> Result<Self, TrainError> {
         let state = read_state(dir)?;
