@@ -70,7 +70,6 @@ fn full_act() {
 /// act() of the shipped bundle on the first test scene of packing-boxes-pairs (the instruction
 /// is encoded once, before timing, as within an episode).
 fn bundle_act(c: &mut Criterion) {
-    use cliport::agent::Agent;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("weights")
         .join(cliport::eval::DEFAULT_BUNDLE);

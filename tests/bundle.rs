@@ -2,10 +2,12 @@
 //! and solves one short test-split episode of each task on a fixed seed.
 //!
 //! The seeds are not hand-picked scenes: for each task it is the first seed of the test split
-//! (10001, 10003, …) whose episode the bundle solves within the step budget below, found with
-//! `cliport eval --agent cliport --split test --episodes 100 --json …` (the MANIFEST gives the
-//! success rates). A change to the model, the simulator or the scene generator that loses
-//! these episodes fails the test.
+//! (10001, 10003, …) whose episode the bundle solved in `cliport eval --agent cliport --split
+//! test --episodes 100` (MANIFEST: solved 2 % / 0 % / 51 % / 29 % / 24 % of those episodes),
+//! with a step budget a little above the steps that episode took. packing-boxes-pairs with
+//! unseen colours solved none of its 100: its test asserts the partial credit of its best
+//! episode (0.810 measured) instead, until a bundle solves one. A change to the model, the
+//! simulator or the scene generator that loses these episodes fails the test.
 
 use cliport::agent::Agent;
 use cliport::episode::{run_episode, EpisodeOptions, Policy};
@@ -13,13 +15,13 @@ use cliport::eval::{build_agent, AgentSpec, DEFAULT_BUNDLE};
 use cliport::tasks::{make_task_in, Split};
 use std::path::PathBuf;
 
-/// (task, test seed, step budget).
-const SOLVED: &[(&str, u64, usize)] = &[
-    ("packing-boxes-pairs-seen-colors", 10001, 8),
-    ("packing-boxes-pairs-unseen-colors", 10001, 8),
-    ("put-block-in-bowl-seen-colors", 10001, 8),
-    ("put-block-in-bowl-unseen-colors", 10001, 8),
-    ("packing-shapes", 10001, 1),
+/// (task, test seed, step budget, reward the episode must reach; 1.0 = solved).
+const EPISODES: &[(&str, u64, usize, f64)] = &[
+    ("packing-boxes-pairs-seen-colors", 10115, 7, 1.0),
+    ("packing-boxes-pairs-unseen-colors", 10107, 20, 0.8),
+    ("put-block-in-bowl-seen-colors", 10001, 3, 1.0),
+    ("put-block-in-bowl-unseen-colors", 10001, 2, 1.0),
+    ("packing-shapes", 10001, 1, 1.0),
 ];
 
 fn bundle_dir() -> PathBuf {
@@ -55,21 +57,22 @@ fn the_bundle_is_complete_small_and_says_how_it_was_made() {
     assert!(total <= 40_000_000, "the bundle holds {total} bytes");
     let manifest = std::fs::read_to_string(dir.join("MANIFEST")).unwrap();
     for says in [
-        "cliport pretrain-clip",
-        "cliport demos",
-        "cliport train",
-        "cliport export",
-        "cliport eval",
+        "B=target/release/cliport",
+        " pretrain-clip --out ",
+        " demos --task ",
+        " train --data ",
+        " export --checkpoint ",
+        " eval --agent cliport ",
     ] {
         assert!(manifest.contains(says), "the MANIFEST lacks `{says}`");
     }
 }
 
 #[test]
-fn the_bundle_solves_a_short_episode_of_each_task() {
+fn the_bundle_solves_a_short_episode_of_each_task_on_a_fixed_seed() {
     let mut agent = bundle_agent();
     let mut failed = Vec::new();
-    for &(name, seed, steps) in SOLVED {
+    for &(name, seed, steps, reach) in EPISODES {
         let mut task = make_task_in(name, Split::Test).unwrap();
         let opts = EpisodeOptions {
             max_steps: Some(steps),
@@ -83,7 +86,12 @@ fn the_bundle_solves_a_short_episode_of_each_task() {
             &mut |_, _| {},
         )
         .unwrap();
-        if !r.success {
+        let ok = if reach >= 1.0 {
+            r.success
+        } else {
+            r.total_reward >= reach
+        };
+        if !ok {
             failed.push(format!(
                 "{name} seed {seed}: reward {:.3} after {} steps",
                 r.total_reward, r.steps

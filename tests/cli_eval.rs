@@ -126,8 +126,16 @@ fn bad_input_gives_clear_errors() {
             "cannot read prompts from nope.txt",
         ),
         (
-            vec!["eval", "--task", "packing-shapes", "--agent", "cliport"],
-            "--agent cliport needs weights",
+            vec![
+                "eval",
+                "--task",
+                "packing-shapes",
+                "--agent",
+                "cliport",
+                "--weights",
+                "no-such-folder",
+            ],
+            "no such weights folder",
         ),
         (
             vec!["eval", "--task", "packing-shapes", "--weights", "w"],
@@ -169,6 +177,8 @@ fn run_save_dir_writes_step_pictures_and_a_gif() {
     let o = cliport(
         &[
             "run",
+            "--agent",
+            "oracle",
             "pack the heart in the brown box",
             "--save-dir",
             "pics",

@@ -385,10 +385,9 @@ fn throughput_counts_whole_episodes() {
         weights: None,
         checkpoint: None,
     };
-    assert!(matches!(
-        eval_throughput(&["packing-shapes".to_string()], 1, &model),
-        Err(EvalError::NoWeights)
-    ));
+    // No weights named: the shipped bundle acts.
+    let rows = eval_throughput(&["packing-shapes".to_string()], 1, &model).unwrap();
+    assert_eq!((rows[0].agent.as_str(), rows[0].episodes), ("cliport", 1));
 }
 
 fn json_kind(v: &serde_json::Value) -> &'static str {

@@ -195,7 +195,8 @@ fn a_run_can_start_from_another_runs_weights() {
     let pool = DemoPool::open(&[data], None).unwrap();
     let s = settings(1e-4, 2);
     let mut a = Trainer::new(s.clone(), tmp.path()).unwrap();
-    a.train_step(&pool.draw(s.seed, 0, 2, true).unwrap()).unwrap();
+    a.train_step(&pool.draw(s.seed, 0, 2, true).unwrap())
+        .unwrap();
     let ckpt = tmp.path().join("ckpt-1");
     a.save(&ckpt).unwrap();
     let mut other = s.clone();

@@ -14,14 +14,27 @@ use std::collections::{BTreeMap, HashSet};
 /// What a render shows (its class for retrieval).
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum Thing {
-    Block { color: String },
-    Bowl { color: String },
-    Shape { color: String, shape: String },
+    Block {
+        color: String,
+    },
+    Bowl {
+        color: String,
+    },
+    Shape {
+        color: String,
+        shape: String,
+    },
     BrownBox,
     /// A `block`-coloured block beside a `bowl`-coloured bowl (put-block-in-bowl).
-    BlockAndBowl { block: String, bowl: String },
+    BlockAndBowl {
+        block: String,
+        bowl: String,
+    },
     /// Blocks of two colours, `a` < `b` (packing-boxes-pairs names them in either order).
-    TwoBlocks { a: String, b: String },
+    TwoBlocks {
+        a: String,
+        b: String,
+    },
 }
 
 impl Thing {
@@ -238,7 +251,10 @@ pub fn render(thing: &Thing, seed: u64, size: usize, stride: usize) -> Render {
                 pal.container,
             );
         }
-        Thing::BlockAndBowl { block: c1, bowl: c2 } => {
+        Thing::BlockAndBowl {
+            block: c1,
+            bowl: c2,
+        } => {
             let (p, q) = apart(&mut rng);
             block(&mut world, &mut rng, p, c1);
             bowl(&mut world, &mut rng, q, c2);

@@ -269,7 +269,11 @@ impl Trainer {
     /// A fresh run (step 0, fresh optimiser) whose initial trainable weights are those of
     /// another run's checkpoint folder: fine-tuning on other data or over another frozen CLIP.
     /// The checkpoint must be of the same network (`settings.model`, CLIP aside).
-    pub fn init_from(settings: TrainSettings, base: &Path, ckpt: &Path) -> Result<Self, TrainError> {
+    pub fn init_from(
+        settings: TrainSettings,
+        base: &Path,
+        ckpt: &Path,
+    ) -> Result<Self, TrainError> {
         let state = read_state(ckpt)?;
         let mut theirs = state.settings.model.clone();
         theirs.clip = settings.model.clip.clone();
