@@ -89,23 +89,32 @@ fn a_few_steps_lower_the_loss_on_the_demos() {
     assert_eq!(trainer.step(), 4);
 }
 
+/// `n` demos in `tmp/demos`, the smoke settings, and a run that took one step and saved it as
+/// `tmp/ckpt-1`: (pool, settings, trainer, checkpoint folder).
+fn one_step_run(tmp: &Path, n: usize) -> (DemoPool, TrainSettings, Trainer, std::path::PathBuf) {
+    let data = tmp.join("demos");
+    std::fs::create_dir_all(&data).unwrap();
+    write_demos(&data, n);
+    let pool = DemoPool::open(&[data], None).unwrap();
+    let s = settings(1e-4, 2);
+    let mut a = Trainer::new(s.clone(), tmp).unwrap();
+    let first = pool
+        .draw(s.seed, 0, s.model.n_rotations, s.augment)
+        .unwrap();
+    a.train_step(&first).unwrap();
+    let ckpt = tmp.join("ckpt-1");
+    a.save(&ckpt).unwrap();
+    (pool, s, a, ckpt)
+}
+
 #[test]
 fn resume_continues_like_an_uninterrupted_run() {
     let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("demos");
-    std::fs::create_dir_all(&data).unwrap();
-    write_demos(&data, 2);
-    let pool = DemoPool::open(&[data], None).unwrap();
-    let s = settings(1e-4, 2);
+    let (pool, s, mut a, ckpt) = one_step_run(tmp.path(), 2);
     let draw = |step: u64| {
         pool.draw(s.seed, step, s.model.n_rotations, s.augment)
             .unwrap()
     };
-
-    let mut a = Trainer::new(s.clone(), tmp.path()).unwrap();
-    a.train_step(&draw(a.step())).unwrap();
-    let ckpt = tmp.path().join("ckpt-1");
-    a.save(&ckpt).unwrap();
     let cont = vec![a.train_step(&draw(a.step())).unwrap().loss];
 
     let mut b = Trainer::resume(&ckpt).unwrap();
@@ -135,19 +144,11 @@ fn resume_continues_like_an_uninterrupted_run() {
 #[test]
 fn a_learning_rate_set_on_resume_scales_the_update_and_is_kept() {
     let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("demos");
-    std::fs::create_dir_all(&data).unwrap();
-    write_demos(&data, 1);
-    let pool = DemoPool::open(&[data], None).unwrap();
-    let s = settings(1e-4, 2);
+    let (pool, s, a, ckpt) = one_step_run(tmp.path(), 1);
     let draw = |step: u64| {
         pool.draw(s.seed, step, s.model.n_rotations, s.augment)
             .unwrap()
     };
-    let mut a = Trainer::new(s.clone(), tmp.path()).unwrap();
-    a.train_step(&draw(0)).unwrap();
-    let ckpt = tmp.path().join("ckpt-1");
-    a.save(&ckpt).unwrap();
     let start = a.store().trained_state().unwrap();
     let delta = |lr: Option<f64>| {
         let mut t = Trainer::resume(&ckpt).unwrap();
@@ -189,16 +190,7 @@ fn a_learning_rate_set_on_resume_scales_the_update_and_is_kept() {
 #[test]
 fn a_run_can_start_from_another_runs_weights() {
     let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("demos");
-    std::fs::create_dir_all(&data).unwrap();
-    write_demos(&data, 1);
-    let pool = DemoPool::open(&[data], None).unwrap();
-    let s = settings(1e-4, 2);
-    let mut a = Trainer::new(s.clone(), tmp.path()).unwrap();
-    a.train_step(&pool.draw(s.seed, 0, 2, true).unwrap())
-        .unwrap();
-    let ckpt = tmp.path().join("ckpt-1");
-    a.save(&ckpt).unwrap();
+    let (_, s, a, ckpt) = one_step_run(tmp.path(), 1);
     let mut other = s.clone();
     other.clip = ClipSource::Random { seed: 99 };
     let b = Trainer::init_from(other, tmp.path(), &ckpt).unwrap();
