@@ -107,6 +107,19 @@ fn one_step_run(tmp: &Path, n: usize) -> (DemoPool, TrainSettings, Trainer, std:
     (pool, s, a, ckpt)
 }
 
+/// Every trained tensor of `a` and `b` within `tol` (max |Δ|; 0 = bit-equal).
+fn assert_same_weights(a: &Trainer, b: &Trainer, tol: f32) {
+    let (wa, wb) = (
+        a.store().trained_state().unwrap(),
+        b.store().trained_state().unwrap(),
+    );
+    assert_eq!(wa.len(), wb.len());
+    for (k, ta) in &wa {
+        let d = cliport::model::compare::max_abs_diff(ta, &wb[k]).unwrap();
+        assert!(d <= tol, "{k} differs by {d}");
+    }
+}
+
 #[test]
 fn resume_continues_like_an_uninterrupted_run() {
     let tmp = tempfile::tempdir().unwrap();
@@ -126,15 +139,7 @@ fn resume_continues_like_an_uninterrupted_run() {
             "uninterrupted {cont:?} vs resumed {resumed:?}"
         );
     }
-    let (wa, wb) = (
-        a.store().trained_state().unwrap(),
-        b.store().trained_state().unwrap(),
-    );
-    assert_eq!(wa.len(), wb.len());
-    for (k, ta) in &wa {
-        let d = cliport::model::compare::max_abs_diff(ta, &wb[k]).unwrap();
-        assert!(d < 1e-5, "{k} differs by {d}");
-    }
+    assert_same_weights(&a, &b, 1e-5);
     // A missing checkpoint is an error, not a fresh start.
     assert!(Trainer::resume(&tmp.path().join("nope")).is_err());
 }
@@ -195,15 +200,8 @@ fn a_run_can_start_from_another_runs_weights() {
     other.clip = ClipSource::Random { seed: 99 };
     let b = Trainer::init_from(other, tmp.path(), &ckpt).unwrap();
     assert_eq!(b.step(), 0);
-    let (wa, wb) = (
-        a.store().trained_state().unwrap(),
-        b.store().trained_state().unwrap(),
-    );
-    assert_eq!(wa.len(), wb.len());
-    for (k, ta) in &wa {
-        let d = cliport::model::compare::max_abs_diff(ta, &wb[k]).unwrap();
-        assert_eq!(d, 0.0, "{k} differs by {d}");
-    }
+    assert_same_weights(&a, &b, 0.0);
+    let wa = a.store().trained_state().unwrap();
     let fresh = Trainer::new(s.clone(), tmp.path()).unwrap();
     let wf = fresh.store().trained_state().unwrap();
     assert!(wa
