@@ -40,6 +40,14 @@ fn write_demos(dir: &Path, n: usize) {
     panic!("the oracle solved fewer than {n} episodes");
 }
 
+/// `tmp/demos` holding `n` solved oracle episodes of TASK.
+fn demo_dir(tmp: &Path, n: usize) -> std::path::PathBuf {
+    let dir = tmp.join("demos");
+    std::fs::create_dir_all(&dir).unwrap();
+    write_demos(&dir, n);
+    dir
+}
+
 fn settings(lr: f64, rotations: usize) -> TrainSettings {
     let mut model = ModelConfig::tiny();
     model.n_rotations = rotations;
@@ -92,10 +100,7 @@ fn a_few_steps_lower_the_loss_on_the_demos() {
 /// `n` demos in `tmp/demos`, the smoke settings, and a run that took one step and saved it as
 /// `tmp/ckpt-1`: (pool, settings, trainer, checkpoint folder).
 fn one_step_run(tmp: &Path, n: usize) -> (DemoPool, TrainSettings, Trainer, std::path::PathBuf) {
-    let data = tmp.join("demos");
-    std::fs::create_dir_all(&data).unwrap();
-    write_demos(&data, n);
-    let pool = DemoPool::open(&[data], None).unwrap();
+    let pool = DemoPool::open(&[demo_dir(tmp, n)], None).unwrap();
     let s = settings(1e-4, 2);
     let mut a = Trainer::new(s.clone(), tmp).unwrap();
     let first = pool
@@ -216,9 +221,7 @@ fn a_run_can_start_from_another_runs_weights() {
 #[test]
 fn bad_train_input_is_refused_before_the_run_folder_appears() {
     let tmp = tempfile::tempdir().unwrap();
-    let demos = tmp.path().join("demos");
-    std::fs::create_dir_all(&demos).unwrap();
-    write_demos(&demos, 1);
+    let demos = demo_dir(tmp.path(), 1);
     let run = |extra: &[&str]| {
         let out = tmp.path().join("run");
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_cliport"))
@@ -260,10 +263,7 @@ fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
     use cliport::eval::{build_agent, bundle_config, AgentSpec};
     use cliport::render::{OBS_H, OBS_W};
     let tmp = tempfile::tempdir().unwrap();
-    let demos = tmp.path().join("demos");
-    std::fs::create_dir_all(&demos).unwrap();
-    write_demos(&demos, 1);
-    let pool = DemoPool::open(std::slice::from_ref(&demos), None).unwrap();
+    let pool = DemoPool::open(&[demo_dir(tmp.path(), 1)], None).unwrap();
     let mut s = settings(1e-4, 2);
     s.model = ModelConfig {
         n_rotations: 2,

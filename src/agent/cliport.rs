@@ -12,6 +12,11 @@ use crate::render::{pixel_to_world, Observation, Pixel, OBS_W};
 use candle_core::{Device, Tensor};
 use std::path::Path;
 
+/// The weight file of a bundle folder.
+pub const BUNDLE_WEIGHTS: &str = "model.safetensors";
+/// The CLIP tokenizer of a bundle folder (the bundled one is used when it is absent).
+pub const BUNDLE_TOKENIZER: &str = "tokenizer.json";
+
 /// A CLIPort policy: the network, the CLIP tokenizer and the last act's affordances.
 pub struct CliportAgent {
     model: Cliport,
@@ -34,11 +39,18 @@ impl CliportAgent {
     }
 
     /// Loads weights (an original `.ckpt` or our safetensors; the preset is detected from the
-    /// keys unless `cfg` is given) and the bundled CLIP tokenizer. The report says how many
-    /// CLIP tensors the three copies share.
+    /// keys unless `cfg` is given) and the CLIP tokenizer: a bundle folder's own
+    /// `model.safetensors` + `tokenizer.json` pair, else the bundled one. The report says how
+    /// many CLIP tensors the three copies share.
     pub fn load(path: &Path, cfg: Option<&ModelConfig>) -> Result<(Self, LoadReport), LoadError> {
+        let beside = path.with_file_name(BUNDLE_TOKENIZER);
         let tokenizer =
-            ClipTokenizer::bundled().map_err(|e| LoadError::Tokenizer(e.to_string()))?;
+            if path.file_name().is_some_and(|n| n == BUNDLE_WEIGHTS) && beside.is_file() {
+                ClipTokenizer::from_file(&beside)
+            } else {
+                ClipTokenizer::bundled()
+            }
+            .map_err(|e| LoadError::Tokenizer(e.to_string()))?;
         let (model, report) = load_cliport(path, cfg)?;
         Ok((Self::new(model, tokenizer), report))
     }

@@ -6,7 +6,7 @@ mod cliport;
 
 pub use action::{Action, Pose};
 pub use affordance::Affordances;
-pub use cliport::{decision_to_action, CliportAgent};
+pub use cliport::{decision_to_action, CliportAgent, BUNDLE_TOKENIZER, BUNDLE_WEIGHTS};
 
 use crate::render::Observation;
 

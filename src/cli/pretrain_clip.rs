@@ -89,6 +89,22 @@ fn render_set(
     out
 }
 
+/// The classes that `keep` selects and the held-out renders of those classes (a retrieval
+/// measured among them only).
+fn subset(
+    classes: &[Thing],
+    held_out: &[Render],
+    keep: impl Fn(&Thing) -> bool,
+) -> (Vec<Thing>, Vec<Render>) {
+    let kept: Vec<Thing> = classes.iter().filter(|c| keep(c)).cloned().collect();
+    let renders = held_out
+        .iter()
+        .filter(|r| keep(&r.thing))
+        .cloned()
+        .collect();
+    (kept, renders)
+}
+
 pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
     let mut cfg = match args.config.as_str() {
         "tiny" => ClipConfig::tiny(),
@@ -131,22 +147,10 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
         (size, stride),
         "held-out",
     );
-    let scene_classes: Vec<Thing> = classes.iter().filter(|c| c.is_scene()).cloned().collect();
-    let held_scenes: Vec<Render> = held_out
-        .iter()
-        .filter(|r| r.thing.is_scene())
-        .cloned()
-        .collect();
-    let colour_objects: Vec<Thing> = classes
-        .iter()
-        .filter(|c| matches!(c, Thing::Block { .. } | Thing::Bowl { .. }))
-        .cloned()
-        .collect();
-    let held_co: Vec<Render> = held_out
-        .iter()
-        .filter(|r| colour_objects.contains(&r.thing))
-        .cloned()
-        .collect();
+    let (scene_classes, held_scenes) = subset(&classes, &held_out, Thing::is_scene);
+    let (colour_objects, held_co) = subset(&classes, &held_out, |c| {
+        matches!(c, Thing::Block { .. } | Thing::Bowl { .. })
+    });
     eprintln!(
         "{} + {} renders of {} classes in {:.1} s",
         train.len(),

@@ -2,16 +2,12 @@
 
 use super::error::EvalError;
 use crate::agent::{Agent, CliportAgent};
-use crate::clip::ClipTokenizer;
-use crate::model::{load_cliport, LoadError, ModelConfig};
+use crate::model::ModelConfig;
 use std::path::{Path, PathBuf};
 
-/// The weight file a bundle folder is expected to hold.
-pub const BUNDLE_WEIGHTS: &str = "model.safetensors";
+pub use crate::agent::{BUNDLE_TOKENIZER, BUNDLE_WEIGHTS};
 /// The model configuration of a weights folder (beside [`BUNDLE_WEIGHTS`]).
 pub const BUNDLE_CONFIG: &str = "config.json";
-/// The CLIP tokenizer of a weights folder (the bundled one is used when it is absent).
-pub const BUNDLE_TOKENIZER: &str = "tokenizer.json";
 /// The folder under `weights/` that holds the shipped bundle (what `cliport run` uses when no
 /// weights are named).
 pub const DEFAULT_BUNDLE: &str = "tabletop-fast";
@@ -166,23 +162,14 @@ pub fn bundle_config(weights_file: &Path) -> Result<Option<ModelConfig>, EvalErr
 
 /// The learned agent from a weight file, with the configuration its folder states
 /// ([`bundle_config`]) or else the preset its keys match.
-/// A `tokenizer.json` beside the weights replaces the bundled tokenizer.
 pub fn load_cliport_agent(path: &Path) -> Result<CliportAgent, EvalError> {
     let cfg = bundle_config(path)?;
-    let load_error = |source| EvalError::ModelLoad {
-        path: path.to_path_buf(),
-        source: Box::new(source),
-    };
-    let tok_file = path.with_file_name(BUNDLE_TOKENIZER);
-    let tokenizer =
-        if path.file_name().is_some_and(|n| n == BUNDLE_WEIGHTS) && tok_file.is_file() {
-            ClipTokenizer::from_file(&tok_file)
-        } else {
-            ClipTokenizer::bundled()
-        }
-        .map_err(|e| load_error(LoadError::Tokenizer(e.to_string())))?;
-    let (model, _report) = load_cliport(path, cfg.as_ref()).map_err(load_error)?;
-    Ok(CliportAgent::new(model, tokenizer))
+    CliportAgent::load(path, cfg.as_ref())
+        .map(|(agent, _report)| agent)
+        .map_err(|source| EvalError::ModelLoad {
+            path: path.to_path_buf(),
+            source: Box::new(source),
+        })
 }
 
 /// Builds the agent for `spec`; `None` stands for the scripted expert (the episode loop's
