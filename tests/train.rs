@@ -316,7 +316,83 @@ fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
         (b.pick_px, b.place_px, b.rot_index),
         (a.pick_px, a.place_px, a.rot_index)
     );
+    // The file alone, renamed and away from its config.json, states the same network.
+    let alone = tmp.path().join("elsewhere");
+    std::fs::create_dir_all(&alone).unwrap();
+    let renamed = alone.join("policy.safetensors");
+    std::fs::copy(&file, &renamed).unwrap();
+    assert_eq!(bundle_config(&renamed).unwrap().as_ref(), Some(&cfg));
+    let spec_alone = AgentSpec::Cliport {
+        weights: None,
+        checkpoint: Some(renamed),
+    };
+    let c = build_agent(&spec_alone)
+        .unwrap()
+        .expect("a learned agent")
+        .act(&obs, &task.instruction())
+        .unwrap();
+    assert_eq!(
+        (c.pick_px, c.place_px, c.rot_index),
+        (a.pick_px, a.place_px, a.rot_index)
+    );
     // A broken config.json is an error naming it, not a silent fallback.
     std::fs::write(bundle.join("config.json"), "{").unwrap();
     assert!(build_agent(&spec).is_err());
+}
+
+#[test]
+fn export_averages_checkpoints_of_one_network_and_refuses_others() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (pool, s, mut a, first) = one_step_run(tmp.path(), 1);
+    let next = pool
+        .draw(s.seed, 1, s.model.n_rotations, s.augment)
+        .unwrap();
+    a.train_step(&next).unwrap();
+    let second = tmp.path().join("ckpt-2");
+    a.save(&second).unwrap();
+    let read = |dir: &Path| {
+        candle_core::safetensors::load(dir.join("model.safetensors"), &candle_core::Device::Cpu)
+            .unwrap()
+    };
+    let one = tmp.path().join("one");
+    let two = tmp.path().join("two");
+    let avg = tmp.path().join("avg");
+    cliport::train::export::export(&first, &one, false).unwrap();
+    cliport::train::export::export(&second, &two, false).unwrap();
+    let r = cliport::train::export::export_average(&[&first, &second], &avg, false).unwrap();
+    assert_eq!(r.step, 2);
+    let (m1, m2, ma) = (read(&one), read(&two), read(&avg));
+    assert_eq!(ma.len(), m1.len());
+    let mut moved = 0;
+    for (k, t) in &ma {
+        let mean = ((&m1[k] + &m2[k]).unwrap() / 2.0).unwrap();
+        let d = cliport::model::compare::max_abs_diff(t, &mean).unwrap();
+        assert!(d <= 1e-6, "{k}: {d}");
+        let step = cliport::model::compare::max_abs_diff(&m1[k], &m2[k]).unwrap();
+        if step > 1e-4 {
+            // The mean sits half a step from either checkpoint.
+            moved += 1;
+            let to_first = cliport::model::compare::max_abs_diff(t, &m1[k]).unwrap();
+            assert!(
+                to_first >= step / 4.0,
+                "{k}: not the mean ({to_first} of {step})"
+            );
+        }
+    }
+    assert!(moved > 0, "the second step changed no weight");
+    // Another network (other rotation count) cannot be averaged in.
+    let other_dir = tmp.path().join("other");
+    let mut s3 = s.clone();
+    s3.model.n_rotations = 3;
+    let b = Trainer::new(s3, &other_dir).unwrap();
+    let other = other_dir.join("ckpt-0");
+    b.save(&other).unwrap();
+    let err =
+        cliport::train::export::export_average(&[&first, &other], &tmp.path().join("bad"), false)
+            .unwrap_err();
+    assert!(err.to_string().contains("another network"), "{err}");
+    assert!(
+        !tmp.path().join("bad").exists(),
+        "nothing written on refusal"
+    );
 }

@@ -16,6 +16,6 @@ mod torch_zip;
 pub use error::{CheckpointError, WrongShape};
 pub use formula::{fnv1a64, formula_tensor, formula_value, FormulaBackend};
 pub use read::{read_raw, read_weights};
-pub use safetensors_file::read_safetensors;
+pub use safetensors_file::{read_safetensors, read_safetensors_metadata, write_safetensors};
 pub use state_dict::StateDict;
 pub use torch_zip::read_torch_zip;

@@ -8,10 +8,12 @@ use std::path::Path;
 
 const EXPECTED: &str = "safetensors file";
 
-/// Read every tensor of a safetensors file, one tensor at a time (the whole file is never in
-/// memory twice), checking the header and every tensor's extent first so that a truncated or
-/// corrupt file gets a clear message; keys in name order, stored dtypes kept.
-pub fn read_safetensors(path: &Path) -> Result<StateDict, CheckpointError> {
+/// The header of an open safetensors file: its JSON object, its length `n` (the data start at
+/// byte 8 + n) and the file's length.
+fn read_header(
+    f: &mut std::fs::File,
+    path: &Path,
+) -> Result<(serde_json::Map<String, serde_json::Value>, u64, u64), CheckpointError> {
     let io = |e: std::io::Error| CheckpointError::Io {
         path: path.to_path_buf(),
         source: e,
@@ -21,7 +23,6 @@ pub fn read_safetensors(path: &Path) -> Result<StateDict, CheckpointError> {
         expected: EXPECTED,
         what,
     };
-    let mut f = std::fs::File::open(path).map_err(io)?;
     let len = f.metadata().map_err(io)?.len();
     let mut n8 = [0u8; 8];
     f.read_exact(&mut n8).map_err(|_| {
@@ -39,9 +40,114 @@ pub fn read_safetensors(path: &Path) -> Result<StateDict, CheckpointError> {
     f.read_exact(&mut header).map_err(io)?;
     let header: serde_json::Value =
         serde_json::from_slice(&header).map_err(|e| bad(format!("header is not JSON ({e})")))?;
-    let obj = header
-        .as_object()
-        .ok_or_else(|| bad("header is not a JSON object".into()))?;
+    match header {
+        serde_json::Value::Object(obj) => Ok((obj, n, len)),
+        _ => Err(bad("header is not a JSON object".into())),
+    }
+}
+
+/// The `__metadata__` strings of a safetensors file (empty when it has none), read from its
+/// header alone.
+pub fn read_safetensors_metadata(
+    path: &Path,
+) -> Result<std::collections::BTreeMap<String, String>, CheckpointError> {
+    let mut f = std::fs::File::open(path).map_err(|e| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    let (header, _, _) = read_header(&mut f, path)?;
+    let mut out = std::collections::BTreeMap::new();
+    if let Some(serde_json::Value::Object(meta)) = header.get("__metadata__") {
+        for (k, v) in meta {
+            if let Some(v) = v.as_str() {
+                out.insert(k.clone(), v.to_string());
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Writes `tensors` (f32 or f16) with `metadata` strings in the header, through `path` + `.tmp`
+/// and a rename, so a failure leaves no partial file at `path`.
+pub fn write_safetensors(
+    path: &Path,
+    tensors: &std::collections::BTreeMap<String, Tensor>,
+    metadata: std::collections::HashMap<String, String>,
+) -> Result<(), CheckpointError> {
+    use safetensors::tensor::{Dtype, TensorView};
+    let io = |e: std::io::Error| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    };
+    let mut bytes: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::with_capacity(tensors.len());
+    for (k, t) in tensors {
+        let flat = t.flatten_all().map_err(CheckpointError::Candle)?;
+        let (dtype, data) = match t.dtype() {
+            DType::F32 => (
+                Dtype::F32,
+                flat.to_vec1::<f32>()
+                    .map_err(CheckpointError::Candle)?
+                    .iter()
+                    .flat_map(|x| x.to_le_bytes())
+                    .collect(),
+            ),
+            DType::F16 => (
+                Dtype::F16,
+                flat.to_vec1::<half::f16>()
+                    .map_err(CheckpointError::Candle)?
+                    .iter()
+                    .flat_map(|x| x.to_le_bytes())
+                    .collect(),
+            ),
+            other => {
+                return Err(CheckpointError::Format {
+                    path: path.to_path_buf(),
+                    expected: "f32 or f16 tensors",
+                    what: format!("{k} is {other:?}"),
+                })
+            }
+        };
+        bytes.push((k.clone(), dtype, t.dims().to_vec(), data));
+    }
+    let mut views = Vec::with_capacity(bytes.len());
+    for (k, dtype, shape, data) in &bytes {
+        let v =
+            TensorView::new(*dtype, shape.clone(), data).map_err(|e| CheckpointError::Format {
+                path: path.to_path_buf(),
+                expected: EXPECTED,
+                what: format!("{k}: {e}"),
+            })?;
+        views.push((k.clone(), v));
+    }
+    let out =
+        safetensors::serialize(views, Some(metadata)).map_err(|e| CheckpointError::Format {
+            path: path.to_path_buf(),
+            expected: EXPECTED,
+            what: e.to_string(),
+        })?;
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, out).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+/// Read every tensor of a safetensors file, one tensor at a time (the whole file is never in
+/// memory twice), checking the header and every tensor's extent first so that a truncated or
+/// corrupt file gets a clear message; keys in name order, stored dtypes kept.
+pub fn read_safetensors(path: &Path) -> Result<StateDict, CheckpointError> {
+    let io = |e: std::io::Error| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    };
+    let bad = |what: String| CheckpointError::Format {
+        path: path.to_path_buf(),
+        expected: EXPECTED,
+        what,
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let (header, n, len) = read_header(&mut f, path)?;
+    let obj = &header;
     let data_len = len - 8 - n;
     let mut items = Vec::new();
     for (name, info) in obj {
@@ -107,4 +213,44 @@ pub fn read_safetensors(path: &Path) -> Result<StateDict, CheckpointError> {
     }
     entries.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(StateDict::new(entries, path.display().to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::{BTreeMap, HashMap};
+
+    #[test]
+    fn written_tensors_and_metadata_read_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.safetensors");
+        let a = Tensor::arange(0f32, 6.0, &Device::Cpu)
+            .unwrap()
+            .reshape((2, 3))
+            .unwrap();
+        let b = a.to_dtype(DType::F16).unwrap();
+        let tensors = BTreeMap::from([("a".to_string(), a.clone()), ("b".to_string(), b)]);
+        let meta = HashMap::from([("k".to_string(), "{\"x\": 1}".to_string())]);
+        write_safetensors(&path, &tensors, meta).unwrap();
+        assert!(!dir.path().join("m.safetensors.tmp").exists());
+        let back = read_safetensors_metadata(&path).unwrap();
+        assert_eq!(back.get("k").map(String::as_str), Some("{\"x\": 1}"));
+        let sd = read_safetensors(&path).unwrap();
+        let got: Vec<f32> = sd
+            .get("a")
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        assert_eq!(got, vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0]);
+        assert_eq!(sd.get("b").unwrap().dtype(), DType::F16);
+        // A file without metadata has none; a non-safetensors file is a format error.
+        let plain = dir.path().join("p.safetensors");
+        candle_core::safetensors::save(&HashMap::from([("a".to_string(), a)]), &plain).unwrap();
+        assert!(read_safetensors_metadata(&plain).unwrap().is_empty());
+        let junk = dir.path().join("j.safetensors");
+        std::fs::write(&junk, b"not a file").unwrap();
+        assert!(read_safetensors_metadata(&junk).is_err());
+    }
 }

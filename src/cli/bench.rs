@@ -295,6 +295,12 @@ pub fn main(args: BenchArgs) -> anyhow::Result<()> {
             );
         }
     }
+    if let Some(c) = &args.checkpoint {
+        super::prefer_threads_for(&cliport::eval::AgentSpec::Cliport {
+            weights: None,
+            checkpoint: Some(c.clone()),
+        });
+    }
     let mut out = serde_json::Map::new();
     for s in &stages {
         let v = match s.as_str() {

@@ -208,6 +208,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             check_writable(p, flag)?;
         }
     }
+    super::prefer_threads_for(&agent);
     let agent_impl = build_agent(&agent)?;
     let store = args
         .out

@@ -10,6 +10,10 @@ pub struct ExportArgs {
     /// Checkpoint folder written by `cliport train` (e.g. RUN/best or RUN/ckpt-0000300).
     #[arg(long)]
     checkpoint: PathBuf,
+    /// More checkpoint folders of the same run to average with --checkpoint, element-wise
+    /// (e.g. `--checkpoint RUN/ckpt-0005000 --average RUN/ckpt-0006000 RUN/ckpt-0007000`).
+    #[arg(long, num_args = 1..)]
+    average: Vec<PathBuf>,
     /// Weights folder to write (created if missing; its model.safetensors/config.json replaced).
     #[arg(long)]
     out: PathBuf,
@@ -19,8 +23,13 @@ pub struct ExportArgs {
 }
 
 pub fn main(args: ExportArgs) -> anyhow::Result<()> {
-    let r = cliport::train::export::export(&args.checkpoint, &args.out, args.f16)
+    let mut ckpts = vec![args.checkpoint.as_path()];
+    ckpts.extend(args.average.iter().map(PathBuf::as_path));
+    let r = cliport::train::export::export_average(&ckpts, &args.out, args.f16)
         .with_context(|| format!("cannot export `{}`", args.checkpoint.display()))?;
+    if ckpts.len() > 1 {
+        eprintln!("averaged the weights of {} checkpoints", ckpts.len());
+    }
     eprintln!(
         "wrote {} tensors ({:.1} MB) of step {} to `{}`",
         r.tensors,

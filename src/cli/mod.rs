@@ -22,6 +22,8 @@ struct Cli {
     /// Threads each tensor operation may use (default: every core). act() runs its key stream
     /// beside the attention stream already; the small shipped bundle acts fastest with 1, as
     /// its operations are too short to split well.
+    /// Without it (and without RAYON_NUM_THREADS), a weights folder whose config.json states a
+    /// network that acts fastest with fewer threads (the shipped `fast` bundle: 1) gets those.
     #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
     threads: Option<u16>,
     #[command(subcommand)]
@@ -63,7 +65,7 @@ pub fn main() -> std::process::ExitCode {
     if let Some(n) = cli.threads {
         // Read once, when candle builds its thread pools (no tensor work has happened yet, and
         // no other thread exists that could read the environment concurrently).
-        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+        std::env::set_var(THREADS_ENV, n.to_string());
     }
     let result: anyhow::Result<()> = match cli.command {
         Command::Run(args) => run::main(args),
@@ -88,6 +90,36 @@ pub fn main() -> std::process::ExitCode {
         Err(e) => {
             eprintln!("error: {}", error_chain(&e));
             std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// The thread-count variable candle and rayon read.
+const THREADS_ENV: &str = "RAYON_NUM_THREADS";
+
+/// Gives the learned agent of `spec` the per-operation thread count its network prefers
+/// ([`cliport::model::ModelConfig::preferred_op_threads`]) unless the user chose one (`--threads`
+/// or RAYON_NUM_THREADS). Call it before any tensor work: candle sizes its thread pool once.
+/// Weights without a folder config.json keep the default (their preset is only known after
+/// reading the file).
+pub(crate) fn prefer_threads_for(spec: &cliport::eval::AgentSpec) {
+    if std::env::var_os(THREADS_ENV).is_some() {
+        return;
+    }
+    let cliport::eval::AgentSpec::Cliport {
+        weights,
+        checkpoint,
+    } = spec
+    else {
+        return;
+    };
+    let Ok(path) = cliport::eval::resolve_weights(weights.as_deref(), checkpoint.as_deref()) else {
+        return; // the load that follows reports the error
+    };
+    if let Ok(Some(cfg)) = cliport::eval::bundle_config(&path) {
+        if let Some(n) = cfg.preferred_op_threads() {
+            // Still single-threaded here: nothing reads the environment concurrently.
+            std::env::set_var(THREADS_ENV, n.to_string());
         }
     }
 }

@@ -91,6 +91,7 @@ fn agent_from_args(args: &RunArgs) -> anyhow::Result<(Option<Box<dyn Agent>>, St
             spec.weights_label().unwrap_or_default()
         ),
     };
+    super::prefer_threads_for(&spec);
     Ok((build_agent(&spec)?, line))
 }
 

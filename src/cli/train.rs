@@ -50,6 +50,11 @@ pub struct TrainArgs {
     /// Place rotations (36 in the original); fewer makes training cheaper.
     #[arg(long)]
     rotations: Option<usize>,
+    /// Width of the trainable streams relative to the original (1.0): the preset's own is
+    /// 0.0625 for `tiny`/`fast`, 0.25 for `small`. A wider stream learns more per step at a
+    /// higher step cost. Not with --init-from (the network is the checkpoint's).
+    #[arg(long)]
+    width_mult: Option<f64>,
     /// Use only the first N episodes of each folder.
     #[arg(long)]
     demos: Option<usize>,
@@ -149,6 +154,15 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
                 bail!("--rotations must be at least 1");
             }
             model.n_rotations = r;
+        }
+        if let Some(w) = args.width_mult {
+            if args.init_from.is_some() {
+                bail!("--width-mult cannot change the network of --init-from");
+            }
+            if !(w.is_finite() && w > 0.0 && w <= 1.0) {
+                bail!("--width-mult must be in (0, 1], got {w}");
+            }
+            model.width_mult = w;
         }
         if let Some(file) = &args.clip {
             if !file.is_file() {

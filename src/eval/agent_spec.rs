@@ -143,21 +143,39 @@ pub fn resolve_weights(
     }
 }
 
-/// The model configuration a weights folder states: `config.json` beside its
-/// `model.safetensors` (what `cliport export` writes, with the rotation count and input grid a
-/// key list cannot show). `None` for other files: their preset is detected from the keys.
+/// The model configuration a weight file states: `config.json` beside a `model.safetensors`
+/// (what `cliport export` writes, with the rotation count and input grid a key list cannot
+/// show), else the config an export stores in the safetensors metadata (so the file alone,
+/// renamed or copied elsewhere, is still its network). `None` for other files: their preset is
+/// detected from the keys.
 pub fn bundle_config(weights_file: &Path) -> Result<Option<ModelConfig>, EvalError> {
-    if weights_file.file_name().is_none_or(|n| n != BUNDLE_WEIGHTS) {
+    let parse = |text: &str, source: &Path| {
+        serde_json::from_str(text)
+            .map(Some)
+            .map_err(|e| weights_error(source, format!("not a CLIPort model config: {e}")))
+    };
+    if weights_file
+        .file_name()
+        .is_some_and(|n| n == BUNDLE_WEIGHTS)
+    {
+        let path = weights_file.with_file_name(BUNDLE_CONFIG);
+        if path.is_file() {
+            let text =
+                std::fs::read_to_string(&path).map_err(|e| weights_error(&path, e.to_string()))?;
+            return parse(&text, &path);
+        }
+    }
+    if weights_file.extension().is_none_or(|x| x != "safetensors") {
         return Ok(None);
     }
-    let path = weights_file.with_file_name(BUNDLE_CONFIG);
-    if !path.is_file() {
-        return Ok(None);
+    // An unreadable header is the loader's to report, with its own message.
+    match crate::checkpoint::read_safetensors_metadata(weights_file) {
+        Ok(meta) => match meta.get(crate::train::export::CONFIG_METADATA) {
+            Some(text) => parse(text, weights_file),
+            None => Ok(None),
+        },
+        Err(_) => Ok(None),
     }
-    let text = std::fs::read_to_string(&path).map_err(|e| weights_error(&path, e.to_string()))?;
-    serde_json::from_str(&text)
-        .map(Some)
-        .map_err(|e| weights_error(&path, format!("not a CLIPort model config: {e}")))
 }
 
 /// The learned agent from a weight file, with the configuration its folder states

@@ -126,8 +126,36 @@ impl ModelConfig {
         }
     }
 
+    /// Threads per tensor operation this network acts fastest with, where that differs from
+    /// "every core". The `fast` network (1/16 width on the 2× coarser grid) splits its short
+    /// operations badly: on 2 cores its act() took 86 ms with 1 thread per operation (the two
+    /// streams already run side by side) and 144 ms with 2. Wider or full-grid networks gain from
+    /// more threads, so they get `None`.
+    pub fn preferred_op_threads(&self) -> Option<usize> {
+        (self.width_mult <= 0.0625 && self.obs_stride >= 2).then_some(1)
+    }
+
     /// Half the crop: the transport's padding on every side.
     pub fn pad_size(&self) -> usize {
         self.crop_size / 2
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ModelConfig;
+
+    #[test]
+    fn only_the_fast_network_prefers_one_thread_per_operation() {
+        assert_eq!(ModelConfig::fast().preferred_op_threads(), Some(1));
+        for name in ["cliport", "small", "tiny"] {
+            let cfg = ModelConfig::preset(name).expect("a preset");
+            assert_eq!(cfg.preferred_op_threads(), None, "{name}");
+        }
+        let wider = ModelConfig {
+            width_mult: 0.125,
+            ..ModelConfig::fast()
+        };
+        assert_eq!(wider.preferred_op_threads(), None);
     }
 }
