@@ -3,7 +3,13 @@
 
 use anyhow::Context;
 use clap::Args;
-use std::path::PathBuf;
+use cliport::eval::{action_agreement, load_cliport_agent, BUNDLE_WEIGHTS};
+use cliport::tasks::Split;
+use std::path::{Path, PathBuf};
+
+/// The tasks the shipped bundle is evaluated on: the default of `--check-task`.
+const BUNDLE_TASKS: &str = "packing-boxes-pairs-seen-colors,packing-boxes-pairs-unseen-colors,\
+put-block-in-bowl-seen-colors,put-block-in-bowl-unseen-colors,packing-shapes";
 
 #[derive(Args, Debug)]
 pub struct ExportArgs {
@@ -17,14 +23,29 @@ pub struct ExportArgs {
     /// Weights folder to write (created if missing; its model.safetensors/config.json replaced).
     #[arg(long)]
     out: PathBuf,
-    /// Store floats as f16 (half the size; check argmax agreement before shipping it).
+    /// Store floats as f16 (half the size). With --check-agreement, only if the f16 weights
+    /// choose the same actions as the f32 ones.
     #[arg(long)]
     f16: bool,
+    /// With --f16: first run this many val-split episodes per --check-task with the f32
+    /// weights acting, ask the f16 weights for their action on every observation too, and
+    /// write nothing unless the share of equal picks-and-places reaches --min-agreement.
+    #[arg(long, value_name = "EPISODES", requires = "f16")]
+    check_agreement: Option<usize>,
+    /// Tasks of the agreement check, comma-separated.
+    #[arg(long = "check-task", default_value = BUNDLE_TASKS, value_delimiter = ',')]
+    check_tasks: Vec<String>,
+    /// The least share of equal actions that lets an f16 export through.
+    #[arg(long, default_value_t = 0.99)]
+    min_agreement: f64,
 }
 
 pub fn main(args: ExportArgs) -> anyhow::Result<()> {
     let mut ckpts = vec![args.checkpoint.as_path()];
     ckpts.extend(args.average.iter().map(PathBuf::as_path));
+    if let Some(episodes) = args.check_agreement {
+        check_f16(&ckpts, episodes, &args)?;
+    }
     let r = cliport::train::export::export_average(&ckpts, &args.out, args.f16)
         .with_context(|| format!("cannot export `{}`", args.checkpoint.display()))?;
     if ckpts.len() > 1 {
@@ -37,5 +58,51 @@ pub fn main(args: ExportArgs) -> anyhow::Result<()> {
         r.step,
         args.out.display()
     );
+    Ok(())
+}
+
+/// Exports f32 and f16 copies into a temporary folder and fails unless the f16 agent agrees
+/// with the f32 one on at least `--min-agreement` of the observations.
+fn check_f16(ckpts: &[&Path], episodes: usize, args: &ExportArgs) -> anyhow::Result<()> {
+    if episodes == 0 {
+        anyhow::bail!("--check-agreement needs at least 1 episode");
+    }
+    if !(0.0..=1.0).contains(&args.min_agreement) {
+        anyhow::bail!("--min-agreement must be in [0, 1]");
+    }
+    let tmp = tempfile::tempdir().context("cannot create a temporary folder")?;
+    let (f32_dir, f16_dir) = (tmp.path().join("f32"), tmp.path().join("f16"));
+    for (dir, f16) in [(&f32_dir, false), (&f16_dir, true)] {
+        cliport::train::export::export_average(ckpts, dir, f16)
+            .with_context(|| format!("cannot export `{}`", args.checkpoint.display()))?;
+    }
+    let mut reference = load_cliport_agent(&f32_dir.join(BUNDLE_WEIGHTS))?;
+    let mut half = load_cliport_agent(&f16_dir.join(BUNDLE_WEIGHTS))?;
+    let a = action_agreement(
+        &mut reference,
+        &mut half,
+        &args.check_tasks,
+        Split::Val,
+        episodes,
+    )?;
+    let pct = |n: usize| 100.0 * n as f64 / a.actions.max(1) as f64;
+    eprintln!(
+        "f16 against f32 on {} val observations ({} episodes × {} tasks): same pick {:.1} %, \
+         same place {:.1} %, both {:.1} %",
+        a.actions,
+        episodes,
+        args.check_tasks.len(),
+        pct(a.pick),
+        pct(a.place),
+        pct(a.both)
+    );
+    if a.rate() < args.min_agreement {
+        anyhow::bail!(
+            "the f16 weights choose another action on {:.1} % of the observations (allowed: \
+             {:.1} %); nothing written: export without --f16",
+            100.0 * (1.0 - a.rate()),
+            100.0 * (1.0 - args.min_agreement)
+        );
+    }
     Ok(())
 }

@@ -6,6 +6,7 @@
 //! [`SweepReport`] → [`merge_reports`] for shards.
 
 mod agent_spec;
+mod agreement;
 mod atomic;
 mod error;
 mod merge;
@@ -27,6 +28,7 @@ pub use agent_spec::{
     build_agent, bundle_config, default_bundle, load_cliport_agent, resolve_weights, AgentSpec,
     BUNDLE_CONFIG, BUNDLE_TOKENIZER, BUNDLE_WEIGHTS, DEFAULT_BUNDLE, WEIGHTS_ENV,
 };
+pub use agreement::{action_agreement, Agreement};
 pub use atomic::atomic_write;
 pub use error::EvalError;
 pub use merge::{merge_reports, MergeError};

@@ -1,0 +1,143 @@
+//! How often two agents choose the same action on the same observations: e.g. an f16 export
+//! against its f32 original (the bundle ships f16 only where argmax agreement on the val set
+//! stays ≥ 99 %).
+
+use super::EvalError;
+use crate::agent::Agent;
+use crate::env::Env;
+use crate::tasks::{split_seeds, Split};
+
+/// Counts of equal choices over the observations the reference agent met.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Agreement {
+    /// Observations both agents acted on.
+    pub actions: usize,
+    /// Same pick cell.
+    pub pick: usize,
+    /// Same place cell and rotation.
+    pub place: usize,
+    /// Both the same.
+    pub both: usize,
+}
+
+impl Agreement {
+    /// The fraction of observations with the same pick and place (1 when there were none).
+    pub fn rate(&self) -> f64 {
+        if self.actions == 0 {
+            1.0
+        } else {
+            self.both as f64 / self.actions as f64
+        }
+    }
+}
+
+/// Runs `episodes` episodes of each task from the first seeds of `split` with `reference`
+/// acting, and asks `other` for its action on every observation too.
+pub fn action_agreement(
+    reference: &mut dyn Agent,
+    other: &mut dyn Agent,
+    tasks: &[String],
+    split: Split,
+    episodes: usize,
+) -> Result<Agreement, EvalError> {
+    let mut out = Agreement::default();
+    for task in tasks {
+        let task_error = |message: String| EvalError::Task {
+            task: task.clone(),
+            message,
+        };
+        let mut env = Env::new(task, split).map_err(|e| task_error(e.to_string()))?;
+        for seed in split_seeds(split, episodes, None) {
+            let mut obs = env.reset(seed).map_err(|e| task_error(e.to_string()))?;
+            let episode_error = |message: String| EvalError::Episode {
+                task: task.clone(),
+                seed,
+                message,
+            };
+            loop {
+                let instruction = env.instruction();
+                let a = reference
+                    .act(&obs, &instruction)
+                    .map_err(|e| episode_error(e.to_string()))?;
+                let b = other
+                    .act(&obs, &instruction)
+                    .map_err(|e| episode_error(e.to_string()))?;
+                let pick = a.pick_px == b.pick_px;
+                let place = (a.place_px, a.rot_index) == (b.place_px, b.rot_index);
+                out.actions += 1;
+                out.pick += pick as usize;
+                out.place += place as usize;
+                out.both += (pick && place) as usize;
+                let step = env.step(&a);
+                if step.done {
+                    break;
+                }
+                obs = step.obs;
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agent::{Action, AgentError, Pose};
+    use crate::render::{Observation, Pixel};
+
+    /// Always the same action: a pick at `pick` (row, col) on the empty table corner.
+    struct Fixed {
+        pick: Pixel,
+        rot: usize,
+    }
+
+    impl Agent for Fixed {
+        fn name(&self) -> &str {
+            "fixed"
+        }
+        fn act(&mut self, _: &Observation, _: &str) -> Result<Action, AgentError> {
+            let pose = Pose::from_yaw([0.26, -0.49, 0.0], 0.0);
+            Ok(Action {
+                pick: pose,
+                place: pose,
+                pick_px: self.pick,
+                place_px: Pixel::new(5, 5),
+                rot_index: self.rot,
+                pick_confidence: 1.0,
+                place_confidence: 1.0,
+            })
+        }
+    }
+
+    #[test]
+    fn agreement_counts_pick_and_place_separately() {
+        let tasks = vec!["put-block-in-bowl-seen-colors".to_string()];
+        let mut a = Fixed {
+            pick: Pixel::new(1, 1),
+            rot: 0,
+        };
+        let mut same = Fixed {
+            pick: Pixel::new(1, 1),
+            rot: 0,
+        };
+        let r = action_agreement(&mut a, &mut same, &tasks, Split::Val, 1).unwrap();
+        assert!(r.actions > 0);
+        assert_eq!((r.pick, r.place, r.both), (r.actions, r.actions, r.actions));
+        assert_eq!(r.rate(), 1.0);
+        let mut other_pick = Fixed {
+            pick: Pixel::new(2, 1),
+            rot: 0,
+        };
+        let r = action_agreement(&mut a, &mut other_pick, &tasks, Split::Val, 1).unwrap();
+        assert_eq!((r.pick, r.place, r.both), (0, r.actions, 0));
+        assert_eq!(r.rate(), 0.0);
+        let mut other_rot = Fixed {
+            pick: Pixel::new(1, 1),
+            rot: 1,
+        };
+        let r = action_agreement(&mut a, &mut other_rot, &tasks, Split::Val, 1).unwrap();
+        assert_eq!((r.pick, r.place, r.both), (r.actions, 0, 0));
+        let bad = vec!["no-such-task".to_string()];
+        assert!(action_agreement(&mut a, &mut same, &bad, Split::Val, 1).is_err());
+    }
+}
