@@ -3,11 +3,10 @@
 //!
 //! The seeds are not hand-picked scenes: for each task it is the first seed of the test split
 //! (10001, 10003, …) whose episode the bundle solved in `cliport eval --agent cliport --split
-//! test --episodes 100` (MANIFEST: solved 2 % / 0 % / 51 % / 29 % / 24 % of those episodes),
-//! with a step budget a little above the steps that episode took. packing-boxes-pairs with
-//! unseen colours solved none of its 100: its test asserts the partial credit of its best
-//! episode (0.810 measured) instead, until a bundle solves one. A change to the model, the
-//! simulator or the scene generator that loses these episodes fails the test.
+//! test --episodes 100` (MANIFEST: solved 6 % / 4 % / 71 % / 38 % / 27 % of those episodes),
+//! with a step budget one above the steps that episode took (packing-shapes allows one step).
+//! A change to the model, the simulator or the scene generator that loses these episodes fails
+//! the test.
 
 use cliport::agent::Agent;
 use cliport::episode::{run_episode, EpisodeOptions, Policy};
@@ -17,9 +16,9 @@ use std::path::PathBuf;
 
 /// (task, test seed, step budget, reward the episode must reach; 1.0 = solved).
 const EPISODES: &[(&str, u64, usize, f64)] = &[
-    ("packing-boxes-pairs-seen-colors", 10115, 7, 1.0),
-    ("packing-boxes-pairs-unseen-colors", 10107, 20, 0.8),
-    ("put-block-in-bowl-seen-colors", 10001, 3, 1.0),
+    ("packing-boxes-pairs-seen-colors", 10043, 8, 1.0),
+    ("packing-boxes-pairs-unseen-colors", 10011, 3, 1.0),
+    ("put-block-in-bowl-seen-colors", 10001, 2, 1.0),
     ("put-block-in-bowl-unseen-colors", 10001, 2, 1.0),
     ("packing-shapes", 10001, 1, 1.0),
 ];
@@ -55,6 +54,17 @@ fn the_bundle_is_complete_small_and_says_how_it_was_made() {
         total += m.len();
     }
     assert!(total <= 40_000_000, "the bundle holds {total} bytes");
+    // The weights file states the same network as config.json, so it loads alone too.
+    let weights = dir.join("model.safetensors");
+    let meta = cliport::checkpoint::read_safetensors_metadata(&weights).unwrap();
+    let stated: cliport::model::ModelConfig = serde_json::from_str(
+        meta.get(cliport::train::export::CONFIG_METADATA)
+            .expect("the export's config in the metadata"),
+    )
+    .unwrap();
+    let folder: cliport::model::ModelConfig =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(stated, folder);
     let manifest = std::fs::read_to_string(dir.join("MANIFEST")).unwrap();
     for says in [
         "B=target/release/cliport",
