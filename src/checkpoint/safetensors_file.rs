@@ -8,22 +8,31 @@ use std::path::Path;
 
 const EXPECTED: &str = "safetensors file";
 
+/// An I/O error of the file at `path`.
+fn io_error(path: &Path) -> impl Fn(std::io::Error) -> CheckpointError + '_ {
+    move |e| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    }
+}
+
+/// "Not a readable safetensors file" at `path`, saying what is wrong.
+fn format_error(path: &Path) -> impl Fn(String) -> CheckpointError + '_ {
+    move |what| CheckpointError::Format {
+        path: path.to_path_buf(),
+        expected: EXPECTED,
+        what,
+    }
+}
+
 /// The header of an open safetensors file: its JSON object, its length `n` (the data start at
 /// byte 8 + n) and the file's length.
 fn read_header(
     f: &mut std::fs::File,
     path: &Path,
 ) -> Result<(serde_json::Map<String, serde_json::Value>, u64, u64), CheckpointError> {
-    let io = |e: std::io::Error| CheckpointError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    };
-    let bad = |what: String| CheckpointError::Format {
-        path: path.to_path_buf(),
-        expected: EXPECTED,
-        what,
-    };
-    let len = f.metadata().map_err(io)?.len();
+    let (io, bad) = (io_error(path), format_error(path));
+    let len = f.metadata().map_err(&io)?.len();
     let mut n8 = [0u8; 8];
     f.read_exact(&mut n8).map_err(|_| {
         bad(format!(
@@ -37,7 +46,7 @@ fn read_header(
         )));
     }
     let mut header = vec![0u8; n as usize];
-    f.read_exact(&mut header).map_err(io)?;
+    f.read_exact(&mut header).map_err(&io)?;
     let header: serde_json::Value =
         serde_json::from_slice(&header).map_err(|e| bad(format!("header is not JSON ({e})")))?;
     match header {
@@ -51,10 +60,7 @@ fn read_header(
 pub fn read_safetensors_metadata(
     path: &Path,
 ) -> Result<std::collections::BTreeMap<String, String>, CheckpointError> {
-    let mut f = std::fs::File::open(path).map_err(|e| CheckpointError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
+    let mut f = std::fs::File::open(path).map_err(io_error(path))?;
     let (header, _, _) = read_header(&mut f, path)?;
     let mut out = std::collections::BTreeMap::new();
     if let Some(serde_json::Value::Object(meta)) = header.get("__metadata__") {
@@ -67,18 +73,15 @@ pub fn read_safetensors_metadata(
     Ok(out)
 }
 
-/// Writes `tensors` (f32 or f16) with `metadata` strings in the header, through `path` + `.tmp`
-/// and a rename, so a failure leaves no partial file at `path`.
+/// Writes `tensors` (f32 or f16) with `metadata` strings in the header, atomically (a temporary
+/// file and a rename), so a failure leaves no partial file at `path`.
 pub fn write_safetensors(
     path: &Path,
     tensors: &std::collections::BTreeMap<String, Tensor>,
     metadata: std::collections::HashMap<String, String>,
 ) -> Result<(), CheckpointError> {
     use safetensors::tensor::{Dtype, TensorView};
-    let io = |e: std::io::Error| CheckpointError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    };
+    let bad = format_error(path);
     let mut bytes: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::with_capacity(tensors.len());
     for (k, t) in tensors {
         let flat = t.flatten_all().map_err(CheckpointError::Candle)?;
@@ -100,11 +103,9 @@ pub fn write_safetensors(
                     .collect(),
             ),
             other => {
-                return Err(CheckpointError::Format {
-                    path: path.to_path_buf(),
-                    expected: "f32 or f16 tensors",
-                    what: format!("{k} is {other:?}"),
-                })
+                return Err(bad(format!(
+                    "{k} is {other:?}; only f32 and f16 are written"
+                )))
             }
         };
         bytes.push((k.clone(), dtype, t.dims().to_vec(), data));
@@ -112,40 +113,19 @@ pub fn write_safetensors(
     let mut views = Vec::with_capacity(bytes.len());
     for (k, dtype, shape, data) in &bytes {
         let v =
-            TensorView::new(*dtype, shape.clone(), data).map_err(|e| CheckpointError::Format {
-                path: path.to_path_buf(),
-                expected: EXPECTED,
-                what: format!("{k}: {e}"),
-            })?;
+            TensorView::new(*dtype, shape.clone(), data).map_err(|e| bad(format!("{k}: {e}")))?;
         views.push((k.clone(), v));
     }
-    let out =
-        safetensors::serialize(views, Some(metadata)).map_err(|e| CheckpointError::Format {
-            path: path.to_path_buf(),
-            expected: EXPECTED,
-            what: e.to_string(),
-        })?;
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, out).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    let out = safetensors::serialize(views, Some(metadata)).map_err(|e| bad(e.to_string()))?;
+    crate::eval::atomic_write(path, &out).map_err(io_error(path))
 }
 
 /// Read every tensor of a safetensors file, one tensor at a time (the whole file is never in
 /// memory twice), checking the header and every tensor's extent first so that a truncated or
 /// corrupt file gets a clear message; keys in name order, stored dtypes kept.
 pub fn read_safetensors(path: &Path) -> Result<StateDict, CheckpointError> {
-    let io = |e: std::io::Error| CheckpointError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    };
-    let bad = |what: String| CheckpointError::Format {
-        path: path.to_path_buf(),
-        expected: EXPECTED,
-        what,
-    };
-    let mut f = std::fs::File::open(path).map_err(io)?;
+    let (io, bad) = (io_error(path), format_error(path));
+    let mut f = std::fs::File::open(path).map_err(&io)?;
     let (header, n, len) = read_header(&mut f, path)?;
     let obj = &header;
     let data_len = len - 8 - n;
@@ -205,8 +185,8 @@ pub fn read_safetensors(path: &Path) -> Result<StateDict, CheckpointError> {
     for (b, name, dtype, shape) in items {
         let numel: usize = shape.iter().product();
         buf.resize(numel * dtype.size_in_bytes(), 0);
-        f.seek(SeekFrom::Start(8 + n + b)).map_err(io)?;
-        f.read_exact(&mut buf).map_err(io)?;
+        f.seek(SeekFrom::Start(8 + n + b)).map_err(&io)?;
+        f.read_exact(&mut buf).map_err(&io)?;
         let t = Tensor::from_raw_buffer(&buf, dtype, &shape, &Device::Cpu)
             .map_err(CheckpointError::Candle)?;
         entries.push((name, t));
@@ -232,7 +212,15 @@ mod tests {
         let tensors = BTreeMap::from([("a".to_string(), a.clone()), ("b".to_string(), b)]);
         let meta = HashMap::from([("k".to_string(), "{\"x\": 1}".to_string())]);
         write_safetensors(&path, &tensors, meta).unwrap();
-        assert!(!dir.path().join("m.safetensors.tmp").exists());
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(
+            names,
+            vec![std::ffi::OsString::from("m.safetensors")],
+            "no temp left"
+        );
         let back = read_safetensors_metadata(&path).unwrap();
         assert_eq!(back.get("k").map(String::as_str), Some("{\"x\": 1}"));
         let sd = read_safetensors(&path).unwrap();
