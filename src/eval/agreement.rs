@@ -3,9 +3,9 @@
 //! stays ≥ 99 %).
 
 use super::EvalError;
-use crate::agent::Agent;
-use crate::env::Env;
-use crate::tasks::{split_seeds, Split};
+use crate::agent::{Agent, AgentError};
+use crate::episode::{run_episode, EpisodeOptions, Policy};
+use crate::tasks::{make_task_in, split_seeds, Split};
 
 /// Counts of equal choices over the observations the reference agent met.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
@@ -32,7 +32,8 @@ impl Agreement {
 }
 
 /// Runs `episodes` episodes of each task from the first seeds of `split` with `reference`
-/// acting, and asks `other` for its action on every observation too.
+/// acting (the one episode loop, [`run_episode`]), and asks `other` for its action on every
+/// observation too.
 pub fn action_agreement(
     reference: &mut dyn Agent,
     other: &mut dyn Agent,
@@ -41,38 +42,45 @@ pub fn action_agreement(
     episodes: usize,
 ) -> Result<Agreement, EvalError> {
     let mut out = Agreement::default();
-    for task in tasks {
+    for task_name in tasks {
         let task_error = |message: String| EvalError::Task {
-            task: task.clone(),
+            task: task_name.clone(),
             message,
         };
-        let mut env = Env::new(task, split).map_err(|e| task_error(e.to_string()))?;
+        let mut task = make_task_in(task_name, split).map_err(|e| task_error(e.to_string()))?;
         for seed in split_seeds(split, episodes, None) {
-            let mut obs = env.reset(seed).map_err(|e| task_error(e.to_string()))?;
             let episode_error = |message: String| EvalError::Episode {
-                task: task.clone(),
+                task: task_name.clone(),
                 seed,
                 message,
             };
-            loop {
-                let instruction = env.instruction();
-                let a = reference
-                    .act(&obs, &instruction)
-                    .map_err(|e| episode_error(e.to_string()))?;
-                let b = other
-                    .act(&obs, &instruction)
-                    .map_err(|e| episode_error(e.to_string()))?;
-                let pick = a.pick_px == b.pick_px;
-                let place = (a.place_px, a.rot_index) == (b.place_px, b.rot_index);
-                out.actions += 1;
-                out.pick += pick as usize;
-                out.place += place as usize;
-                out.both += (pick && place) as usize;
-                let step = env.step(&a);
-                if step.done {
-                    break;
-                }
-                obs = step.obs;
+            let mut failed: Option<AgentError> = None;
+            run_episode(
+                task.as_mut(),
+                seed,
+                Policy::Agent(&mut *reference),
+                &EpisodeOptions::default(),
+                &mut |rec, _| {
+                    if failed.is_some() {
+                        return;
+                    }
+                    match other.act(&rec.obs, &rec.instruction) {
+                        Ok(b) => {
+                            let a = &rec.action;
+                            let pick = a.pick_px == b.pick_px;
+                            let place = (a.place_px, a.rot_index) == (b.place_px, b.rot_index);
+                            out.actions += 1;
+                            out.pick += pick as usize;
+                            out.place += place as usize;
+                            out.both += (pick && place) as usize;
+                        }
+                        Err(e) => failed = Some(e),
+                    }
+                },
+            )
+            .map_err(|e| episode_error(e.to_string()))?;
+            if let Some(e) = failed {
+                return Err(episode_error(e.to_string()));
             }
         }
     }

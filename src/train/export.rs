@@ -29,9 +29,9 @@ pub fn export(ckpt: &Path, out: &Path, f16: bool) -> Result<ExportReport, TrainE
 
 /// As [`export`], with the element-wise mean of the weights of several checkpoints of one
 /// network (e.g. the last few of a run: averaging the iterates of batch-size-1 training
-/// smooths its noise). The frozen CLIP is identical in all of them, so its mean is itself.
-/// Every checkpoint must hold the same network (model config, keys, shapes); the report's step
-/// is the last checkpoint's.
+/// smooths its noise). The frozen CLIP is identical in all of them, so its mean is itself up
+/// to float rounding. Every checkpoint must hold the same network (model config, keys,
+/// shapes); the report's step is the latest of their steps.
 pub fn export_average(ckpts: &[&Path], out: &Path, f16: bool) -> Result<ExportReport, TrainError> {
     let Some((first, rest)) = ckpts.split_first() else {
         return Err(TrainError::Data("no checkpoint to export".into()));
