@@ -396,3 +396,55 @@ fn export_averages_checkpoints_of_one_network_and_refuses_others() {
         "nothing written on refusal"
     );
 }
+
+/// `export --f16 --check-agreement`: reports the agreement it measured, writes the checked f16
+/// weights when the rate passes `--min-agreement`, and writes nothing when it does not.
+#[test]
+fn f16_export_is_written_only_when_its_actions_agree() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (_, _, _, ckpt) = one_step_run(tmp.path(), 1);
+    let export = |out: &Path, extra: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_cliport"))
+            .args([
+                "--threads",
+                "1",
+                "export",
+                "--checkpoint",
+                ckpt.to_str().unwrap(),
+            ])
+            .args(["--out", out.to_str().unwrap(), "--f16"])
+            .args(["--check-task", TASK])
+            .args(extra)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    let passed = tmp.path().join("passed");
+    let (ok, err) = export(&passed, &["--check-agreement", "1", "--min-agreement", "0"]);
+    assert!(ok, "{err}");
+    // "… same pick P %, same place Q %, both B %"
+    let both: f64 = err
+        .split("both ")
+        .nth(1)
+        .and_then(|s| s.split(" %").next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no agreement in: {err}"));
+    let weights =
+        candle_core::safetensors::load(passed.join("model.safetensors"), &candle_core::Device::Cpu)
+            .unwrap();
+    assert!(weights
+        .values()
+        .all(|t| t.dtype() != candle_core::DType::F32));
+    assert!(passed.join("config.json").is_file());
+    // Asking for full agreement passes exactly when the measured rate is 100 %.
+    let strict = tmp.path().join("strict");
+    let (ok, err) = export(&strict, &["--check-agreement", "1", "--min-agreement", "1"]);
+    assert_eq!(ok, both >= 100.0, "{both} %: {err}");
+    assert_eq!(strict.exists(), ok, "a refused export left files");
+    let (ok, err) = export(&tmp.path().join("none"), &["--check-agreement", "0"]);
+    assert!(!ok && err.contains("at least 1 episode"), "{err}");
+    assert!(!tmp.path().join("none").exists());
+}

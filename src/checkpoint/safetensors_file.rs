@@ -117,7 +117,7 @@ pub fn write_safetensors(
         views.push((k.clone(), v));
     }
     let out = safetensors::serialize(views, Some(metadata)).map_err(|e| bad(e.to_string()))?;
-    crate::eval::atomic_write(path, &out).map_err(io_error(path))
+    crate::atomic_file::atomic_write(path, &out).map_err(io_error(path))
 }
 
 /// Read every tensor of a safetensors file, one tensor at a time (the whole file is never in

@@ -5,6 +5,7 @@ use anyhow::Context;
 use clap::Args;
 use cliport::eval::{action_agreement, load_cliport_agent, BUNDLE_WEIGHTS};
 use cliport::tasks::Split;
+use cliport::train::export::ExportReport;
 use std::path::{Path, PathBuf};
 
 /// The tasks the shipped bundle is evaluated on: the default of `--check-task`.
@@ -43,11 +44,22 @@ pub struct ExportArgs {
 pub fn main(args: ExportArgs) -> anyhow::Result<()> {
     let mut ckpts = vec![args.checkpoint.as_path()];
     ckpts.extend(args.average.iter().map(PathBuf::as_path));
-    if let Some(episodes) = args.check_agreement {
-        check_f16(&ckpts, episodes, &args)?;
-    }
-    let r = cliport::train::export::export_average(&ckpts, &args.out, args.f16)
-        .with_context(|| format!("cannot export `{}`", args.checkpoint.display()))?;
+    let r = match args.check_agreement {
+        // The checked f16 files are moved into place, not exported a third time.
+        Some(episodes) => {
+            let (checked, r) = check_f16(&ckpts, episodes, &args)?;
+            for name in [BUNDLE_WEIGHTS, "config.json"] {
+                let (from, to) = (checked.path().join("f16").join(name), args.out.join(name));
+                let bytes = std::fs::read(&from)
+                    .with_context(|| format!("cannot read `{}`", from.display()))?;
+                cliport::atomic_file::atomic_write(&to, &bytes)
+                    .with_context(|| format!("cannot write `{}`", to.display()))?;
+            }
+            r
+        }
+        None => cliport::train::export::export_average(&ckpts, &args.out, args.f16)
+            .with_context(|| format!("cannot export `{}`", args.checkpoint.display()))?,
+    };
     if ckpts.len() > 1 {
         eprintln!("averaged the weights of {} checkpoints", ckpts.len());
     }
@@ -62,8 +74,13 @@ pub fn main(args: ExportArgs) -> anyhow::Result<()> {
 }
 
 /// Exports f32 and f16 copies into a temporary folder and fails unless the f16 agent agrees
-/// with the f32 one on at least `--min-agreement` of the observations.
-fn check_f16(ckpts: &[&Path], episodes: usize, args: &ExportArgs) -> anyhow::Result<()> {
+/// with the f32 one on at least `--min-agreement` of the observations; returns the folder
+/// (its `f16/` holds the checked export) and the f16 export's report.
+fn check_f16(
+    ckpts: &[&Path],
+    episodes: usize,
+    args: &ExportArgs,
+) -> anyhow::Result<(tempfile::TempDir, ExportReport)> {
     if episodes == 0 {
         anyhow::bail!("--check-agreement needs at least 1 episode");
     }
@@ -72,10 +89,12 @@ fn check_f16(ckpts: &[&Path], episodes: usize, args: &ExportArgs) -> anyhow::Res
     }
     let tmp = tempfile::tempdir().context("cannot create a temporary folder")?;
     let (f32_dir, f16_dir) = (tmp.path().join("f32"), tmp.path().join("f16"));
-    for (dir, f16) in [(&f32_dir, false), (&f16_dir, true)] {
+    let export = |dir: &Path, f16: bool| {
         cliport::train::export::export_average(ckpts, dir, f16)
-            .with_context(|| format!("cannot export `{}`", args.checkpoint.display()))?;
-    }
+            .with_context(|| format!("cannot export `{}`", args.checkpoint.display()))
+    };
+    export(&f32_dir, false)?;
+    let report = export(&f16_dir, true)?;
     let mut reference = load_cliport_agent(&f32_dir.join(BUNDLE_WEIGHTS))?;
     let mut half = load_cliport_agent(&f16_dir.join(BUNDLE_WEIGHTS))?;
     let a = action_agreement(
@@ -104,5 +123,5 @@ fn check_f16(ckpts: &[&Path], episodes: usize, args: &ExportArgs) -> anyhow::Res
             100.0 * (1.0 - args.min_agreement)
         );
     }
-    Ok(())
+    Ok((tmp, report))
 }

@@ -239,13 +239,16 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
         }
     }
     bar.finish();
-    let state = trainer.state()?;
-    let tmp = args.out.join("clip.safetensors.tmp");
-    candle_core::safetensors::save(&state, &tmp)?;
-    std::fs::rename(&tmp, args.out.join("clip.safetensors"))?;
-    let tmp = args.out.join("clip.json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&cfg)?)?;
-    std::fs::rename(&tmp, args.out.join("clip.json"))?;
+    let state = trainer.state()?.into_iter().collect();
+    cliport::checkpoint::write_safetensors(
+        &args.out.join("clip.safetensors"),
+        &state,
+        Default::default(),
+    )?;
+    cliport::atomic_file::atomic_write(
+        &args.out.join("clip.json"),
+        serde_json::to_string_pretty(&cfg)?.as_bytes(),
+    )?;
     eprintln!(
         "{} steps in {:.1} s; wrote `{}`",
         args.steps,

@@ -21,9 +21,8 @@ pub fn run(args: &TokenizerArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let target = args.out.join("tokenizer.json");
-    let tmp = args.out.join(".tokenizer.json.tmp");
-    std::fs::write(&tmp, json.as_bytes()).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, &target).with_context(|| format!("writing {}", target.display()))?;
+    cliport::atomic_file::atomic_write(&target, json.as_bytes())
+        .with_context(|| format!("writing {}", target.display()))?;
     // Check what was written loads and knows CLIP's special tokens.
     cliport::clip::ClipTokenizer::from_file(&target)?;
     println!("wrote {} ({} bytes)", target.display(), json.len());

@@ -348,12 +348,8 @@ fn truncate_log(path: &Path, step: u64) -> anyhow::Result<()> {
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
-    tmp.write_all(bytes)?;
-    tmp.persist(path)
-        .with_context(|| format!("cannot write `{}`", path.display()))?;
-    Ok(())
+    cliport::atomic_file::atomic_write(path, bytes)
+        .with_context(|| format!("cannot write `{}`", path.display()))
 }
 
 fn copy_atomic(from: &Path, to: &Path) -> anyhow::Result<()> {

@@ -14,7 +14,6 @@ use crate::episode::{EpisodeResult, StepRecord};
 use crate::render::{Observation, Pixel, OBS_H, OBS_W};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::Path;
 
 /// The `format` metadata value of the files this version writes.
@@ -190,27 +189,7 @@ pub fn write_episode(path: &Path, ep: &EpisodeData) -> Result<(), DataError> {
     .collect();
     let bytes = safetensors::serialize(tensors, Some(meta))
         .map_err(|e| wr(std::io::Error::other(e.to_string())))?;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".episode-")
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .map_err(wr)?;
-    tmp.write_all(&bytes).map_err(wr)?;
-    tmp.as_file().sync_all().map_err(wr)?;
-    // Temporary files are created owner-only; episode files are ordinary data files.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644))
-            .map_err(wr)?;
-    }
-    tmp.persist(path).map_err(|e| wr(e.error))?;
-    Ok(())
+    crate::atomic_file::atomic_write(path, &bytes).map_err(wr)
 }
 
 fn layout(path: &Path) -> impl Fn(safetensors::SafeTensorError) -> DataError + '_ {
@@ -375,8 +354,10 @@ mod tests {
     #[test]
     fn failures_leave_nothing_behind() {
         let dir = tempfile::tempdir().unwrap();
-        let missing = dir.path().join("no-such-dir").join("x.safetensors");
-        let e = write_episode(&missing, &sample_episode()).unwrap_err();
+        // A path below a regular file cannot be created.
+        let plain = dir.path().join("plain");
+        std::fs::write(&plain, b"x").unwrap();
+        let e = write_episode(&plain.join("x.safetensors"), &sample_episode()).unwrap_err();
         assert!(e.to_string().contains("cannot write"), "{e}");
         let mut bad = sample_episode();
         bad.observations.pop();
@@ -385,7 +366,8 @@ mod tests {
             write_episode(&path, &bad),
             Err(DataError::Inconsistent { .. })
         ));
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+        // Only the plain file of the first case is there.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 
     #[test]

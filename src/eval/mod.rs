@@ -7,7 +7,6 @@
 
 mod agent_spec;
 mod agreement;
-mod atomic;
 mod error;
 mod merge;
 mod meta;
@@ -29,7 +28,6 @@ pub use agent_spec::{
     BUNDLE_CONFIG, BUNDLE_TOKENIZER, BUNDLE_WEIGHTS, DEFAULT_BUNDLE, WEIGHTS_ENV,
 };
 pub use agreement::{action_agreement, Agreement};
-pub use atomic::atomic_write;
 pub use error::EvalError;
 pub use merge::{merge_reports, MergeError};
 pub use meta::Meta;

@@ -1,9 +1,9 @@
 //! The sweep report: `--json` (summary, episodes, meta), the Markdown table and `--csv`.
 
-use super::atomic::atomic_write;
 use super::meta::Meta;
 use super::record::EpisodeRecord;
 use super::summary::{summarize, SummaryRow};
+use crate::atomic_file::atomic_write;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::Path;

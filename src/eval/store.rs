@@ -4,9 +4,9 @@
 //! (one [`EpisodeRecord`] per finished job, named by its sweep position). Every file is written
 //! atomically, so a kill leaves only whole records. Shards of one sweep may share a folder.
 
-use super::atomic::atomic_write;
 use super::record::EpisodeRecord;
 use super::sweep::{Job, SweepDef};
+use crate::atomic_file::atomic_write;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 

@@ -3,8 +3,8 @@
 
 use super::pixel::{OBS_H, OBS_W};
 use super::Observation;
+use crate::atomic_file::atomic_write;
 use image::{ImageFormat, Rgb, RgbImage};
-use std::io::Write;
 use std::path::Path;
 
 /// Why a picture could not be written.
@@ -96,27 +96,16 @@ pub fn oblique_image(obs: &Observation) -> RgbImage {
     img
 }
 
-/// Writes `img` as a PNG at `path` (via a temporary file in the same folder, then a rename).
+/// Writes `img` as a PNG at `path` (atomically: [`atomic_write`]).
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<(), PictureError> {
     let name = path.display().to_string();
-    let io = |source| PictureError::Io {
-        path: name.clone(),
-        source,
-    };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(io)?;
     let mut buf = std::io::Cursor::new(Vec::new());
     img.write_to(&mut buf, ImageFormat::Png)
         .map_err(|source| PictureError::Encode {
             path: name.clone(),
             source,
         })?;
-    tmp.write_all(buf.get_ref()).map_err(io)?;
-    tmp.persist(path).map_err(|e| io(e.error))?;
-    Ok(())
+    atomic_write(path, buf.get_ref()).map_err(|source| PictureError::Io { path: name, source })
 }
 
 /// Writes the colour map, the height ramp and the oblique view as `<stem>.color.png`,
@@ -173,7 +162,8 @@ mod tests {
         }
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().flatten().collect();
         assert_eq!(names.len(), 3, "no temporary files left behind");
-        let err = save_png(&color_image(&scene()), &dir.path().join("missing/obs.png"));
+        // A path below a regular file cannot be created.
+        let err = save_png(&color_image(&scene()), &paths[0].join("obs.png"));
         assert!(matches!(err, Err(PictureError::Io { .. })));
     }
 }

@@ -85,9 +85,9 @@ pub fn export_average(ckpts: &[&Path], out: &Path, f16: bool) -> Result<ExportRe
     let dst = out.join("model.safetensors");
     let meta = HashMap::from([(CONFIG_METADATA.to_string(), json.clone())]);
     crate::checkpoint::write_safetensors(&dst, &map, meta)?;
-    let tmp = out.join("config.json.tmp");
-    std::fs::write(&tmp, json).map_err(|e| TrainError::io(&tmp, e))?;
-    std::fs::rename(&tmp, out.join("config.json")).map_err(|e| TrainError::io(out, e))?;
+    let cfg_path = out.join("config.json");
+    crate::atomic_file::atomic_write(&cfg_path, json.as_bytes())
+        .map_err(|e| TrainError::io(&cfg_path, e))?;
     let bytes = std::fs::metadata(&dst).map(|m| m.len()).unwrap_or(0);
     Ok(ExportReport {
         tensors: map.len(),

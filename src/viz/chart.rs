@@ -4,7 +4,7 @@
 use super::error::VizError;
 use super::font;
 use super::step::write_png;
-use crate::eval::atomic_write;
+use crate::atomic_file::atomic_write;
 use image::RgbImage;
 use plotters::coord::Shift;
 use plotters::prelude::*;

@@ -1,7 +1,7 @@
 //! Animated GIF of an episode (image's GIF encoder), looping forever.
 
 use super::error::VizError;
-use crate::eval::atomic_write;
+use crate::atomic_file::atomic_write;
 use image::codecs::gif::{GifEncoder, Repeat};
 use image::{Delay, Frame, RgbImage};
 use std::path::Path;

@@ -8,7 +8,7 @@ use super::font;
 use super::heatmap::overlay_heatmap;
 use super::marks::{draw_marks, ActionMarks};
 use crate::agent::{Action, Affordances};
-use crate::eval::atomic_write;
+use crate::atomic_file::atomic_write;
 use crate::render::{Observation, Pixel, OBS_H, OBS_W};
 use image::RgbImage;
 use plotters::prelude::*;

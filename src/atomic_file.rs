@@ -1,5 +1,6 @@
 //! Atomic file writes: a temporary file in the target's folder, then a rename, so a reader
-//! (or a restarted sweep) never sees half a file.
+//! (or a restarted sweep or training run) never sees half a file. Every file the library and
+//! the CLI write whole (results, pictures, weights, episodes, configs) goes through here.
 
 use std::io::Write;
 use std::path::Path;
