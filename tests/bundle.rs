@@ -65,6 +65,9 @@ fn the_bundle_is_complete_small_and_says_how_it_was_made() {
     let folder: cliport::model::ModelConfig =
         serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
     assert_eq!(stated, folder);
+    // The library's loader, as the README calls it, builds that network.
+    let (agent, _) = cliport::CliportAgent::load(&weights, None).unwrap();
+    assert_eq!(agent.model().config(), &folder);
     let manifest = std::fs::read_to_string(dir.join("MANIFEST")).unwrap();
     for says in [
         "B=target/release/cliport",

@@ -134,6 +134,8 @@ fn convert_to_f16_and_back_stays_close() {
     let r = convert_weights(&src, &out, None, true).unwrap();
     assert_eq!(r.preset, "tiny");
     assert!(!dir.path().join("out.safetensors.tmp").exists());
+    // The converted file states its preset, so loading it needs no key detection.
+    assert_eq!(cliport::model::stated_config(&out).unwrap(), Some(cfg.clone()));
     let (m, rep) = load_cliport(&out, None).unwrap();
     assert!(rep.dtypes.contains_key("f16"));
     let (a, b) = (outputs(&m), outputs(&Cliport::formula(&cfg).unwrap()));

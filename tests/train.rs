@@ -260,7 +260,8 @@ fn bad_train_input_is_refused_before_the_run_folder_appears() {
 #[test]
 fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
     use cliport::agent::{Agent, CliportAgent};
-    use cliport::eval::{build_agent, bundle_config, AgentSpec};
+    use cliport::eval::{build_agent, AgentSpec};
+    use cliport::model::stated_config;
     use cliport::render::{OBS_H, OBS_W};
     let tmp = tempfile::tempdir().unwrap();
     let pool = DemoPool::open(&[demo_dir(tmp.path(), 1)], None).unwrap();
@@ -278,14 +279,16 @@ fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
     let bundle = tmp.path().join("bundle");
     cliport::train::export::export(&ckpt, &bundle, false).unwrap();
     let file = bundle.join("model.safetensors");
-    let cfg = bundle_config(&file)
+    let cfg = stated_config(&file)
         .unwrap()
         .expect("the folder states its config");
     assert_eq!(
         (cfg.obs_stride, cfg.n_rotations, cfg.in_shape),
         (2, 2, (160, 80))
     );
-    let (mut agent, _) = CliportAgent::load(&file, Some(&cfg)).unwrap();
+    // The library's own loader (the README's call) builds the stated network, not `tiny`.
+    let (mut agent, _) = CliportAgent::load(&file, None).unwrap();
+    assert_eq!(agent.model().config(), &cfg);
     let mut task = cliport::tasks::make_task_in(TASK, Split::Test).unwrap();
     let mut world = cliport::sim::World::new();
     task.reset(&mut world, 10001).unwrap();
@@ -321,7 +324,7 @@ fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
     std::fs::create_dir_all(&alone).unwrap();
     let renamed = alone.join("policy.safetensors");
     std::fs::copy(&file, &renamed).unwrap();
-    assert_eq!(bundle_config(&renamed).unwrap().as_ref(), Some(&cfg));
+    assert_eq!(stated_config(&renamed).unwrap().as_ref(), Some(&cfg));
     let spec_alone = AgentSpec::Cliport {
         weights: None,
         checkpoint: Some(renamed),

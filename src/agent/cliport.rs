@@ -12,8 +12,7 @@ use crate::render::{pixel_to_world, Observation, Pixel, OBS_W};
 use candle_core::{Device, Tensor};
 use std::path::Path;
 
-/// The weight file of a bundle folder.
-pub const BUNDLE_WEIGHTS: &str = "model.safetensors";
+pub use crate::model::load::BUNDLE_WEIGHTS;
 /// The CLIP tokenizer of a bundle folder (the bundled one is used when it is absent).
 pub const BUNDLE_TOKENIZER: &str = "tokenizer.json";
 

@@ -94,6 +94,14 @@ pub fn write_safetensors(
                     .flat_map(|x| x.to_le_bytes())
                     .collect(),
             ),
+            DType::I64 => (
+                Dtype::I64,
+                flat.to_vec1::<i64>()
+                    .map_err(CheckpointError::Candle)?
+                    .iter()
+                    .flat_map(|x| x.to_le_bytes())
+                    .collect(),
+            ),
             DType::F16 => (
                 Dtype::F16,
                 flat.to_vec1::<half::f16>()
@@ -104,7 +112,7 @@ pub fn write_safetensors(
             ),
             other => {
                 return Err(bad(format!(
-                    "{k} is {other:?}; only f32 and f16 are written"
+                    "{k} is {other:?}; only f32, f16 and i64 are written"
                 )))
             }
         };

@@ -165,17 +165,21 @@ impl StateDict {
 
     /// Write as one safetensors file (temp file + rename: nothing half-written on failure).
     pub fn save_safetensors(&self, path: &Path) -> Result<(), CheckpointError> {
-        let map: HashMap<String, Tensor> = self
+        self.save_safetensors_with(path, HashMap::new())
+    }
+
+    /// As [`Self::save_safetensors`], with header metadata (string pairs).
+    pub fn save_safetensors_with(
+        &self,
+        path: &Path,
+        metadata: HashMap<String, String>,
+    ) -> Result<(), CheckpointError> {
+        let map = self
             .entries
             .iter()
             .map(|(k, t)| (k.clone(), t.clone()))
             .collect();
-        let tmp = path.with_extension("safetensors.tmp");
-        candle_core::safetensors::save(&map, &tmp)?;
-        std::fs::rename(&tmp, path).map_err(|e| CheckpointError::Io {
-            path: path.to_path_buf(),
-            source: e,
-        })
+        super::write_safetensors(path, &map, metadata)
     }
 }
 

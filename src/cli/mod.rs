@@ -116,7 +116,7 @@ pub(crate) fn prefer_threads_for(spec: &cliport::eval::AgentSpec) {
     let Ok(path) = cliport::eval::resolve_weights(weights.as_deref(), checkpoint.as_deref()) else {
         return; // the load that follows reports the error
     };
-    if let Ok(Some(cfg)) = cliport::eval::bundle_config(&path) {
+    if let Ok(Some(cfg)) = cliport::model::stated_config(&path) {
         if let Some(n) = cfg.preferred_op_threads() {
             // Still single-threaded here: nothing reads the environment concurrently.
             std::env::set_var(THREADS_ENV, n.to_string());

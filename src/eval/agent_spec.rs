@@ -2,12 +2,10 @@
 
 use super::error::EvalError;
 use crate::agent::{Agent, CliportAgent};
-use crate::model::ModelConfig;
 use std::path::{Path, PathBuf};
 
 pub use crate::agent::{BUNDLE_TOKENIZER, BUNDLE_WEIGHTS};
-/// The model configuration of a weights folder (beside [`BUNDLE_WEIGHTS`]).
-pub const BUNDLE_CONFIG: &str = "config.json";
+pub use crate::model::load::BUNDLE_CONFIG;
 /// The folder under `weights/` that holds the shipped bundle (what `cliport run` uses when no
 /// weights are named).
 pub const DEFAULT_BUNDLE: &str = "tabletop-fast";
@@ -143,46 +141,10 @@ pub fn resolve_weights(
     }
 }
 
-/// The model configuration a weight file states: `config.json` beside a `model.safetensors`
-/// (what `cliport export` writes, with the rotation count and input grid a key list cannot
-/// show), else the config an export stores in the safetensors metadata (so the file alone,
-/// renamed or copied elsewhere, is still its network). `None` for other files: their preset is
-/// detected from the keys.
-pub fn bundle_config(weights_file: &Path) -> Result<Option<ModelConfig>, EvalError> {
-    let parse = |text: &str, source: &Path| {
-        serde_json::from_str(text)
-            .map(Some)
-            .map_err(|e| weights_error(source, format!("not a CLIPort model config: {e}")))
-    };
-    if weights_file
-        .file_name()
-        .is_some_and(|n| n == BUNDLE_WEIGHTS)
-    {
-        let path = weights_file.with_file_name(BUNDLE_CONFIG);
-        if path.is_file() {
-            let text =
-                std::fs::read_to_string(&path).map_err(|e| weights_error(&path, e.to_string()))?;
-            return parse(&text, &path);
-        }
-    }
-    if weights_file.extension().is_none_or(|x| x != "safetensors") {
-        return Ok(None);
-    }
-    // An unreadable header is the loader's to report, with its own message.
-    match crate::checkpoint::read_safetensors_metadata(weights_file) {
-        Ok(meta) => match meta.get(crate::train::export::CONFIG_METADATA) {
-            Some(text) => parse(text, weights_file),
-            None => Ok(None),
-        },
-        Err(_) => Ok(None),
-    }
-}
-
-/// The learned agent from a weight file, with the configuration its folder states
-/// ([`bundle_config`]) or else the preset its keys match.
+/// The learned agent from a weight file, with the configuration the file states
+/// ([`crate::model::stated_config`]) or else the preset its keys match.
 pub fn load_cliport_agent(path: &Path) -> Result<CliportAgent, EvalError> {
-    let cfg = bundle_config(path)?;
-    CliportAgent::load(path, cfg.as_ref())
+    CliportAgent::load(path, None)
         .map(|(agent, _report)| agent)
         .map_err(|source| EvalError::ModelLoad {
             path: path.to_path_buf(),

@@ -22,6 +22,8 @@ pub enum LoadError {
         closest: String,
         detail: String,
     },
+    #[error("{path}: not a CLIPort model config: {detail}")]
+    Config { path: PathBuf, detail: String },
     #[error("the CLIP tokenizer: {0}")]
     Tokenizer(String),
     #[error("building the model from {path}: {source}")]
@@ -42,6 +44,55 @@ pub struct LoadReport {
     pub shared_text: [bool; 2],
     /// Stored dtype → tensor count.
     pub dtypes: BTreeMap<String, usize>,
+}
+
+/// The weight file of a bundle folder.
+pub const BUNDLE_WEIGHTS: &str = "model.safetensors";
+/// The model configuration beside [`BUNDLE_WEIGHTS`] in a bundle folder.
+pub const BUNDLE_CONFIG: &str = "config.json";
+/// The safetensors metadata key under which an export also states its `ModelConfig` (JSON), so
+/// that the file alone, copied away from its `config.json`, still loads as its network.
+pub const CONFIG_METADATA: &str = "cliport.model_config";
+
+/// The model configuration a weight file states: [`BUNDLE_CONFIG`] beside a
+/// [`BUNDLE_WEIGHTS`] (what `cliport export` writes, with the rotation count and input grid a
+/// key list cannot show), else the config an export stores in the safetensors metadata under
+/// [`CONFIG_METADATA`] (so the file alone, renamed or copied elsewhere, is still its network).
+/// `None` for files that state none: their preset is detected from the keys. A config that is
+/// there but broken is an error, never a silent fallback.
+pub fn stated_config(weights_file: &Path) -> Result<Option<ModelConfig>, LoadError> {
+    let parse = |text: &str, source: &Path| {
+        serde_json::from_str(text)
+            .map(Some)
+            .map_err(|e| LoadError::Config {
+                path: source.to_path_buf(),
+                detail: e.to_string(),
+            })
+    };
+    if weights_file
+        .file_name()
+        .is_some_and(|n| n == BUNDLE_WEIGHTS)
+    {
+        let path = weights_file.with_file_name(BUNDLE_CONFIG);
+        if path.is_file() {
+            let text = std::fs::read_to_string(&path).map_err(|e| LoadError::Config {
+                path: path.clone(),
+                detail: e.to_string(),
+            })?;
+            return parse(&text, &path);
+        }
+    }
+    if weights_file.extension().is_none_or(|x| x != "safetensors") {
+        return Ok(None);
+    }
+    // An unreadable header is the weight reader's to report, with its own message.
+    match crate::checkpoint::read_safetensors_metadata(weights_file) {
+        Ok(meta) => match meta.get(CONFIG_METADATA) {
+            Some(text) => parse(text, weights_file),
+            None => Ok(None),
+        },
+        Err(_) => Ok(None),
+    }
 }
 
 const CLIP_PREFIXES: [&str; 3] = [
@@ -177,14 +228,20 @@ pub fn detect_preset(sd: &StateDict) -> Result<ModelConfig, (String, String)> {
     Err((name, msg))
 }
 
-/// Loads a model from a weight file: with `cfg` given, checks against it; else detects the
-/// preset from the keys and shapes.
+/// Loads a model from a weight file: with `cfg` given, checks against it; else with the config
+/// the file states ([`stated_config`]); else with the preset its keys and shapes match (the
+/// first in [`ModelConfig::preset_names`] order: keys cannot tell presets apart that differ
+/// only in the input grid or the rotation count, such as `tiny` and `fast`).
 pub fn load_cliport(
     path: &Path,
     cfg: Option<&ModelConfig>,
 ) -> Result<(Cliport, LoadReport), LoadError> {
+    let stated = match cfg {
+        Some(_) => None,
+        None => stated_config(path)?,
+    };
     let sd = read_raw(path)?;
-    let cfg = match cfg {
+    let cfg = match cfg.or(stated.as_ref()) {
         Some(c) => c.clone(),
         None => detect_preset(&sd).map_err(|(closest, detail)| LoadError::NoPreset {
             path: path.to_path_buf(),
@@ -256,7 +313,12 @@ pub fn convert_weights(
         entries.push((k, t));
     }
     let n = entries.len();
-    StateDict::new(entries, output.display().to_string()).save_safetensors(output)?;
+    let json = serde_json::to_string_pretty(&cfg).map_err(|e| LoadError::Config {
+        path: output.to_path_buf(),
+        detail: e.to_string(),
+    })?;
+    StateDict::new(entries, output.display().to_string())
+        .save_safetensors_with(output, HashMap::from([(CONFIG_METADATA.to_string(), json)]))?;
     Ok(ConvertReport {
         preset: cfg.name.clone(),
         tensors: n,

@@ -26,7 +26,7 @@ pub mod warp;
 
 pub use attention::Attention;
 pub use config::ModelConfig;
-pub use load::{load_cliport, LoadError, LoadReport};
+pub use load::{load_cliport, stated_config, LoadError, LoadReport};
 pub use norm::BnMode;
 pub use transport::{Transport, TransportFeatures};
 pub use two_stream::{Cliport, Decision, EncodedInstruction, StageTimes};

@@ -9,9 +9,7 @@ use candle_core::{DType, Tensor};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-/// The safetensors metadata key under which an export also states its `ModelConfig` (JSON), so
-/// that the file alone, copied away from its `config.json`, still loads as its network.
-pub const CONFIG_METADATA: &str = "cliport.model_config";
+pub use crate::model::load::CONFIG_METADATA;
 
 /// What [`export`] wrote.
 #[derive(Debug, Clone, serde::Serialize)]
