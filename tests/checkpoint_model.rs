@@ -135,7 +135,10 @@ fn convert_to_f16_and_back_stays_close() {
     assert_eq!(r.preset, "tiny");
     assert!(!dir.path().join("out.safetensors.tmp").exists());
     // The converted file states its preset, so loading it needs no key detection.
-    assert_eq!(cliport::model::stated_config(&out).unwrap(), Some(cfg.clone()));
+    assert_eq!(
+        cliport::model::stated_config(&out).unwrap(),
+        Some(cfg.clone())
+    );
     let (m, rep) = load_cliport(&out, None).unwrap();
     assert!(rep.dtypes.contains_key("f16"));
     let (a, b) = (outputs(&m), outputs(&Cliport::formula(&cfg).unwrap()));
@@ -303,12 +306,33 @@ fn convert_and_inspect_commands() {
     let o = run(&["convert".as_ref(), src.as_os_str(), out.as_os_str()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("preset `tiny`"));
-    let o = run(&["inspect".as_ref(), "--summary".as_ref(), out.as_os_str()]);
+    // The source states nothing: its keys are matched. The output states its preset.
+    for (file, says) in [
+        (&src, "matches preset `tiny`"),
+        (&out, "states network `tiny`"),
+    ] {
+        let o = run(&["inspect".as_ref(), "--summary".as_ref(), file.as_os_str()]);
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success() && text.contains(says), "{text}");
+    }
+    // Keys cannot tell `fast` from `tiny`; a conversion told so states `fast`.
+    let fast = dir.path().join("fast.safetensors");
+    let o = run(&[
+        "convert".as_ref(),
+        src.as_os_str(),
+        fast.as_os_str(),
+        "--preset".as_ref(),
+        "fast".as_ref(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = run(&["inspect".as_ref(), "--summary".as_ref(), fast.as_os_str()]);
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
-        o.status.success() && text.contains("matches preset `tiny`"),
+        text.contains("states network `fast`") && text.contains("12 rotations"),
         "{text}"
     );
+    let (m, _) = load_cliport(&fast, None).unwrap();
+    assert_eq!(m.config(), &ModelConfig::fast());
     // A broken input: convert fails with a message and leaves no output behind.
     let bad = dir.path().join("bad.safetensors");
     std::fs::write(&bad, b"\x05\x00\x00\x00\x00\x00\x00\x00{}").unwrap();

@@ -16,7 +16,8 @@ pub struct ConvertArgs {
     /// relative precision). Default: float32, exact.
     #[arg(long)]
     pub f16: bool,
-    /// Preset to check against (cliport, small, tiny). Default: detected from the keys.
+    /// Preset to check against and state in the output (cliport, small, tiny, fast). Default:
+    /// detected from the keys: the first preset they fit (`tiny` and `fast` have the same keys).
     #[arg(long)]
     pub preset: Option<String>,
 }

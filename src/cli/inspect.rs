@@ -34,6 +34,35 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
         println!("  {d}: {n} tensors, {e} values");
     }
     println!("  top-level prefixes: {}", sd.prefixes(2).join(", "));
+    // A file that states its network (an export, a conversion) is that network: keys cannot
+    // tell presets apart that differ only in the input grid or the rotation count.
+    match cliport::model::stated_config(&args.file) {
+        Ok(Some(cfg)) => {
+            let kept = cliport::checkpoint::StateDict::new(
+                sd.iter()
+                    .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+                    .map(|(k, t)| (k.to_string(), t.clone()))
+                    .collect(),
+                sd.origin(),
+            );
+            let fits = kept.check(&cliport::model::load::expected_keys(&cfg));
+            println!(
+                "states network `{}`: {}×{} input grid (observation stride {}), {} rotations; {}",
+                cfg.name,
+                cfg.in_shape.0,
+                cfg.in_shape.1,
+                cfg.obs_stride,
+                cfg.n_rotations,
+                match &fits {
+                    Ok(()) => "its tensors fit it".to_string(),
+                    Err(e) => format!("its tensors do NOT fit it: {e}"),
+                }
+            );
+            return Ok(());
+        }
+        Ok(None) => {}
+        Err(e) => println!("states a broken config: {e}"),
+    }
     match cliport::model::load::detect_preset(&sd) {
         Ok(cfg) => println!("matches preset `{}`", cfg.name),
         Err((closest, why)) => {
