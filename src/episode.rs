@@ -4,7 +4,7 @@
 
 use crate::agent::{Action, Affordances, Agent, AgentError};
 use crate::render::Observation;
-use crate::sim::World;
+use crate::sim::{PrimitiveOutcome, World};
 use crate::tasks::{fill_template, Task, TaskError};
 
 /// Who chooses the actions.
@@ -35,6 +35,8 @@ pub struct StepRecord {
     /// The instruction the policy was given.
     pub instruction: String,
     pub action: Action,
+    /// What the suction primitive did with it (what the tip touched, what it held).
+    pub outcome: PrimitiveOutcome,
     /// Cumulative reward after this action.
     pub reward: f64,
 }
@@ -58,6 +60,9 @@ pub struct EpisodeResult {
     pub final_observation: Observation,
     /// The scripted expert found nothing visible to pick and gave up.
     pub oracle_gave_up: bool,
+    /// Actions whose pick held nothing (the tip came down on the table or a fixed object):
+    /// the scene is unchanged, so a deterministic policy repeats them.
+    pub missed_picks: usize,
 }
 
 /// Why an episode could not be run.
@@ -106,6 +111,7 @@ pub fn run_prepared_episode(
     let mut rewards = Vec::new();
     let mut total = 0.0;
     let mut gave_up = false;
+    let mut missed_picks = 0;
     for index in 0..max_steps {
         if task.done() {
             break;
@@ -130,7 +136,10 @@ pub fn run_prepared_episode(
             }
         };
         // The primitive settles the world afterwards (spec §5.4).
-        world.pick_place(&action.pick, &action.place);
+        let outcome = world.pick_place(&action.pick, &action.place);
+        if outcome.picked.is_none() {
+            missed_picks += 1;
+        }
         let reward = task.reward(world);
         rewards.push(reward - total);
         total = reward;
@@ -144,6 +153,7 @@ pub fn run_prepared_episode(
                 obs,
                 instruction,
                 action,
+                outcome,
                 reward,
             },
             affordances,
@@ -159,5 +169,64 @@ pub fn run_prepared_episode(
         success: total > SUCCESS_THRESHOLD,
         final_observation: world.observe(),
         oracle_gave_up: gave_up,
+        missed_picks,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agent::Pose;
+    use crate::render::Pixel;
+    use crate::tasks::{make_task_in, Split};
+
+    /// Picks the empty table corner, every time.
+    struct Corner;
+
+    impl Agent for Corner {
+        fn name(&self) -> &str {
+            "corner"
+        }
+        fn act(&mut self, _: &Observation, _: &str) -> Result<Action, AgentError> {
+            let pose = Pose::from_yaw([0.26, -0.49, 0.0], 0.0);
+            Ok(Action {
+                pick: pose,
+                place: pose,
+                pick_px: Pixel::new(3, 3),
+                place_px: Pixel::new(3, 3),
+                rot_index: 0,
+                pick_confidence: 1.0,
+                place_confidence: 1.0,
+            })
+        }
+    }
+
+    #[test]
+    fn picks_that_hold_nothing_are_counted() {
+        let mut task = make_task_in("put-block-in-bowl-seen-colors", Split::Test).unwrap();
+        let opts = EpisodeOptions {
+            max_steps: Some(3),
+            ..Default::default()
+        };
+        let mut held = Vec::new();
+        let r = run_episode(
+            task.as_mut(),
+            10001,
+            Policy::Agent(&mut Corner),
+            &opts,
+            &mut |s, _| held.push(s.outcome.picked.is_some()),
+        )
+        .unwrap();
+        assert_eq!((r.steps, r.missed_picks), (3, 3));
+        assert_eq!(held, [false; 3]);
+        let r = run_episode(task.as_mut(), 10001, Policy::Oracle, &opts, &mut |s, _| {
+            assert!(
+                s.outcome.picked.is_some(),
+                "the expert's pick holds a block"
+            )
+        })
+        .unwrap();
+        assert!(r.steps > 0);
+        assert_eq!(r.missed_picks, 0);
+    }
 }

@@ -203,6 +203,9 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
                 s.reward
             );
             last = s.reward;
+            if s.outcome.picked.is_none() {
+                println!("        nothing picked: {}", missed_pick(s.outcome.touched));
+            }
         },
     )?;
     if let Some(mut r) = recorder {
@@ -215,6 +218,13 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
         let dir = r.dir().to_path_buf();
         r.finish()?;
         eprintln!("pictures: {}", dir.display());
+    }
+    if result.missed_picks > 1 && !result.success {
+        eprintln!(
+            "note: {} pick(s) held nothing; a missed pick leaves the scene as it was, so the \
+             agent chooses it again",
+            result.missed_picks
+        );
     }
     if result.oracle_gave_up {
         eprintln!("warning: the expert found nothing visible to pick and stopped");
@@ -230,4 +240,14 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
         }
     );
     Ok(())
+}
+
+/// Why a pick held nothing, for people.
+fn missed_pick(touched: cliport::sim::Touch) -> &'static str {
+    use cliport::sim::Touch;
+    match touched {
+        Touch::Table => "the suction cup came down on the table; the scene is unchanged",
+        Touch::Object(_) => "the suction cup touched a fixed object (a box, a bowl, a kit)",
+        Touch::Nothing => "nothing below the suction cup (off the table)",
+    }
 }

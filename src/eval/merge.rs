@@ -119,6 +119,7 @@ mod tests {
                     total_reward: 0.5,
                     steps: 1,
                     success: false,
+                    missed_picks: 0,
                 };
                 EpisodeRecord::new(j, out)
             })

@@ -15,6 +15,8 @@ pub struct EpisodeOutcome {
     pub steps: usize,
     /// Whether the task reported every goal done.
     pub success: bool,
+    /// Actions whose pick held nothing ([`crate::episode::EpisodeResult::missed_picks`]).
+    pub missed_picks: usize,
 }
 
 /// One episode record. Field names are part of the `--json` schema.
@@ -31,6 +33,9 @@ pub struct EpisodeRecord {
     pub template_index: usize,
     /// Position in the unsharded sweep (orders merged shards).
     pub job: usize,
+    /// Actions whose pick held nothing (0 in records written before this field existed).
+    #[serde(default)]
+    pub missed_picks: usize,
 }
 
 /// Rounds to 1e-6. Such values survive a JSON round trip bit for bit (a short decimal parses
@@ -57,6 +62,7 @@ impl EpisodeRecord {
             total_reward: quantize(outcome.total_reward),
             template_index: job.template_index,
             job: job.index,
+            missed_picks: outcome.missed_picks,
         }
     }
 
@@ -103,9 +109,11 @@ mod tests {
             total_reward: 1.0,
             steps: 2,
             success: true,
+            missed_picks: 3,
         };
         let rec = EpisodeRecord::new(&job, out);
         assert!(rec.is_for(&job));
+        assert_eq!(rec.missed_picks, 3);
         let other = Job {
             seed: 9,
             ..job.clone()
@@ -113,5 +121,10 @@ mod tests {
         assert!(!rec.is_for(&other));
         let json = serde_json::to_string(&rec).unwrap();
         assert_eq!(serde_json::from_str::<EpisodeRecord>(&json).unwrap(), rec);
+        // A record stored before the field existed still reads (resumed sweeps), as 0.
+        let old = json.replace(",\"missed_picks\":3", "");
+        assert_ne!(old, json);
+        let read: EpisodeRecord = serde_json::from_str(&old).unwrap();
+        assert_eq!(read.missed_picks, 0);
     }
 }

@@ -146,6 +146,7 @@ mod tests {
                 total_reward: r,
                 steps: 1,
                 success: r >= 1.0,
+                missed_picks: 0,
             })
         }
     }

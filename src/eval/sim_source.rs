@@ -93,6 +93,7 @@ impl EpisodeSource for SimEpisodes {
             total_reward: result.total_reward,
             steps: result.steps,
             success: result.success,
+            missed_picks: result.missed_picks,
         })
     }
 }

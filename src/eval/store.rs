@@ -138,6 +138,7 @@ mod tests {
             total_reward: x,
             steps: 1,
             success: x >= 1.0,
+            missed_picks: 0,
         }
     }
 

@@ -76,6 +76,7 @@ mod tests {
             total_reward: total,
             template_index: ti,
             job: 0,
+            missed_picks: 0,
         }
     }
 
