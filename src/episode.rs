@@ -176,30 +176,9 @@ pub fn run_prepared_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::Pose;
+    use crate::agent::fixed::Fixed;
     use crate::render::Pixel;
     use crate::tasks::{make_task_in, Split};
-
-    /// Picks the empty table corner, every time.
-    struct Corner;
-
-    impl Agent for Corner {
-        fn name(&self) -> &str {
-            "corner"
-        }
-        fn act(&mut self, _: &Observation, _: &str) -> Result<Action, AgentError> {
-            let pose = Pose::from_yaw([0.26, -0.49, 0.0], 0.0);
-            Ok(Action {
-                pick: pose,
-                place: pose,
-                pick_px: Pixel::new(3, 3),
-                place_px: Pixel::new(3, 3),
-                rot_index: 0,
-                pick_confidence: 1.0,
-                place_confidence: 1.0,
-            })
-        }
-    }
 
     #[test]
     fn picks_that_hold_nothing_are_counted() {
@@ -212,7 +191,10 @@ mod tests {
         let r = run_episode(
             task.as_mut(),
             10001,
-            Policy::Agent(&mut Corner),
+            Policy::Agent(&mut Fixed {
+                pick: Pixel::new(3, 3),
+                rot: 0,
+            }),
             &opts,
             &mut |s, _| held.push(s.outcome.picked.is_some()),
         )

@@ -3,6 +3,8 @@
 mod action;
 mod affordance;
 mod cliport;
+#[cfg(test)]
+pub(crate) mod fixed;
 
 pub use action::{Action, Pose};
 pub use affordance::Affordances;

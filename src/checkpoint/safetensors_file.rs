@@ -73,7 +73,20 @@ pub fn read_safetensors_metadata(
     Ok(out)
 }
 
-/// Writes `tensors` (f32 or f16) with `metadata` strings in the header, atomically (a temporary
+/// The little-endian bytes of a flat tensor's values.
+fn le_bytes<T: candle_core::WithDType, const N: usize>(
+    flat: &Tensor,
+    to_le: fn(T) -> [u8; N],
+) -> Result<Vec<u8>, CheckpointError> {
+    Ok(flat
+        .to_vec1::<T>()
+        .map_err(CheckpointError::Candle)?
+        .into_iter()
+        .flat_map(to_le)
+        .collect())
+}
+
+/// Writes `tensors` (f32, f16 or i64) with `metadata` strings in the header, atomically (a temporary
 /// file and a rename), so a failure leaves no partial file at `path`.
 pub fn write_safetensors(
     path: &Path,
@@ -86,30 +99,9 @@ pub fn write_safetensors(
     for (k, t) in tensors {
         let flat = t.flatten_all().map_err(CheckpointError::Candle)?;
         let (dtype, data) = match t.dtype() {
-            DType::F32 => (
-                Dtype::F32,
-                flat.to_vec1::<f32>()
-                    .map_err(CheckpointError::Candle)?
-                    .iter()
-                    .flat_map(|x| x.to_le_bytes())
-                    .collect(),
-            ),
-            DType::I64 => (
-                Dtype::I64,
-                flat.to_vec1::<i64>()
-                    .map_err(CheckpointError::Candle)?
-                    .iter()
-                    .flat_map(|x| x.to_le_bytes())
-                    .collect(),
-            ),
-            DType::F16 => (
-                Dtype::F16,
-                flat.to_vec1::<half::f16>()
-                    .map_err(CheckpointError::Candle)?
-                    .iter()
-                    .flat_map(|x| x.to_le_bytes())
-                    .collect(),
-            ),
+            DType::F32 => (Dtype::F32, le_bytes(&flat, f32::to_le_bytes)?),
+            DType::F16 => (Dtype::F16, le_bytes(&flat, half::f16::to_le_bytes)?),
+            DType::I64 => (Dtype::I64, le_bytes(&flat, i64::to_le_bytes)?),
             other => {
                 return Err(bad(format!(
                     "{k} is {other:?}; only f32, f16 and i64 are written"

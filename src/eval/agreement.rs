@@ -90,32 +90,8 @@ pub fn action_agreement(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::{Action, AgentError, Pose};
-    use crate::render::{Observation, Pixel};
-
-    /// Always the same action: a pick at `pick` (row, col) on the empty table corner.
-    struct Fixed {
-        pick: Pixel,
-        rot: usize,
-    }
-
-    impl Agent for Fixed {
-        fn name(&self) -> &str {
-            "fixed"
-        }
-        fn act(&mut self, _: &Observation, _: &str) -> Result<Action, AgentError> {
-            let pose = Pose::from_yaw([0.26, -0.49, 0.0], 0.0);
-            Ok(Action {
-                pick: pose,
-                place: pose,
-                pick_px: self.pick,
-                place_px: Pixel::new(5, 5),
-                rot_index: self.rot,
-                pick_confidence: 1.0,
-                place_confidence: 1.0,
-            })
-        }
-    }
+    use crate::agent::fixed::Fixed;
+    use crate::render::Pixel;
 
     #[test]
     fn agreement_counts_pick_and_place_separately() {
