@@ -321,6 +321,7 @@ fn json_report_has_the_documented_schema() {
         ("mean_reward", "number"),
         ("success_rate", "number"),
         ("mean_steps", "number"),
+        ("mean_missed_picks", "number"),
         ("ci95", "number"),
     ] {
         assert_eq!(json_kind(&summary[0][key]), kind, "summary.{key}");
@@ -337,9 +338,12 @@ fn json_report_has_the_documented_schema() {
         ("rewards", "array"),
         ("steps", "number"),
         ("success", "bool"),
+        ("missed_picks", "number"),
     ] {
         assert_eq!(json_kind(&episodes[0][key]), kind, "episodes.{key}");
     }
+    // The expert's picks always hold a piece.
+    assert_eq!(summary[0]["mean_missed_picks"], 0.0);
     let meta = &v["meta"];
     for (key, kind) in [
         ("weights", "null"),

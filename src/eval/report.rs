@@ -78,20 +78,21 @@ impl SweepReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "| task | template | episodes | mean reward | ± CI95 | success % | mean steps |"
+            "| task | template | episodes | mean reward | ± CI95 | success % | mean steps | missed picks / ep |"
         );
-        let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|");
+        let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|");
         for r in &self.summary {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {:.3} | {:.3} | {:.1} | {:.2} |",
+                "| {} | {} | {} | {:.3} | {:.3} | {:.1} | {:.2} | {:.2} |",
                 r.task,
                 markdown_cell(&r.template),
                 r.episodes,
                 r.mean_reward,
                 r.ci95,
                 100.0 * r.success_rate,
-                r.mean_steps
+                r.mean_steps,
+                r.mean_missed_picks
             );
         }
         s
@@ -100,12 +101,12 @@ impl SweepReport {
     /// CSV of the summary (RFC 4180 quoting).
     pub fn to_csv(&self) -> String {
         let mut s = String::from(
-            "task,agent,template_index,template,episodes,mean_reward,ci95,success_rate,mean_steps\n",
+            "task,agent,template_index,template,episodes,mean_reward,ci95,success_rate,mean_steps,mean_missed_picks\n",
         );
         for r in &self.summary {
             let _ = writeln!(
                 s,
-                "{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{}",
                 csv_field(&r.task),
                 csv_field(&r.agent),
                 r.template_index,
@@ -114,7 +115,8 @@ impl SweepReport {
                 r.mean_reward,
                 r.ci95,
                 r.success_rate,
-                r.mean_steps
+                r.mean_steps,
+                r.mean_missed_picks
             );
         }
         s

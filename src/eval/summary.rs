@@ -15,6 +15,9 @@ pub struct SummaryRow {
     /// Fraction of episodes the task reported fully solved.
     pub success_rate: f64,
     pub mean_steps: f64,
+    /// Mean count of actions per episode whose pick held nothing (a stuck agent repeats them).
+    #[serde(default)]
+    pub mean_missed_picks: f64,
     /// Half-width of the normal-approximation 95 % interval of `mean_reward`:
     /// 1.96 · s / √n with the sample standard deviation s (0 for one episode).
     pub ci95: f64,
@@ -53,6 +56,9 @@ pub fn summarize(records: &[EpisodeRecord], agent: &str) -> Vec<SummaryRow> {
                 mean_reward: quantize(mean),
                 success_rate: quantize(rs.iter().filter(|r| r.success).count() as f64 / n),
                 mean_steps: quantize(rs.iter().map(|r| r.steps as f64).sum::<f64>() / n),
+                mean_missed_picks: quantize(
+                    rs.iter().map(|r| r.missed_picks as f64).sum::<f64>() / n,
+                ),
                 ci95: quantize(1.96 * var.sqrt() / n.sqrt()),
                 template_index,
             }
@@ -82,12 +88,13 @@ mod tests {
 
     #[test]
     fn groups_in_order_and_computes_statistics() {
-        let rs = vec![
+        let mut rs = vec![
             rec("b", 0, 1.0, 2, true),
             rec("b", 0, 0.5, 4, false),
             rec("a", 1, 1.0, 1, true),
             rec("b", 0, 0.0, 6, false),
         ];
+        rs[3].missed_picks = 5;
         let rows = summarize(&rs, "oracle");
         assert_eq!(rows.len(), 2);
         assert_eq!(
@@ -101,6 +108,8 @@ mod tests {
         assert_eq!(rows[0].mean_reward, 0.5);
         assert_eq!(rows[0].success_rate, quantize(1.0 / 3.0));
         assert_eq!(rows[0].mean_steps, 4.0);
+        assert_eq!(rows[0].mean_missed_picks, quantize(5.0 / 3.0));
+        assert_eq!(rows[1].mean_missed_picks, 0.0);
         // s = 0.5, n = 3 → 1.96 · 0.5 / √3
         assert_eq!(rows[0].ci95, quantize(1.96 * 0.5 / 3f64.sqrt()));
         assert_eq!(rows[1].ci95, 0.0);
