@@ -68,7 +68,9 @@ fn full_act() {
 }
 
 /// act() of the shipped bundle on the first test scene of packing-boxes-pairs (the instruction
-/// is encoded once, before timing, as within an episode).
+/// is encoded once, before timing, as within an episode). The commands run this bundle with 1
+/// thread per operation (`ModelConfig::preferred_op_threads`); time that default with
+/// `RAYON_NUM_THREADS=1 cargo bench --bench model -- bundle/act` (without it, every core).
 fn bundle_act(c: &mut Criterion) {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("weights")
