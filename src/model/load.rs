@@ -75,9 +75,9 @@ pub fn stated_config(weights_file: &Path) -> Result<Option<ModelConfig>, LoadErr
     {
         let path = weights_file.with_file_name(BUNDLE_CONFIG);
         if path.is_file() {
-            let text = std::fs::read_to_string(&path).map_err(|e| LoadError::Config {
+            let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
                 path: path.clone(),
-                detail: e.to_string(),
+                source,
             })?;
             return parse(&text, &path);
         }
