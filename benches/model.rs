@@ -1,8 +1,6 @@
 //! Model speed: `cargo bench --bench model`.
 //!
-//! Criterion times one act() of the shipped bundle (`weights/tabletop-fast`, the product's
-//! ≤ 100 ms goal; run it with `RAYON_NUM_THREADS=1` as well as with the default threads) on a
-//! test-split scene, the attention and transport forwards of the `tiny` preset (cheap enough
+//! Criterion times the attention and transport forwards of the `tiny` preset (cheap enough
 //! for a busy machine), and our convolution fast paths against candle's `conv2d` on shapes of
 //! the model's streams. With `CLIPORT_BENCH_FULL=1` it first runs one full act() of the
 //! `cliport` preset on formula weights and prints the per-stage wall and CPU times and the
@@ -67,40 +65,11 @@ fn full_act() {
     );
 }
 
-/// act() of the shipped bundle on the first test scene of packing-boxes-pairs (the instruction
-/// is encoded once, before timing, as within an episode). The commands run this bundle with 1
-/// thread per operation (`ModelConfig::preferred_op_threads`); time that default with
-/// `RAYON_NUM_THREADS=1 cargo bench --bench model -- bundle/act` (without it, every core).
-fn bundle_act(c: &mut Criterion) {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("weights")
-        .join(cliport::eval::DEFAULT_BUNDLE);
-    let spec = cliport::eval::AgentSpec::Cliport {
-        weights: Some(dir),
-        checkpoint: None,
-    };
-    let mut agent = cliport::eval::build_agent(&spec)
-        .expect("the shipped bundle loads")
-        .expect("a learned agent");
-    let name = "packing-boxes-pairs-seen-colors";
-    let mut task = cliport::tasks::make_task_in(name, cliport::tasks::Split::Test).unwrap();
-    let mut world = cliport::sim::World::new();
-    task.reset(&mut world, cliport::tasks::FIRST_TEST_SEED)
-        .unwrap();
-    let obs = world.observe();
-    let instruction = task.instruction();
-    agent.act(&obs, &instruction).unwrap();
-    c.bench_function("bundle/act", |b| {
-        b.iter(|| agent.act(&obs, &instruction).unwrap())
-    });
-}
-
 fn main() {
     if std::env::var_os("CLIPORT_BENCH_FULL").is_some() {
         full_act();
     }
     let mut c = Criterion::default().configure_from_args().sample_size(10);
-    bundle_act(&mut c);
     let m = Cliport::formula(&ModelConfig::tiny()).expect("tiny model");
     let hwc = fixture_image();
     let img = m.image_tensor(&hwc).unwrap();
