@@ -100,8 +100,8 @@ const THREADS_ENV: &str = "RAYON_NUM_THREADS";
 /// Gives the learned agent of `spec` the per-operation thread count its network prefers
 /// ([`cliport::model::ModelConfig::preferred_op_threads`]) unless the user chose one (`--threads`
 /// or RAYON_NUM_THREADS). Call it before any tensor work: candle sizes its thread pool once.
-/// Weights without a folder config.json keep the default (their preset is only known after
-/// reading the file).
+/// Weights that state no config ([`cliport::model::stated_config`]: a config.json beside them or
+/// an export's metadata) keep the default: their preset is only known after reading the tensors.
 pub(crate) fn prefer_threads_for(spec: &cliport::eval::AgentSpec) {
     if std::env::var_os(THREADS_ENV).is_some() {
         return;
