@@ -73,50 +73,16 @@ pub fn read_safetensors_metadata(
     Ok(out)
 }
 
-/// The little-endian bytes of a flat tensor's values.
-fn le_bytes<T: candle_core::WithDType, const N: usize>(
-    flat: &Tensor,
-    to_le: fn(T) -> [u8; N],
-) -> Result<Vec<u8>, CheckpointError> {
-    Ok(flat
-        .to_vec1::<T>()
-        .map_err(CheckpointError::Candle)?
-        .into_iter()
-        .flat_map(to_le)
-        .collect())
-}
-
-/// Writes `tensors` (f32, f16 or i64) with `metadata` strings in the header, atomically (a temporary
-/// file and a rename), so a failure leaves no partial file at `path`.
+/// Writes `tensors` with `metadata` strings in the header, atomically (a temporary file and a
+/// rename), so a failure leaves no partial file at `path`. The bytes come from candle's own
+/// safetensors view of a tensor (any dtype, little-endian).
 pub fn write_safetensors(
     path: &Path,
     tensors: &std::collections::BTreeMap<String, Tensor>,
     metadata: std::collections::HashMap<String, String>,
 ) -> Result<(), CheckpointError> {
-    use safetensors::tensor::{Dtype, TensorView};
-    let bad = format_error(path);
-    let mut bytes: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::with_capacity(tensors.len());
-    for (k, t) in tensors {
-        let flat = t.flatten_all().map_err(CheckpointError::Candle)?;
-        let (dtype, data) = match t.dtype() {
-            DType::F32 => (Dtype::F32, le_bytes(&flat, f32::to_le_bytes)?),
-            DType::F16 => (Dtype::F16, le_bytes(&flat, half::f16::to_le_bytes)?),
-            DType::I64 => (Dtype::I64, le_bytes(&flat, i64::to_le_bytes)?),
-            other => {
-                return Err(bad(format!(
-                    "{k} is {other:?}; only f32, f16 and i64 are written"
-                )))
-            }
-        };
-        bytes.push((k.clone(), dtype, t.dims().to_vec(), data));
-    }
-    let mut views = Vec::with_capacity(bytes.len());
-    for (k, dtype, shape, data) in &bytes {
-        let v =
-            TensorView::new(*dtype, shape.clone(), data).map_err(|e| bad(format!("{k}: {e}")))?;
-        views.push((k.clone(), v));
-    }
-    let out = safetensors::serialize(views, Some(metadata)).map_err(|e| bad(e.to_string()))?;
+    let out = safetensors::serialize(tensors.iter(), Some(metadata))
+        .map_err(|e| format_error(path)(e.to_string()))?;
     crate::atomic_file::atomic_write(path, &out).map_err(io_error(path))
 }
 
