@@ -38,14 +38,8 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
     // tell presets apart that differ only in the input grid or the rotation count.
     match cliport::model::stated_config(&args.file) {
         Ok(Some(cfg)) => {
-            let kept = cliport::checkpoint::StateDict::new(
-                sd.iter()
-                    .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
-                    .map(|(k, t)| (k.to_string(), t.clone()))
-                    .collect(),
-                sd.origin(),
-            );
-            let fits = kept.check(&cliport::model::load::expected_keys(&cfg));
+            let fits = cliport::model::load::without_counters(&sd)
+                .check(&cliport::model::load::expected_keys(&cfg));
             println!(
                 "states network `{}`: {}×{} input grid (observation stride {}), {} rotations; {}",
                 cfg.name,

@@ -101,6 +101,18 @@ const CLIP_PREFIXES: [&str; 3] = [
     "transport.query_stream_two.clip_rn50.",
 ];
 
+/// The state dict without its `num_batches_tracked` counters (never read; a file may or may
+/// not hold them), to check against [`expected_keys`].
+pub fn without_counters(sd: &StateDict) -> StateDict {
+    StateDict::new(
+        sd.iter()
+            .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+            .map(|(k, t)| (k.to_string(), t.clone()))
+            .collect(),
+        sd.origin(),
+    )
+}
+
 /// The expected (key, shape) list without the integer `num_batches_tracked` counters (which a
 /// file may or may not hold; they are never read).
 pub fn expected_keys(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
@@ -137,12 +149,7 @@ pub fn prepare(
             .entry(format!("{:?}", t.dtype()).to_lowercase())
             .or_default() += 1;
     }
-    let kept: Vec<(String, Tensor)> = sd
-        .iter()
-        .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
-        .map(|(k, t)| (k.to_string(), t.clone()))
-        .collect();
-    let sd = StateDict::new(kept, origin.clone());
+    let sd = without_counters(&sd);
     sd.check(&expected_keys(cfg))?;
     report.tensors = sd.len();
 
@@ -194,14 +201,10 @@ pub fn prepare(
 /// The preset whose keys and shapes the state dict matches, or the closest one and why not.
 pub fn detect_preset(sd: &StateDict) -> Result<ModelConfig, (String, String)> {
     let mut best: Option<(usize, String, String)> = None;
+    let kept = without_counters(sd);
     for name in ModelConfig::preset_names() {
         let cfg = ModelConfig::preset(name).unwrap_or_else(ModelConfig::cliport);
-        let kept: Vec<(String, Tensor)> = sd
-            .iter()
-            .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
-            .map(|(k, t)| (k.to_string(), t.clone()))
-            .collect();
-        match StateDict::new(kept, sd.origin()).check(&expected_keys(&cfg)) {
+        match kept.check(&expected_keys(&cfg)) {
             Ok(()) => return Ok(cfg),
             Err(CheckpointError::Mismatch {
                 missing,
@@ -293,12 +296,7 @@ pub fn convert_weights(
             detail,
         })?,
     };
-    let kept: Vec<(String, Tensor)> = sd
-        .iter()
-        .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
-        .map(|(k, t)| (k.to_string(), t.clone()))
-        .collect();
-    StateDict::new(kept, sd.origin()).check(&expected_keys(&cfg))?;
+    without_counters(&sd).check(&expected_keys(&cfg))?;
     let target = if f16 { DType::F16 } else { DType::F32 };
     let mut entries = Vec::new();
     let mut bytes = 0u64;
