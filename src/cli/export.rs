@@ -3,7 +3,7 @@
 
 use anyhow::Context;
 use clap::Args;
-use cliport::eval::{action_agreement, load_cliport_agent, BUNDLE_WEIGHTS};
+use cliport::eval::{action_agreement, load_cliport_agent, BUNDLE_CONFIG, BUNDLE_WEIGHTS};
 use cliport::tasks::Split;
 use cliport::train::export::ExportReport;
 use std::path::{Path, PathBuf};
@@ -48,7 +48,7 @@ pub fn main(args: ExportArgs) -> anyhow::Result<()> {
         // The checked f16 files are moved into place, not exported a third time.
         Some(episodes) => {
             let (checked, r) = check_f16(&ckpts, episodes, &args)?;
-            for name in [BUNDLE_WEIGHTS, "config.json"] {
+            for name in [BUNDLE_WEIGHTS, BUNDLE_CONFIG] {
                 let (from, to) = (checked.path().join("f16").join(name), args.out.join(name));
                 let bytes = std::fs::read(&from)
                     .with_context(|| format!("cannot read `{}`", from.display()))?;

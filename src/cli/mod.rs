@@ -22,8 +22,9 @@ struct Cli {
     /// Threads each tensor operation may use (default: every core). act() runs its key stream
     /// beside the attention stream already; the small shipped bundle acts fastest with 1, as
     /// its operations are too short to split well.
-    /// Without it (and without RAYON_NUM_THREADS), a weights folder whose config.json states a
-    /// network that acts fastest with fewer threads (the shipped `fast` bundle: 1) gets those.
+    /// Without it (and without RAYON_NUM_THREADS), weights that state a network acting fastest
+    /// with fewer threads (in config.json or the export's metadata; the shipped `fast` bundle: 1)
+    /// get those.
     #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
     threads: Option<u16>,
     #[command(subcommand)]

@@ -10,6 +10,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 pub use crate::model::load::CONFIG_METADATA;
+use crate::model::load::{BUNDLE_CONFIG, BUNDLE_WEIGHTS};
 
 /// What [`export`] wrote.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -80,10 +81,10 @@ pub fn export_average(ckpts: &[&Path], out: &Path, f16: bool) -> Result<ExportRe
     }
     let json = serde_json::to_string_pretty(&settings.model)
         .map_err(|e| TrainError::Data(e.to_string()))?;
-    let dst = out.join("model.safetensors");
+    let dst = out.join(BUNDLE_WEIGHTS);
     let meta = HashMap::from([(CONFIG_METADATA.to_string(), json.clone())]);
     crate::checkpoint::write_safetensors(&dst, &map, meta)?;
-    let cfg_path = out.join("config.json");
+    let cfg_path = out.join(BUNDLE_CONFIG);
     crate::atomic_file::atomic_write(&cfg_path, json.as_bytes())
         .map_err(|e| TrainError::io(&cfg_path, e))?;
     let bytes = std::fs::metadata(&dst).map(|m| m.len()).unwrap_or(0);
