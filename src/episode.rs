@@ -13,6 +13,10 @@ pub enum Policy<'a> {
     Oracle,
     /// A policy acting on the observation and the instruction.
     Agent(&'a mut dyn Agent),
+    /// DAgger-style relabelling: the agent acts and the scripted expert labels every state the
+    /// agent reaches ([`StepRecord::expert`]). After a pick that held nothing the expert acts
+    /// once instead: the scene is unchanged, so the deterministic agent would only repeat it.
+    Relabel(&'a mut dyn Agent),
 }
 
 /// Knobs of one episode.
@@ -35,6 +39,8 @@ pub struct StepRecord {
     /// The instruction the policy was given.
     pub instruction: String,
     pub action: Action,
+    /// The scripted expert's action for `obs` ([`Policy::Relabel`] only; `None` otherwise).
+    pub expert: Option<Action>,
     /// What the suction primitive did with it (what the tip touched, what it held).
     pub outcome: PrimitiveOutcome,
     /// Cumulative reward after this action.
@@ -112,40 +118,54 @@ pub fn run_prepared_episode(
     let mut total = 0.0;
     let mut gave_up = false;
     let mut missed_picks = 0;
+    let mut last_missed = false;
     for index in 0..max_steps {
         if task.done() {
             break;
         }
         let obs = world.observe();
         let instruction = instruction_now(task)?;
-        let action = match &mut policy {
+        let act = |agent: &mut dyn Agent| {
+            agent
+                .act(&obs, &instruction)
+                .map_err(|source| EpisodeError::Agent {
+                    step: index,
+                    source,
+                })
+        };
+        let (action, expert, agent_acted) = match &mut policy {
             Policy::Oracle => match task.oracle(world) {
-                Some(a) => a,
+                Some(a) => (a, None, false),
                 None => {
                     gave_up = true;
                     break;
                 }
             },
-            Policy::Agent(agent) => {
-                agent
-                    .act(&obs, &instruction)
-                    .map_err(|source| EpisodeError::Agent {
-                        step: index,
-                        source,
-                    })?
+            Policy::Agent(agent) => (act(&mut **agent)?, None, true),
+            Policy::Relabel(agent) => {
+                let Some(label) = task.oracle(world) else {
+                    gave_up = true;
+                    break;
+                };
+                if last_missed {
+                    (label.clone(), Some(label), false)
+                } else {
+                    (act(&mut **agent)?, Some(label), true)
+                }
             }
         };
         // The primitive settles the world afterwards (spec §5.4).
         let outcome = world.pick_place(&action.pick, &action.place);
-        if outcome.picked.is_none() {
+        last_missed = outcome.picked.is_none();
+        if last_missed {
             missed_picks += 1;
         }
         let reward = task.reward(world);
         rewards.push(reward - total);
         total = reward;
         let affordances = match &policy {
-            Policy::Agent(agent) => agent.affordances(),
-            Policy::Oracle => None,
+            Policy::Agent(agent) | Policy::Relabel(agent) if agent_acted => agent.affordances(),
+            _ => None,
         };
         on_step(
             &StepRecord {
@@ -153,6 +173,7 @@ pub fn run_prepared_episode(
                 obs,
                 instruction,
                 action,
+                expert,
                 outcome,
                 reward,
             },
@@ -210,5 +231,77 @@ mod tests {
         .unwrap();
         assert!(r.steps > 0);
         assert_eq!(r.missed_picks, 0);
+    }
+
+    #[test]
+    fn relabelling_labels_every_state_and_breaks_a_repeat_with_the_expert() {
+        let mut task = make_task_in("packing-boxes-pairs-seen-colors", Split::Train).unwrap();
+        let opts = EpisodeOptions {
+            max_steps: Some(5),
+            ..Default::default()
+        };
+        let corner = Pixel::new(3, 3);
+        let mut agent = Fixed {
+            pick: corner,
+            rot: 0,
+        };
+        let mut steps = Vec::new();
+        let r = run_episode(
+            task.as_mut(),
+            0,
+            Policy::Relabel(&mut agent),
+            &opts,
+            &mut |s, _| steps.push(s.clone()),
+        )
+        .unwrap();
+        // The agent misses; the expert then acts once on the unchanged scene; and so on.
+        let by_agent: Vec<bool> = steps.iter().map(|s| s.action.pick_px == corner).collect();
+        assert_eq!(by_agent, [true, false, true, false, true]);
+        assert_eq!(r.missed_picks, 3);
+        for s in &steps {
+            let label = s.expert.as_ref().expect("every state is labelled");
+            assert_ne!(label.pick_px, corner);
+            if s.action.pick_px != corner {
+                assert_eq!(&s.action, label, "the expert acts with its label");
+                assert!(
+                    s.outcome.picked.is_some(),
+                    "the expert's pick holds a block"
+                );
+            }
+        }
+        let changed = |a: &Observation, b: &Observation| {
+            a.height
+                .iter()
+                .zip(&b.height)
+                .filter(|(x, y)| (*x - *y).abs() > 0.002)
+                .count()
+        };
+        // (Settling may nudge a cell or two.)
+        assert!(
+            changed(&steps[0].obs, &steps[1].obs) < 10,
+            "a missed pick leaves the scene as it was"
+        );
+        assert!(
+            changed(&steps[1].obs, &steps[2].obs) > 50,
+            "the expert's action moves a block"
+        );
+
+        // Stored: the labels of steps 0, 2 and 4; step 1 repeats step 0's scene.
+        let ep = crate::data::EpisodeData::from_relabelled_run("train", steps.clone(), &r);
+        assert_eq!(ep.steps(), 3);
+        for (k, i) in [0, 2, 4].into_iter().enumerate() {
+            assert!(ep.observations[k] == steps[i].obs);
+            assert_eq!(Some(&ep.actions[k]), steps[i].expert.as_ref());
+            assert_eq!(ep.instructions[k], steps[i].instruction);
+        }
+        assert!(ep.observations[3] == r.final_observation);
+        assert_eq!(ep.total_reward, r.total_reward);
+
+        // The other policies label nothing.
+        let r = run_episode(task.as_mut(), 0, Policy::Oracle, &opts, &mut |s, _| {
+            assert!(s.expert.is_none())
+        })
+        .unwrap();
+        assert!(r.steps > 0);
     }
 }

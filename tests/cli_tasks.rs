@@ -241,3 +241,59 @@ fn run_refuses_an_empty_instruction_and_cuts_an_overlong_one() {
     assert!(err.contains("more than CLIP's context of 77"), "{err}");
     assert!(out.contains("final score"), "{out}");
 }
+
+#[test]
+fn demos_relabel_the_shipped_agents_rollouts_with_the_expert() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("relabelled");
+    let (ok, _, err) = cliport(&[
+        "demos",
+        "--task",
+        "put-block-in-bowl-seen-colors",
+        "--split",
+        "train",
+        "--n",
+        "2",
+        "--first-seed",
+        "4000",
+        "--relabel",
+        "weights/tabletop-fast",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let ds = cliport::data::Dataset::open(&out).unwrap();
+    assert_eq!(ds.len(), 2, "every rollout is kept, solved or not");
+    for i in 0..2 {
+        let ep = ds.load(i).unwrap();
+        assert_eq!(ep.seed, 4000 + 2 * i as u64);
+        assert!(ep.steps() > 0);
+        // The stored actions are the expert's: certain (the agent's confidences are softmax
+        // probabilities), with the pick on an object (a raised cell).
+        for (obs, a) in ep.observations.iter().zip(&ep.actions) {
+            assert_eq!((a.pick_confidence, a.place_confidence), (1.0, 1.0));
+            let h = obs.height[a.pick_px.row * cliport::render::OBS_W + a.pick_px.col];
+            assert!(
+                h > 0.005,
+                "the label's pick at {:?} is {h} m high",
+                a.pick_px
+            );
+        }
+    }
+    let (ok, _, err) = cliport(&[
+        "demos",
+        "--task",
+        "packing-shapes",
+        "--split",
+        "train",
+        "--n",
+        "1",
+        "--relabel",
+        dir.path().join("no-such-bundle").to_str().unwrap(),
+        "--out",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
+    assert!(!ok, "a missing agent is refused");
+    assert!(!dir.path().join("x").exists(), "nothing is created");
+    assert!(err.contains("no-such-bundle"), "{err}");
+}

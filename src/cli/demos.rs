@@ -1,9 +1,11 @@
-//! `cliport demos`: scripted-expert demonstrations, one safetensors file per successful episode.
+//! `cliport demos`: scripted-expert demonstrations, one safetensors file per successful episode;
+//! with `--relabel`, a learned agent's rollouts labelled by the expert (DAgger).
 
 use anyhow::{bail, Context};
 use clap::Args;
 use cliport::data::{episode_file_name, write_episode, EpisodeData};
 use cliport::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
+use cliport::eval::{build_agent, AgentSpec};
 use cliport::tasks::{make_task_in, task_names, Split};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -26,6 +28,13 @@ pub struct DemosArgs {
     /// First seed instead of the split's own (following seeds step by 2).
     #[arg(long)]
     first_seed: Option<u64>,
+    /// DAgger-style relabelling: a learned agent (a bundle folder such as weights/tabletop-fast,
+    /// or a weight file) acts, and the expert labels every state it reaches; those labels are
+    /// what the files store. Every episode is kept, solved or not. After a pick that held
+    /// nothing the expert acts once (the unchanged scene would repeat), and that repeated
+    /// state is stored only once. Train on the folder beside the plain demos.
+    #[arg(long, value_name = "WEIGHTS")]
+    relabel: Option<PathBuf>,
 }
 
 fn parse_split(s: &str) -> Result<Split, String> {
@@ -41,6 +50,24 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let mut task = make_task_in(&args.task, args.split)?;
+    let mut agent = match &args.relabel {
+        Some(path) => {
+            let spec = if path.is_dir() {
+                AgentSpec::Cliport {
+                    weights: Some(path.clone()),
+                    checkpoint: None,
+                }
+            } else {
+                AgentSpec::Cliport {
+                    weights: None,
+                    checkpoint: Some(path.clone()),
+                }
+            };
+            super::prefer_threads_for(&spec);
+            build_agent(&spec)?
+        }
+        None => None,
+    };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output folder `{}`", args.out.display()))?;
     // Fail before the first episode if the folder is not writable.
@@ -63,11 +90,12 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
     );
     let first = args.first_seed.unwrap_or_else(|| args.split.first_seed());
     let (mut saved, mut tried) = (0u64, 0u64);
+    let mut total_reward = 0.0;
     while saved < args.n {
         if tried >= args.n * MAX_TRIES_PER_EPISODE {
             bar.abandon();
             bail!(
-                "the expert solved only {saved} of {tried} `{}` episodes; stored {saved} of the {} asked for in `{}`",
+                "only {saved} of {tried} `{}` episodes were solved (or, with --relabel, labelled); stored {saved} of the {} asked for in `{}`",
                 args.task,
                 args.n,
                 args.out.display()
@@ -76,22 +104,42 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
         let seed = first + 2 * tried;
         tried += 1;
         let mut steps: Vec<StepRecord> = Vec::new();
+        let policy = match agent.as_mut() {
+            Some(a) => Policy::Relabel(a.as_mut()),
+            None => Policy::Oracle,
+        };
         let result = run_episode(
             task.as_mut(),
             seed,
-            Policy::Oracle,
+            policy,
             &EpisodeOptions::default(),
             &mut |s, _| steps.push(s.clone()),
         )
         .with_context(|| format!("episode with seed {seed}"))?;
-        if result.success {
-            let ep = EpisodeData::from_run(args.split.as_str(), steps, &result);
+        let episode = match agent {
+            Some(_) => Some(EpisodeData::from_relabelled_run(
+                args.split.as_str(),
+                steps,
+                &result,
+            ))
+            .filter(|ep| ep.steps() > 0),
+            None => result
+                .success
+                .then(|| EpisodeData::from_run(args.split.as_str(), steps, &result)),
+        };
+        if let Some(ep) = episode {
             let path = args.out.join(episode_file_name(saved as usize, seed));
             write_episode(&path, &ep)?;
             saved += 1;
             bar.inc(1);
         }
-        bar.set_message(format!("seed {seed}, {saved} solved of {tried}"));
+        bar.set_message(match agent {
+            Some(_) => format!("seed {seed}, mean reward {:.3}", {
+                total_reward += result.total_reward;
+                total_reward / tried as f64
+            }),
+            None => format!("seed {seed}, {saved} solved of {tried}"),
+        });
     }
     bar.finish();
     eprintln!(

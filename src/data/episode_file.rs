@@ -7,6 +7,10 @@
 //! `confidence` f32 [T, 2] (pick, place); `reward` f64 [T] (gain of each action).
 //! Metadata (strings): `format` = [`FORMAT`], `task`, `seed`, `split`, `instructions` (JSON list,
 //! one per action), `total_reward`, `steps`.
+//!
+//! A relabelled rollout ([`EpisodeData::from_relabelled_run`], `cliport demos --relabel`) has
+//! the same layout: its actions are the expert's labels of the states the agent reached, its
+//! rewards what the executed actions gained.
 
 use super::DataError;
 use crate::agent::{Action, Pose};
@@ -56,6 +60,48 @@ impl EpisodeData {
             instructions,
             actions,
             rewards: result.rewards.clone(),
+            total_reward: result.total_reward,
+        }
+    }
+
+    /// The expert-labelled states of a [`crate::episode::Policy::Relabel`] rollout: every
+    /// distinct state the agent reached, with the expert's action for it as the action. A step
+    /// right after a pick that held nothing shows the same scene again and is left out. Steps
+    /// without a label (from another policy) are left out too.
+    pub fn from_relabelled_run(
+        split: &str,
+        steps: Vec<StepRecord>,
+        result: &EpisodeResult,
+    ) -> Self {
+        let mut observations = Vec::with_capacity(steps.len() + 1);
+        let mut instructions = Vec::with_capacity(steps.len());
+        let mut actions = Vec::with_capacity(steps.len());
+        let mut rewards = Vec::with_capacity(steps.len());
+        let mut previous_missed = false;
+        let mut previous_total = 0.0;
+        for s in steps {
+            let repeat = previous_missed;
+            previous_missed = s.outcome.picked.is_none();
+            let gain = s.reward - previous_total;
+            previous_total = s.reward;
+            let Some(label) = s.expert else { continue };
+            if repeat {
+                continue;
+            }
+            observations.push(s.obs);
+            instructions.push(s.instruction);
+            actions.push(label);
+            rewards.push(gain);
+        }
+        observations.push(result.final_observation.clone());
+        Self {
+            task: result.task.clone(),
+            seed: result.seed,
+            split: split.to_string(),
+            observations,
+            instructions,
+            actions,
+            rewards,
             total_reward: result.total_reward,
         }
     }
