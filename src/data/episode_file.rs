@@ -43,25 +43,11 @@ pub struct EpisodeData {
 impl EpisodeData {
     /// Collects an episode from the loop's step records and result.
     pub fn from_run(split: &str, steps: Vec<StepRecord>, result: &EpisodeResult) -> Self {
-        let mut observations = Vec::with_capacity(steps.len() + 1);
-        let mut instructions = Vec::with_capacity(steps.len());
-        let mut actions = Vec::with_capacity(steps.len());
-        for s in steps {
-            observations.push(s.obs);
-            instructions.push(s.instruction);
-            actions.push(s.action);
-        }
-        observations.push(result.final_observation.clone());
-        Self {
-            task: result.task.clone(),
-            seed: result.seed,
-            split: split.to_string(),
-            observations,
-            instructions,
-            actions,
-            rewards: result.rewards.clone(),
-            total_reward: result.total_reward,
-        }
+        let records = steps
+            .into_iter()
+            .zip(result.rewards.iter().copied())
+            .map(|(s, gain)| (s.obs, s.instruction, s.action, gain));
+        Self::from_records(split, records, result)
     }
 
     /// The expert-labelled states of a [`crate::episode::Policy::Relabel`] rollout: every
@@ -73,24 +59,32 @@ impl EpisodeData {
         steps: Vec<StepRecord>,
         result: &EpisodeResult,
     ) -> Self {
-        let mut observations = Vec::with_capacity(steps.len() + 1);
-        let mut instructions = Vec::with_capacity(steps.len());
-        let mut actions = Vec::with_capacity(steps.len());
-        let mut rewards = Vec::with_capacity(steps.len());
         let mut previous_missed = false;
         let mut previous_total = 0.0;
-        for s in steps {
+        let records = steps.into_iter().filter_map(|s| {
             let repeat = previous_missed;
             previous_missed = s.outcome.picked.is_none();
             let gain = s.reward - previous_total;
             previous_total = s.reward;
-            let Some(label) = s.expert else { continue };
-            if repeat {
-                continue;
-            }
-            observations.push(s.obs);
-            instructions.push(s.instruction);
-            actions.push(label);
+            let label = s.expert.filter(|_| !repeat)?;
+            Some((s.obs, s.instruction, label, gain))
+        });
+        Self::from_records(split, records, result)
+    }
+
+    /// (observation, instruction, action, reward gained) per stored step, then the result's
+    /// final observation.
+    fn from_records(
+        split: &str,
+        records: impl Iterator<Item = (Observation, String, Action, f64)>,
+        result: &EpisodeResult,
+    ) -> Self {
+        let (mut observations, mut instructions, mut actions, mut rewards) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (obs, instruction, action, gain) in records {
+            observations.push(obs);
+            instructions.push(instruction);
+            actions.push(action);
             rewards.push(gain);
         }
         observations.push(result.final_observation.clone());
