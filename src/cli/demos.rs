@@ -133,11 +133,12 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
             saved += 1;
             bar.inc(1);
         }
+        total_reward += result.total_reward;
         bar.set_message(match agent {
-            Some(_) => format!("seed {seed}, mean reward {:.3}", {
-                total_reward += result.total_reward;
+            Some(_) => format!(
+                "seed {seed}, the agent's mean reward {:.3}",
                 total_reward / tried as f64
-            }),
+            ),
             None => format!("seed {seed}, {saved} solved of {tried}"),
         });
     }
