@@ -136,7 +136,7 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
         total_reward += result.total_reward;
         bar.set_message(match agent {
             Some(_) => format!(
-                "seed {seed}, the agent's mean reward {:.3}",
+                "seed {seed}, mean reward of the rollouts {:.3}",
                 total_reward / tried as f64
             ),
             None => format!("seed {seed}, {saved} solved of {tried}"),
