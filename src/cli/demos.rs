@@ -19,7 +19,8 @@ pub struct DemosArgs {
     /// the colours/shapes of unseen variants (train colours for train, eval colours otherwise).
     #[arg(long, value_parser = parse_split)]
     split: Split,
-    /// Number of successful episodes to store (failed seeds are skipped, as in the original).
+    /// Number of episodes to store: successful ones (failed seeds are skipped, as in the
+    /// original); with --relabel, every rollout.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     n: u64,
     /// Folder for the episode files `NNNNNN-SEED.safetensors` (created if missing).
