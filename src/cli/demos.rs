@@ -53,16 +53,10 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
     let mut task = make_task_in(&args.task, args.split)?;
     let mut agent = match &args.relabel {
         Some(path) => {
-            let spec = if path.is_dir() {
-                AgentSpec::Cliport {
-                    weights: Some(path.clone()),
-                    checkpoint: None,
-                }
-            } else {
-                AgentSpec::Cliport {
-                    weights: None,
-                    checkpoint: Some(path.clone()),
-                }
+            // A folder or a weight file: `resolve_weights` takes either as `weights`.
+            let spec = AgentSpec::Cliport {
+                weights: Some(path.clone()),
+                checkpoint: None,
             };
             super::prefer_threads_for(&spec);
             build_agent(&spec)?
