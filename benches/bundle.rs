@@ -5,26 +5,23 @@
 //! operation the commands give this bundle (`ModelConfig::preferred_op_threads`: 1) unless
 //! `RAYON_NUM_THREADS` says otherwise, so it times what `cliport run` does.
 
-use cliport::eval::{build_agent, AgentSpec, BUNDLE_WEIGHTS, DEFAULT_BUNDLE};
+use cliport::eval::{build_agent, preferred_op_threads, AgentSpec, DEFAULT_BUNDLE};
 use criterion::Criterion;
 
 fn main() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("weights")
         .join(DEFAULT_BUNDLE);
-    // As the CLI does, before any tensor work (nothing else runs yet).
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        let cfg = cliport::model::stated_config(&dir.join(BUNDLE_WEIGHTS))
-            .expect("the bundle's config reads")
-            .expect("the bundle states its config");
-        if let Some(n) = cfg.preferred_op_threads() {
-            std::env::set_var("RAYON_NUM_THREADS", n.to_string());
-        }
-    }
     let spec = AgentSpec::Cliport {
         weights: Some(dir),
         checkpoint: None,
     };
+    // As the CLI does, before any tensor work (nothing else runs yet).
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        if let Some(n) = preferred_op_threads(&spec) {
+            std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+        }
+    }
     let mut agent = build_agent(&spec)
         .expect("the shipped bundle loads")
         .expect("a learned agent");

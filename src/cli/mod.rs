@@ -99,29 +99,15 @@ pub fn main() -> std::process::ExitCode {
 const THREADS_ENV: &str = "RAYON_NUM_THREADS";
 
 /// Gives the learned agent of `spec` the per-operation thread count its network prefers
-/// ([`cliport::model::ModelConfig::preferred_op_threads`]) unless the user chose one (`--threads`
-/// or RAYON_NUM_THREADS). Call it before any tensor work: candle sizes its thread pool once.
-/// Weights that state no config ([`cliport::model::stated_config`]: a config.json beside them or
-/// an export's metadata) keep the default: their preset is only known after reading the tensors.
+/// ([`cliport::eval::preferred_op_threads`]) unless the user chose one (`--threads` or
+/// RAYON_NUM_THREADS). Call it before any tensor work: candle sizes its thread pool once.
 pub(crate) fn prefer_threads_for(spec: &cliport::eval::AgentSpec) {
     if std::env::var_os(THREADS_ENV).is_some() {
         return;
     }
-    let cliport::eval::AgentSpec::Cliport {
-        weights,
-        checkpoint,
-    } = spec
-    else {
-        return;
-    };
-    let Ok(path) = cliport::eval::resolve_weights(weights.as_deref(), checkpoint.as_deref()) else {
-        return; // the load that follows reports the error
-    };
-    if let Ok(Some(cfg)) = cliport::model::stated_config(&path) {
-        if let Some(n) = cfg.preferred_op_threads() {
-            // Still single-threaded here: nothing reads the environment concurrently.
-            std::env::set_var(THREADS_ENV, n.to_string());
-        }
+    if let Some(n) = cliport::eval::preferred_op_threads(spec) {
+        // Still single-threaded here: nothing reads the environment concurrently.
+        std::env::set_var(THREADS_ENV, n.to_string());
     }
 }
 

@@ -141,6 +141,27 @@ pub fn resolve_weights(
     }
 }
 
+/// The threads per tensor operation the learned agent of `spec` acts fastest with
+/// ([`crate::model::ModelConfig::preferred_op_threads`]), when its weights state their config
+/// ([`crate::model::stated_config`]: a config.json beside them or an export's metadata).
+/// `None` for the expert, for weights that state no config (their preset is only known after
+/// reading the tensors), and for weights that do not resolve (loading them reports that).
+/// Candle sizes its thread pool once, so a program applies this before any tensor work.
+pub fn preferred_op_threads(spec: &AgentSpec) -> Option<usize> {
+    let AgentSpec::Cliport {
+        weights,
+        checkpoint,
+    } = spec
+    else {
+        return None;
+    };
+    let path = resolve_weights(weights.as_deref(), checkpoint.as_deref()).ok()?;
+    crate::model::stated_config(&path)
+        .ok()
+        .flatten()?
+        .preferred_op_threads()
+}
+
 /// The learned agent from a weight file, with the configuration the file states
 /// ([`crate::model::stated_config`]) or else the preset its keys match.
 pub fn load_cliport_agent(path: &Path) -> Result<CliportAgent, EvalError> {
@@ -177,6 +198,29 @@ mod tests {
         assert!(build_agent(&AgentSpec::Oracle).unwrap().is_none());
         assert_eq!(AgentSpec::Oracle.name(), "oracle");
         assert_eq!(AgentSpec::Oracle.weights_label(), None);
+    }
+
+    #[test]
+    fn the_shipped_bundle_prefers_one_thread_per_operation() {
+        let bundle = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("weights")
+            .join(DEFAULT_BUNDLE);
+        let folder = AgentSpec::Cliport {
+            weights: Some(bundle.clone()),
+            checkpoint: None,
+        };
+        assert_eq!(preferred_op_threads(&folder), Some(1));
+        let file = AgentSpec::Cliport {
+            weights: None,
+            checkpoint: Some(bundle.join(BUNDLE_WEIGHTS)),
+        };
+        assert_eq!(preferred_op_threads(&file), Some(1));
+        assert_eq!(preferred_op_threads(&AgentSpec::Oracle), None);
+        let missing = AgentSpec::Cliport {
+            weights: Some(bundle.join("no-such-folder")),
+            checkpoint: None,
+        };
+        assert_eq!(preferred_op_threads(&missing), None);
     }
 
     #[test]

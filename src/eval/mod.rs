@@ -24,8 +24,8 @@ mod throughput;
 
 pub use crate::tasks::{Template, TemplateError};
 pub use agent_spec::{
-    build_agent, default_bundle, load_cliport_agent, resolve_weights, AgentSpec, BUNDLE_CONFIG,
-    BUNDLE_TOKENIZER, BUNDLE_WEIGHTS, DEFAULT_BUNDLE, WEIGHTS_ENV,
+    build_agent, default_bundle, load_cliport_agent, preferred_op_threads, resolve_weights,
+    AgentSpec, BUNDLE_CONFIG, BUNDLE_TOKENIZER, BUNDLE_WEIGHTS, DEFAULT_BUNDLE, WEIGHTS_ENV,
 };
 pub use agreement::{action_agreement, Agreement};
 pub use error::EvalError;
