@@ -87,11 +87,27 @@ fn weights_error(path: &Path, message: impl Into<String>) -> EvalError {
 
 /// The weight file `--weights DIR` / `--checkpoint FILE` point to: the checkpoint as given;
 /// for a folder its `model.safetensors`, else its only `.safetensors` / `.ckpt` file; with
-/// neither, the shipped bundle's ([`default_bundle`]).
+/// neither, the shipped bundle's ([`default_bundle`]). A training checkpoint folder
+/// ([`crate::train::is_checkpoint_folder`]) is refused with the `cliport export` command that
+/// turns it into weights: it holds the trained streams without the frozen CLIP.
 pub fn resolve_weights(
     weights: Option<&Path>,
     checkpoint: Option<&Path>,
 ) -> Result<PathBuf, EvalError> {
+    let file = locate_weights(weights, checkpoint)?;
+    match file.parent() {
+        Some(dir) if crate::train::is_checkpoint_folder(dir) => Err(weights_error(
+            dir,
+            format!(
+                "this is a training checkpoint (the trained streams and the optimiser, without the frozen CLIP); make it weights first: cliport export --checkpoint {} --out DIR",
+                dir.display()
+            ),
+        )),
+        _ => Ok(file),
+    }
+}
+
+fn locate_weights(weights: Option<&Path>, checkpoint: Option<&Path>) -> Result<PathBuf, EvalError> {
     match (weights, checkpoint) {
         (_, Some(file)) => {
             if file.is_file() {
@@ -198,6 +214,37 @@ mod tests {
         assert!(build_agent(&AgentSpec::Oracle).unwrap().is_none());
         assert_eq!(AgentSpec::Oracle.name(), "oracle");
         assert_eq!(AgentSpec::Oracle.weights_label(), None);
+    }
+
+    #[test]
+    fn a_training_checkpoint_is_refused_with_the_export_command() {
+        let dir = tempfile::tempdir().unwrap();
+        let ckpt = dir.path().join("ckpt-0001000");
+        std::fs::create_dir(&ckpt).unwrap();
+        for f in [
+            crate::train::CHECKPOINT_MODEL,
+            crate::train::CHECKPOINT_OPTIMIZER,
+            crate::train::CHECKPOINT_STATE,
+        ] {
+            std::fs::write(ckpt.join(f), b"x").unwrap();
+        }
+        let as_folder = resolve_weights(Some(&ckpt), None).unwrap_err().to_string();
+        let as_file = resolve_weights(None, Some(&ckpt.join(crate::train::CHECKPOINT_MODEL)))
+            .unwrap_err()
+            .to_string();
+        for msg in [as_folder, as_file] {
+            assert!(msg.contains("training checkpoint"), "{msg}");
+            assert!(
+                msg.contains(&format!("cliport export --checkpoint {}", ckpt.display())),
+                "{msg}"
+            );
+        }
+        // Without the state and optimiser files the folder is ordinary weights.
+        std::fs::remove_file(ckpt.join(crate::train::CHECKPOINT_STATE)).unwrap();
+        assert_eq!(
+            resolve_weights(Some(&ckpt), None).unwrap(),
+            ckpt.join(BUNDLE_WEIGHTS)
+        );
     }
 
     #[test]

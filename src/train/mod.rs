@@ -23,5 +23,8 @@ pub use adamw::{AdamW, AdamWParams};
 pub use error::TrainError;
 pub use params::{FrozenClip, ParamStore};
 pub use sample::{DemoPool, Sample};
-pub use trainer::{load_checkpoint_model, ClipSource, StepStats, TrainSettings, Trainer};
+pub use trainer::{
+    is_checkpoint_folder, load_checkpoint_model, ClipSource, StepStats, TrainSettings, Trainer,
+    CHECKPOINT_MODEL, CHECKPOINT_OPTIMIZER, CHECKPOINT_STATE,
+};
 pub use validate::{validate, ValReport};

@@ -93,6 +93,17 @@ struct StateFile {
 }
 
 const STATE_FORMAT: &str = "cliport-train-checkpoint/1";
+/// The files of a checkpoint folder ([`Trainer::save`]): the trained streams (CLIP excluded),
+/// the AdamW moments, and the step with the run's settings.
+pub const CHECKPOINT_MODEL: &str = "model.safetensors";
+pub const CHECKPOINT_OPTIMIZER: &str = "optimizer.safetensors";
+pub const CHECKPOINT_STATE: &str = "state.json";
+
+/// Whether `dir` is a checkpoint folder written by [`Trainer::save`] (its state and optimiser
+/// files are there). Its weights lack the frozen CLIP, so they act only after `cliport export`.
+pub fn is_checkpoint_folder(dir: &Path) -> bool {
+    dir.join(CHECKPOINT_STATE).is_file() && dir.join(CHECKPOINT_OPTIMIZER).is_file()
+}
 
 /// The transporter being trained, its optimiser and step counter.
 pub struct Trainer {
@@ -253,8 +264,8 @@ impl Trainer {
         let _ = std::fs::remove_dir_all(&tmp);
         std::fs::create_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
         let model: HashMap<String, Tensor> = self.store.trained_state()?.into_iter().collect();
-        candle_core::safetensors::save(&model, tmp.join("model.safetensors"))?;
-        candle_core::safetensors::save(&self.opt.state(), tmp.join("optimizer.safetensors"))?;
+        candle_core::safetensors::save(&model, tmp.join(CHECKPOINT_MODEL))?;
+        candle_core::safetensors::save(&self.opt.state(), tmp.join(CHECKPOINT_OPTIMIZER))?;
         let state = StateFile {
             format: STATE_FORMAT.into(),
             step: self.step,
@@ -262,7 +273,7 @@ impl Trainer {
         };
         let json =
             serde_json::to_string_pretty(&state).map_err(|e| TrainError::Data(e.to_string()))?;
-        std::fs::write(tmp.join("state.json"), json).map_err(|e| TrainError::io(&tmp, e))?;
+        std::fs::write(tmp.join(CHECKPOINT_STATE), json).map_err(|e| TrainError::io(&tmp, e))?;
         replace_dir(&tmp, dir)
     }
 
@@ -291,7 +302,7 @@ impl Trainer {
                 ),
             });
         }
-        let weights = read_map(&ckpt.join("model.safetensors"))?;
+        let weights = read_map(&ckpt.join(CHECKPOINT_MODEL))?;
         Self::build(settings, base, Some(weights), 0, None)
     }
 
@@ -303,14 +314,14 @@ impl Trainer {
     /// Continues from a checkpoint folder written by [`Self::save`].
     pub fn resume(dir: &Path) -> Result<Self, TrainError> {
         let state = read_state(dir)?;
-        let weights = read_map(&dir.join("model.safetensors"))?;
-        let optim = read_map(&dir.join("optimizer.safetensors"))?;
+        let weights = read_map(&dir.join(CHECKPOINT_MODEL))?;
+        let optim = read_map(&dir.join(CHECKPOINT_OPTIMIZER))?;
         Self::build(state.settings, dir, Some(weights), state.step, Some(optim))
     }
 }
 
 fn read_state(dir: &Path) -> Result<StateFile, TrainError> {
-    let p = dir.join("state.json");
+    let p = dir.join(CHECKPOINT_STATE);
     let text = std::fs::read_to_string(&p).map_err(|e| TrainError::io(&p, e))?;
     let state: StateFile = serde_json::from_str(&text).map_err(|e| TrainError::BadCheckpoint {
         path: p.clone(),
@@ -354,7 +365,7 @@ pub fn load_checkpoint_state(
 > {
     let state = read_state(dir)?;
     let store = ParamStore::transporter(state.settings.clip.frozen(dir)?, state.settings.seed);
-    store.load(read_map(&dir.join("model.safetensors"))?)?;
+    store.load(read_map(&dir.join(CHECKPOINT_MODEL))?)?;
     Cliport::new(&state.settings.model, store.var_builder())?;
     Ok((state.settings, state.step, store.full_state()?))
 }
