@@ -2,43 +2,40 @@
 //!
 //! The `fast` preset sees the observation subsampled 2× (6.25 mm cells) and places with 12
 //! rotations (30° apart), not the original's 3.125 mm and 36. Here the scripted expert acts,
-//! but each of its actions is snapped to what such a network can output: pick and place cells
-//! of the model's grid (the training labels' rounding, then the agent's cell → world mapping,
-//! with the observed height there) and the nearest place rotation. If the packing tasks
+//! but each of its actions is snapped to what such a network can output: its training labels
+//! (`train::sample`'s pixel rounding and rotation label) on the model's grid, turned back into
+//! an action by the agent's own mapping (`agent::decision_to_action`, with the observed height
+//! at each cell). If the packing tasks
 //! stayed solvable like this, the bundle's scores are limited by what it learned, not by the
 //! grid it acts on. A much coarser grid shows that the test can tell: it loses packing.
 
-use cliport::agent::{Action, Pose};
+use cliport::agent::{decision_to_action, Action};
 use cliport::model::input_grid::{to_model, to_observation};
-use cliport::render::{pixel_to_world, world_to_pixel, Observation, OBS_W};
+use cliport::model::Decision;
+use cliport::render::{world_to_pixel, Observation};
+use cliport::train::sample::rotation_label;
 use cliport::{Env, Split};
 use std::path::PathBuf;
 
-/// The expert's action as a network on (`stride`, `n_rot`) would express it.
+/// The expert's action as a network on (`stride`, `n_rot`) would output it: the training
+/// labels of the action (its pixels and rotation label), on the model's grid, then the
+/// agent's own mapping of a decision back to the observation and to poses.
 fn snapped(a: &Action, obs: &Observation, stride: usize, n_rot: usize) -> Action {
-    let cell = |p: &Pose| {
-        let px = to_observation(
-            to_model(world_to_pixel(p.position[0], p.position[1]), stride),
-            stride,
-        );
-        let (x, y) = pixel_to_world(px);
-        let z = obs.height[px.row * OBS_W + px.col] as f64;
-        (px, [x, y, z])
+    let cell = |p: &cliport::Pose| {
+        let label = world_to_pixel(p.position[0], p.position[1]);
+        to_observation(to_model(label, stride), stride)
     };
-    let (pick_px, pick) = cell(&a.pick);
-    let (place_px, place) = cell(&a.place);
-    let step = std::f64::consts::TAU / n_rot as f64;
-    let theta = a.pick.yaw() - a.place.yaw();
-    let k = ((theta / step).round() as i64).rem_euclid(n_rot as i64) as usize;
-    Action {
-        pick: Pose::from_yaw(pick, 0.0),
-        place: Pose::from_yaw(place, -(k as f64) * step),
-        pick_px,
-        place_px,
-        rot_index: k,
+    let d = Decision {
+        pick: cell(&a.pick),
+        place: cell(&a.place),
+        rot_index: rotation_label(&a.pick, &a.place, n_rot),
         pick_confidence: 1.0,
         place_confidence: 1.0,
-    }
+        pick_probs: Vec::new(),
+        place_probs: Vec::new(),
+        times: Default::default(),
+    };
+    decision_to_action(&d, &obs.to_input_hwc(), n_rot)
 }
 
 /// Mean total reward of the snapped expert over `n` val episodes (seeds 1, 3, …).

@@ -3,6 +3,7 @@
 //! seeded choice of which record each step trains on.
 
 use super::TrainError;
+use crate::agent::Pose;
 use crate::data::augment::random_transform;
 use crate::data::{Dataset, EpisodeData};
 use crate::render::{world_to_pixel, Pixel, OBS_H, OBS_W};
@@ -24,6 +25,15 @@ pub struct Sample {
     pub origin: (String, u64, usize),
 }
 
+/// The place rotation label of a pick and a place pose among `n_rotations`:
+/// `round((θ_place − θ_pick)/(2π/R)) mod R` with θ = −yaw, the original's p1_theta − p0_theta
+/// (so the label is relative to the pick).
+pub fn rotation_label(pick: &Pose, place: &Pose, n_rotations: usize) -> usize {
+    let theta = pick.yaw() - place.yaw();
+    let step = std::f64::consts::TAU / n_rotations as f64;
+    ((theta / step).round() as i64).rem_euclid(n_rotations as i64) as usize
+}
+
 /// Labels of record `t` of an episode (unaugmented).
 pub fn sample_from(ep: &EpisodeData, t: usize, n_rotations: usize) -> Result<Sample, TrainError> {
     let (Some(obs), Some(action), Some(instr)) = (
@@ -36,17 +46,13 @@ pub fn sample_from(ep: &EpisodeData, t: usize, n_rotations: usize) -> Result<Sam
             ep.task, ep.seed
         )));
     };
-    let px = |p: &crate::agent::Pose| world_to_pixel(p.position[0], p.position[1]);
-    // The original: p1_theta − p0_theta with θ = −yaw (so the label is relative to the pick).
-    let theta = action.pick.yaw() - action.place.yaw();
-    let step = std::f64::consts::TAU / n_rotations as f64;
-    let rot = ((theta / step).round() as i64).rem_euclid(n_rotations as i64) as usize;
+    let px = |p: &Pose| world_to_pixel(p.position[0], p.position[1]);
     Ok(Sample {
         image: obs.to_input_hwc(),
         instruction: instr.clone(),
         pick: px(&action.pick),
         place: px(&action.place),
-        rot,
+        rot: rotation_label(&action.pick, &action.place, n_rotations),
         origin: (ep.task.clone(), ep.seed, t),
     })
 }
