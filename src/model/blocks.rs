@@ -35,8 +35,8 @@ impl ConvBlock {
 
 impl Module for ConvBlock {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let a = self.conv1.forward(x)?.relu()?;
-        let a = self.conv2.forward(&a)?.relu()?;
+        let a = self.conv1.forward_relu(x)?;
+        let a = self.conv2.forward_relu(&a)?;
         let a = (self.conv3.forward(&a)? + self.shortcut.forward(x)?)?;
         if self.final_relu {
             a.relu()
@@ -68,8 +68,8 @@ impl IdentityBlock {
 
 impl Module for IdentityBlock {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let a = self.conv1.forward(x)?.relu()?;
-        let a = self.conv2.forward(&a)?.relu()?;
+        let a = self.conv1.forward_relu(x)?;
+        let a = self.conv2.forward_relu(&a)?;
         let a = (self.conv3.forward(&a)? + x)?;
         if self.final_relu {
             a.relu()

@@ -1,16 +1,13 @@
 //! 2-D convolution as used by every stream, with the fast paths that matter on a CPU.
 //!
-//! candle's CPU `conv2d` goes through a tiled im2col with small GEMMs; for the shapes of this
-//! model a 1×1 convolution is simply a matrix product and a 3×3 stride-1 convolution is a
-//! matrix product over nine shifted copies of the input. Both fast paths are built from
-//! differentiable tensor ops, so training sees the same code as inference.
+//! candle's CPU `conv2d` goes through a tiled im2col with small GEMMs. Here inference uses a
+//! banded im2col with one GEMM per band ([`super::im2col`]; a 1×1 convolution is simply a
+//! matrix product), and training one fused differentiable op ([`super::conv_op`]) that also
+//! takes the bias and, through [`Conv2d::forward_relu`], the ReLU.
 
-use candle_core::{Module, Result, Tensor, D};
+use super::conv_op;
+use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
-
-/// Most elements of the nine-shift matrix (`[B, 9·C_in, H·W]`) built at once; larger inputs
-/// are split into batch chunks or row bands so the working set stays small.
-const MAX_COLS_ELEMS: usize = 24 << 20;
 
 /// A convolution layer `weight [out, in, k, k]` (+ optional bias), zero padding on every side.
 #[derive(Debug, Clone)]
@@ -76,19 +73,8 @@ impl Conv2d {
         }
     }
 
-    /// 1×1 (any stride): `[out, in] × [B, in, H·W]`.
+    /// A plain 1×1 (stride 1, no padding): `[out, in] × [B, in, H·W]`.
     fn forward_1x1(&self, x: &Tensor) -> Result<Tensor> {
-        let x = if self.stride > 1 {
-            subsample(x, self.stride)?
-        } else {
-            x.clone()
-        };
-        let x = if self.padding > 0 {
-            x.pad_with_zeros(2, self.padding, self.padding)?
-                .pad_with_zeros(3, self.padding, self.padding)?
-        } else {
-            x
-        };
         let (b, c, h, w) = x.dims4()?;
         let o = self.w_mat.dim(0)?;
         let y = self
@@ -96,91 +82,46 @@ impl Conv2d {
             .broadcast_matmul(&x.contiguous()?.reshape((b, c, h * w))?)?;
         y.reshape((b, o, h, w))
     }
-
-    /// k×k stride 1: the k² shifted copies of the padded input stacked on the channel axis,
-    /// then one matrix product; split into bands of rows when the copies would be large.
-    fn forward_shifted(&self, x: &Tensor) -> Result<Tensor> {
-        let (b, c, h, w) = x.dims4()?;
-        let k = self.weight.dim(2)?;
-        let p = self.padding;
-        let (ho, wo) = (h + 2 * p + 1 - k, w + 2 * p + 1 - k);
-        let xp = x.pad_with_zeros(2, p, p)?.pad_with_zeros(3, p, p)?;
-        let per_image = k * k * c * ho * wo;
-        if b > 1 && per_image * b > MAX_COLS_ELEMS {
-            let per_chunk = (MAX_COLS_ELEMS / per_image).max(1);
-            let mut outs = Vec::new();
-            let mut s = 0;
-            while s < b {
-                let n = per_chunk.min(b - s);
-                outs.push(self.shifted_band(&xp.narrow(0, s, n)?, k, 0, ho, wo)?);
-                s += n;
-            }
-            return Tensor::cat(&outs, 0);
-        }
-        let rows_per_band = (MAX_COLS_ELEMS / (k * k * c * wo * b).max(1)).clamp(1, ho);
-        if rows_per_band >= ho {
-            return self.shifted_band(&xp, k, 0, ho, wo);
-        }
-        let mut outs = Vec::new();
-        let mut r = 0;
-        while r < ho {
-            let n = rows_per_band.min(ho - r);
-            outs.push(self.shifted_band(&xp, k, r, n, wo)?);
-            r += n;
-        }
-        Tensor::cat(&outs, 2)
-    }
-
-    /// Output rows `r0 .. r0+n` of a stride-1 k×k convolution of the padded input `xp`.
-    fn shifted_band(
-        &self,
-        xp: &Tensor,
-        k: usize,
-        r0: usize,
-        n: usize,
-        wo: usize,
-    ) -> Result<Tensor> {
-        let (b, c, _, _) = xp.dims4()?;
-        let mut parts = Vec::with_capacity(k * k);
-        for ky in 0..k {
-            let rows = xp.narrow(2, r0 + ky, n)?;
-            for kx in 0..k {
-                parts.push(rows.narrow(3, kx, wo)?.unsqueeze(2)?);
-            }
-        }
-        // [B, C, k·k, n, wo]: the weight's (ci, ky, kx) order.
-        let cols = Tensor::cat(&parts, 2)?.reshape((b, c * k * k, n * wo))?;
-        let o = self.w_mat.dim(0)?;
-        self.w_mat.broadcast_matmul(&cols)?.reshape((b, o, n, wo))
-    }
 }
 
-/// Every `s`-th row and column starting at 0: the sampling grid of a strided 1×1 convolution.
-fn subsample(x: &Tensor, s: usize) -> Result<Tensor> {
-    let (b, c, h, w) = x.dims4()?;
-    let (ho, wo) = (h.div_ceil(s), w.div_ceil(s));
-    let x = x
-        .pad_with_zeros(2, 0, ho * s - h)?
-        .pad_with_zeros(3, 0, wo * s - w)?;
-    x.reshape((b, c, ho, s, wo, s))?
-        .narrow(3, 0, 1)?
-        .narrow(5, 0, 1)?
-        .reshape((b, c, ho, wo))
+impl Conv2d {
+    /// Whether the training op serves this call: gradients are tracked, on the CPU in f32.
+    fn fused(&self, x: &Tensor) -> bool {
+        (x.track_op() || self.weight.track_op() || self.bias.as_ref().is_some_and(|b| b.track_op()))
+            && x.device().is_cpu()
+            && x.dtype() == DType::F32
+    }
+
+    fn fused_forward(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
+        let bias = match &self.bias {
+            Some(b) => b.clone(),
+            None => Tensor::zeros(self.out_channels(), DType::F32, x.device())?,
+        };
+        conv_op::conv2d_fused(x, &self.weight, &bias, self.stride, self.padding, relu)
+    }
+
+    /// `relu(conv(x) + bias)`: one fused op (value and gradient) when training.
+    pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
+        if self.fused(x) {
+            return self.fused_forward(x, true);
+        }
+        self.forward(x)?.relu()
+    }
 }
 
 impl Module for Conv2d {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if self.fused(x) {
+            return self.fused_forward(x, false);
+        }
         let k = self.weight.dim(D::Minus1)?;
-        let tracked = x.track_op() || self.weight.track_op();
         let plain_1x1 = k == 1 && self.stride == 1 && self.padding == 0;
-        let y = if !tracked && !plain_1x1 && x.device().is_cpu() {
-            super::im2col::conv2d_im2col(x, &self.w_mat, k, self.stride, self.padding)?
-        } else if k == 1 {
-            self.forward_1x1(x)?
-        } else if self.stride == 1 {
-            self.forward_shifted(x)?
-        } else {
+        let y = if !x.device().is_cpu() {
             x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?
+        } else if plain_1x1 {
+            self.forward_1x1(x)?
+        } else {
+            super::im2col::conv2d_im2col(x, &self.w_mat, k, self.stride, self.padding)?
         };
         self.add_bias(y)
     }
@@ -215,7 +156,7 @@ mod tests {
             let bias = rand(&[o], 3);
             let conv = Conv2d::new(wt.clone(), Some(bias.clone()), s, p).unwrap();
             let ours = conv.forward(&x).unwrap();
-            // The differentiable paths (taken when gradients are tracked).
+            // The fused training op (taken when gradients are tracked).
             let var = candle_core::Var::from_tensor(&wt).unwrap();
             let tracked = Conv2d::new(var.as_tensor().clone(), Some(bias.clone()), s, p).unwrap();
             let ours_tracked = tracked.forward(&x).unwrap();

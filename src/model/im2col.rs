@@ -24,6 +24,7 @@ fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
 /// `x [B, C, H, W]` ⋆ `w_mat [O, C·k·k]` (stride `s`, zero padding `p`) → `[B, O, Ho, Wo]`.
 pub fn conv2d_im2col(x: &Tensor, w_mat: &Tensor, k: usize, s: usize, p: usize) -> Result<Tensor> {
     let x = x.to_dtype(DType::F32)?.contiguous()?;
+    let w_mat = w_mat.to_dtype(DType::F32)?.contiguous()?;
     let (b, c, h, w) = x.dims4()?;
     let (o, kk) = w_mat.dims2()?;
     if kk != c * k * k {
@@ -83,19 +84,25 @@ pub fn conv2d_im2col(x: &Tensor, w_mat: &Tensor, k: usize, s: usize, p: usize) -
                     sc.spawn(move || fill(t * rows_per_thread, part));
                 }
             });
-            let cols = Tensor::from_vec(cols, (kk, ncol), &Device::Cpu)?;
-            let res = w_mat.matmul(&cols)?; // [O, ncol]
-            with_slice(&res, |rd| {
-                for oc in 0..o {
-                    for j in 0..nr {
-                        let vr = vr0 + j;
-                        let (bi, oy) = (vr / ho, vr % ho);
-                        let dst = &mut out[((bi * o + oc) * ho + oy) * wo..][..wo];
-                        dst.copy_from_slice(&rd[oc * ncol + j * wo..][..wo]);
-                    }
-                }
+            let mut rd = vec![0f32; o * ncol];
+            with_slice(&w_mat, |wd| {
+                super::gemm::sgemm(
+                    &mut rd,
+                    super::gemm::Mat::rows(wd, o, kk),
+                    super::gemm::Mat::rows(&cols, kk, ncol),
+                    false,
+                    threads,
+                );
                 Ok(())
             })?;
+            for oc in 0..o {
+                for j in 0..nr {
+                    let vr = vr0 + j;
+                    let (bi, oy) = (vr / ho, vr % ho);
+                    let dst = &mut out[((bi * o + oc) * ho + oy) * wo..][..wo];
+                    dst.copy_from_slice(&rd[oc * ncol + j * wo..][..wo]);
+                }
+            }
             vr0 += nr;
         }
         Ok(())

@@ -81,7 +81,7 @@ impl SpatialStream {
     pub fn forward(&self, x: &Tensor) -> Result<(Tensor, Vec<Tensor>)> {
         let (_, _, h, w) = x.dims4()?;
         let x = preprocess::transporter(x)?;
-        let mut y = self.conv1.forward(&x)?.relu()?;
+        let mut y = self.conv1.forward_relu(&x)?;
         let mut lat = Vec::with_capacity(6);
         for (i, layer) in self.layers.iter().enumerate() {
             y = layer.forward(&y)?;

@@ -1,0 +1,404 @@
+//! The training convolution: one differentiable op for `relu?(conv2d(x, w) + bias)` with its
+//! own CPU forward and backward, in place of candle's op-by-op graph (padding, nine shifted
+//! copies, concatenation, matrix product, broadcast bias, ReLU — and in the backward nine
+//! zero-filled full-size gradients of the shifted copies, summed).
+//!
+//! Forward, per image: im2col of the input into a reused buffer (`[C·k·k, Ho·Wo]`, skipped for
+//! a plain 1×1), one GEMM with the weight matrix `[O, C·k·k]`, bias and ReLU in one pass over
+//! the output. Backward, per image, with the upstream gradient masked by the ReLU:
+//! `∂w += g · colsᵀ`, `∂b += Σ g`, `∂x = col2im(wᵀ · g)` (only when `x` needs it).
+
+use super::gemm::{sgemm, Mat};
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use std::cell::RefCell;
+
+/// `relu?(conv2d(x, w, stride, padding) + bias)`: `x [B, C, H, W]`, `w [O, C, k, k]`,
+/// `bias [O]` → `[B, O, Ho, Wo]`, differentiable in all three.
+pub fn conv2d_fused(
+    x: &Tensor,
+    w: &Tensor,
+    bias: &Tensor,
+    stride: usize,
+    padding: usize,
+    relu: bool,
+) -> Result<Tensor> {
+    let op = ConvOp {
+        stride,
+        padding,
+        relu,
+    };
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ConvOp {
+    stride: usize,
+    padding: usize,
+    relu: bool,
+}
+
+/// Sizes of one convolution.
+#[derive(Debug, Clone, Copy)]
+struct Geometry {
+    b: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    o: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+    ho: usize,
+    wo: usize,
+}
+
+impl Geometry {
+    fn new(x: &[usize], w: &[usize], s: usize, p: usize) -> Result<Self> {
+        let (&[b, c, h, wd], &[o, ci, k, k2]) = (x, w) else {
+            candle_core::bail!("conv: input {x:?} and weight {w:?} must both have 4 dimensions");
+        };
+        if ci != c || k != k2 || s == 0 || h + 2 * p < k || wd + 2 * p < k {
+            candle_core::bail!("conv: input {x:?} does not fit weight {w:?} (stride {s}, padding {p})");
+        }
+        Ok(Self {
+            b,
+            c,
+            h,
+            w: wd,
+            o,
+            k,
+            s,
+            p,
+            ho: (h + 2 * p - k) / s + 1,
+            wo: (wd + 2 * p - k) / s + 1,
+        })
+    }
+
+    fn kk(&self) -> usize {
+        self.c * self.k * self.k
+    }
+
+    fn npix(&self) -> usize {
+        self.ho * self.wo
+    }
+
+    /// A 1×1, stride-1, unpadded convolution reads the image itself as its column matrix.
+    fn plain(&self) -> bool {
+        self.k == 1 && self.s == 1 && self.p == 0
+    }
+
+    /// For output column `ox` and tap `kx`: the input column, if inside the image.
+    fn in_col(&self, ox: usize, kx: usize) -> Option<usize> {
+        let ix = (ox * self.s + kx) as isize - self.p as isize;
+        (ix >= 0 && (ix as usize) < self.w).then_some(ix as usize)
+    }
+
+    /// The output columns `lo..hi` whose tap `kx` falls inside the image (stride 1).
+    fn valid_cols(&self, kx: usize) -> (usize, usize) {
+        let lo = self.p.saturating_sub(kx).min(self.wo);
+        let hi = (self.w + self.p).saturating_sub(kx).min(self.wo);
+        (lo, hi.max(lo))
+    }
+
+    /// im2col of one image `[C, H, W]` into `cols [C·k·k, Ho·Wo]` (every element written).
+    fn im2col(&self, img: &[f32], cols: &mut [f32]) {
+        let (k, n) = (self.k, self.npix());
+        for (r, row) in cols[..self.kk() * n].chunks_mut(n).enumerate() {
+            let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+            let plane = &img[ci * self.h * self.w..][..self.h * self.w];
+            for oy in 0..self.ho {
+                let dst = &mut row[oy * self.wo..][..self.wo];
+                let iy = (oy * self.s + ky) as isize - self.p as isize;
+                if iy < 0 || iy >= self.h as isize {
+                    dst.fill(0.0);
+                    continue;
+                }
+                let src = &plane[iy as usize * self.w..][..self.w];
+                if self.s == 1 {
+                    let (lo, hi) = self.valid_cols(kx);
+                    dst[..lo].fill(0.0);
+                    dst[hi..].fill(0.0);
+                    if lo < hi {
+                        let ix0 = lo + kx - self.p;
+                        dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
+                    }
+                } else {
+                    for (ox, d) in dst.iter_mut().enumerate() {
+                        *d = self.in_col(ox, kx).map_or(0.0, |ix| src[ix]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds the column-matrix gradient `gcols [C·k·k, Ho·Wo]` back onto one image's gradient
+    /// `[C, H, W]` (the adjoint of [`Self::im2col`]).
+    fn col2im(&self, gcols: &[f32], img: &mut [f32]) {
+        let (k, n) = (self.k, self.npix());
+        for (r, row) in gcols[..self.kk() * n].chunks(n).enumerate() {
+            let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+            let plane = &mut img[ci * self.h * self.w..][..self.h * self.w];
+            for oy in 0..self.ho {
+                let iy = (oy * self.s + ky) as isize - self.p as isize;
+                if iy < 0 || iy >= self.h as isize {
+                    continue;
+                }
+                let src = &row[oy * self.wo..][..self.wo];
+                let dst = &mut plane[iy as usize * self.w..][..self.w];
+                if self.s == 1 {
+                    let (lo, hi) = self.valid_cols(kx);
+                    if lo < hi {
+                        let ix0 = lo + kx - self.p;
+                        for (d, g) in dst[ix0..ix0 + (hi - lo)].iter_mut().zip(&src[lo..hi]) {
+                            *d += g;
+                        }
+                    }
+                } else {
+                    for (ox, g) in src.iter().enumerate() {
+                        if let Some(ix) = self.in_col(ox, kx) {
+                            dst[ix] += g;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+thread_local! {
+    /// The column matrix of the current image, reused across calls (no fresh, zeroed buffer).
+    static COLS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with a scratch buffer of at least `n` elements (contents unspecified).
+fn with_scratch<R>(n: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    COLS.with(|c| {
+        let mut buf = c.borrow_mut();
+        if buf.len() < n {
+            buf.resize(n, 0.0);
+        }
+        f(&mut buf[..n])
+    })
+}
+
+fn threads() -> usize {
+    candle_core::utils::get_num_threads().clamp(1, 8)
+}
+
+fn slice<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
+    let data = s.as_slice::<f32>()?;
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&data[a..b]),
+        None => candle_core::bail!("conv: expected a contiguous tensor"),
+    }
+}
+
+/// The values of a contiguous f32 CPU tensor's storage (no copy).
+fn cpu_slice<'a>(s: &'a candle_core::Storage, l: &Layout) -> Result<&'a [f32]> {
+    match s {
+        candle_core::Storage::Cpu(c) => slice(c, l),
+        _ => candle_core::bail!("conv: the training op runs on the CPU"),
+    }
+}
+
+impl CustomOp3 for ConvOp {
+    fn name(&self) -> &'static str {
+        "cliport-conv2d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = Geometry::new(l1.dims(), l2.dims(), self.stride, self.padding)?;
+        let (x, w, bias) = (slice(s1, l1)?, slice(s2, l2)?, slice(s3, l3)?);
+        if bias.len() != g.o {
+            candle_core::bail!("conv: bias has {} values for {} channels", bias.len(), g.o);
+        }
+        let (n, kk) = (g.npix(), g.kk());
+        let mut out = vec![0f32; g.b * g.o * n];
+        let wm = Mat::rows(w, g.o, kk);
+        for (img, y) in x.chunks(g.c * g.h * g.w).zip(out.chunks_mut(g.o * n)) {
+            if g.plain() {
+                sgemm(y, wm, Mat::rows(img, kk, n), false, threads());
+            } else {
+                with_scratch(kk * n, |cols| {
+                    g.im2col(img, cols);
+                    sgemm(y, wm, Mat::rows(cols, kk, n), false, threads());
+                });
+            }
+            for (row, &b) in y.chunks_mut(n).zip(bias) {
+                if self.relu {
+                    row.iter_mut().for_each(|v| *v = (*v + b).max(0.0));
+                } else {
+                    row.iter_mut().for_each(|v| *v += b);
+                }
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((g.b, g.o, g.ho, g.wo))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        bias: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let g = Geometry::new(x.dims(), w.dims(), self.stride, self.padding)?;
+        let (n, kk) = (g.npix(), g.kk());
+        let (x_c, w_c, grad_c) = (x.contiguous()?, w.contiguous()?, grad.contiguous()?);
+        let (xs, xl) = x_c.storage_and_layout();
+        let (ws, wl) = w_c.storage_and_layout();
+        let (gs, gl) = grad_c.storage_and_layout();
+        let (xv, wv, gv) = (cpu_slice(&xs, xl)?, cpu_slice(&ws, wl)?, cpu_slice(&gs, gl)?);
+        // The output is relu(z): no gradient where it is 0.
+        let masked: Option<Vec<f32>> = if self.relu {
+            let res_c = res.contiguous()?;
+            let (rs, rl) = res_c.storage_and_layout();
+            let rv = cpu_slice(&rs, rl)?;
+            Some(
+                gv.iter()
+                    .zip(rv)
+                    .map(|(&d, &y)| if y > 0.0 { d } else { 0.0 })
+                    .collect(),
+            )
+        } else {
+            None
+        };
+        let gy: &[f32] = masked.as_deref().unwrap_or(gv);
+        let mut gw = vec![0f32; g.o * kk];
+        let mut gb = vec![0f32; g.o];
+        let want_x = x.track_op();
+        let mut gx = if want_x {
+            vec![0f32; xv.len()]
+        } else {
+            Vec::new()
+        };
+        let wm = Mat::rows(wv, g.o, kk);
+        for (i, (img, gyi)) in xv
+            .chunks(g.c * g.h * g.w)
+            .zip(gy.chunks(g.o * n))
+            .enumerate()
+        {
+            for (acc, row) in gb.iter_mut().zip(gyi.chunks(n)) {
+                *acc += row.iter().sum::<f32>();
+            }
+            let gmat = Mat::rows(gyi, g.o, n);
+            if g.plain() {
+                sgemm(&mut gw, gmat, Mat::rows(img, kk, n).t(), true, threads());
+                if want_x {
+                    let gxi = &mut gx[i * kk * n..][..kk * n];
+                    sgemm(gxi, wm.t(), gmat, false, threads());
+                }
+                continue;
+            }
+            with_scratch(kk * n, |cols| {
+                g.im2col(img, cols);
+                sgemm(&mut gw, gmat, Mat::rows(cols, kk, n).t(), true, threads());
+                if want_x {
+                    // The column buffer is free again: it receives wᵀ·g.
+                    sgemm(cols, wm.t(), gmat, false, threads());
+                    g.col2im(cols, &mut gx[i * g.c * g.h * g.w..][..g.c * g.h * g.w]);
+                }
+            });
+        }
+        let gx = if want_x {
+            Some(Tensor::from_vec(gx, x.shape(), x.device())?)
+        } else {
+            None
+        };
+        Ok((
+            gx,
+            Some(Tensor::from_vec(gw, w.shape(), w.device())?),
+            Some(Tensor::from_vec(gb, bias.shape(), bias.device())?),
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    fn values_of(shape: &[usize], seed: u64) -> Vec<f32> {
+        let n: usize = shape.iter().product();
+        (0..n as u64)
+            .map(|i| crate::checkpoint::formula_value("t", &[7, 7], seed * 1_000_003 + i))
+            .collect()
+    }
+
+    fn rel(a: &Tensor, b: &Tensor) -> f32 {
+        let d = crate::model::compare::max_abs_diff(a, b).unwrap();
+        let s = b
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        d / s.max(1e-30)
+    }
+
+    /// Result and gradients (x, w, b) of the fused op against candle's op-by-op graph
+    /// (`conv2d` + broadcast bias + ReLU), for a loss that weights every output differently.
+    #[test]
+    fn fused_conv_equals_candle_in_value_and_gradient() {
+        let dev = Device::Cpu;
+        for &(k, s, p, b, c, o, h, w, relu) in &[
+            (3, 1, 1, 2, 5, 4, 9, 7, true),
+            (3, 2, 1, 2, 5, 3, 9, 8, true),
+            (3, 2, 1, 1, 4, 3, 10, 7, false),
+            (1, 1, 0, 3, 6, 4, 5, 7, false),
+            (1, 2, 0, 2, 5, 3, 9, 7, true),
+            (3, 1, 1, 1, 1, 2, 3, 2, false),
+            (1, 1, 1, 1, 3, 2, 4, 4, true),
+        ] {
+            let x = Var::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
+            let wt = Var::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();
+            let bias = Var::from_vec(values_of(&[o], 3), o, &dev).unwrap();
+            let ours = conv2d_fused(x.as_tensor(), wt.as_tensor(), bias.as_tensor(), s, p, relu)
+                .unwrap();
+            let theirs = x
+                .as_tensor()
+                .conv2d(wt.as_tensor(), p, s, 1, 1)
+                .unwrap()
+                .broadcast_add(&bias.as_tensor().reshape((1, o, 1, 1)).unwrap())
+                .unwrap();
+            let theirs = if relu { theirs.relu().unwrap() } else { theirs };
+            assert_eq!(ours.dims(), theirs.dims());
+            let case = format!("k{k} s{s} p{p} b{b} relu {relu}");
+            assert!(rel(&ours, &theirs) < 1e-5, "{case}: value {}", rel(&ours, &theirs));
+            let weights = Tensor::from_vec(values_of(ours.dims(), 4), ours.dims(), &dev).unwrap();
+            let ga = (&ours * &weights).unwrap().sum_all().unwrap().backward().unwrap();
+            let gb = (&theirs * &weights).unwrap().sum_all().unwrap().backward().unwrap();
+            for (name, v) in [("x", &x), ("w", &wt), ("b", &bias)] {
+                let (a, r) = (ga.get(v).unwrap(), gb.get(v).unwrap());
+                assert!(rel(a, r) < 1e-5, "{case}: ∂{name} {}", rel(a, r));
+            }
+        }
+    }
+
+    #[test]
+    fn an_untracked_input_gets_no_gradient_and_bad_shapes_are_errors() {
+        let dev = Device::Cpu;
+        let x = Tensor::from_vec(values_of(&[1, 2, 4, 4], 1), (1, 2, 4, 4), &dev).unwrap();
+        let wt = Var::from_vec(values_of(&[3, 2, 3, 3], 2), (3, 2, 3, 3), &dev).unwrap();
+        let bias = Tensor::zeros(3, candle_core::DType::F32, &dev).unwrap();
+        let y = conv2d_fused(&x, wt.as_tensor(), &bias, 1, 1, true).unwrap();
+        let g = y.sum_all().unwrap().backward().unwrap();
+        assert!(g.get(&x).is_none());
+        assert!(g.get(wt.as_tensor()).is_some());
+        let bad = Tensor::zeros((1, 3, 4, 4), candle_core::DType::F32, &dev).unwrap();
+        assert!(conv2d_fused(&bad, wt.as_tensor(), &bias, 1, 1, false).is_err());
+    }
+}
