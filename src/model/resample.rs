@@ -66,12 +66,32 @@ impl AxisTaps {
 }
 
 /// `F.interpolate(x, size=(h, w), mode='bilinear', align_corners)` for NCHW `x`.
-/// Columns are interpolated first, then rows, as PyTorch's CPU kernel does.
+/// Columns are interpolated first, then rows, as PyTorch's CPU kernel does. On the CPU it is
+/// one op with its own backward ([`ResizeOp`]); elsewhere the op-by-op graph.
 pub fn resize_bilinear(x: &Tensor, h: usize, w: usize, align_corners: bool) -> Result<Tensor> {
-    let (_, _, h_in, w_in) = x.dims4()?;
-    if !x.track_op() && x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
-        return resize_direct(x, h, w, align_corners);
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        let (_, _, h_in, w_in) = x.dims4()?;
+        if (h, w) == (h_in, w_in) {
+            return Ok(x.clone());
+        }
+        let op = ResizeOp {
+            h,
+            w,
+            align_corners,
+        };
+        let x = x.contiguous()?;
+        return if x.track_op() {
+            x.apply_op1(op)
+        } else {
+            x.apply_op1_no_bwd(&op)
+        };
     }
+    resize_taps(x, h, w, align_corners)
+}
+
+/// The op-by-op form of [`resize_bilinear`] (index selections and weighted sums).
+fn resize_taps(x: &Tensor, h: usize, w: usize, align_corners: bool) -> Result<Tensor> {
+    let (_, _, h_in, w_in) = x.dims4()?;
     let taps = |n_in, n_out| {
         if align_corners {
             AxisTaps::align_corners(n_in, n_out)
@@ -92,73 +112,147 @@ pub fn resize_bilinear(x: &Tensor, h: usize, w: usize, align_corners: bool) -> R
     }
 }
 
-/// The same arithmetic in one pass over the output, planes split across threads (inference:
-/// no gradient).
-fn resize_direct(x: &Tensor, h: usize, w: usize, align_corners: bool) -> Result<Tensor> {
-    let x = x.contiguous()?;
-    let (n, c, h_in, w_in) = x.dims4()?;
-    let taps = |n_in, n_out| {
+/// Bilinear resize of every `[h_in, w_in]` plane to `[h, w]` (value and gradient).
+#[derive(Debug, Clone, Copy)]
+struct ResizeOp {
+    h: usize,
+    w: usize,
+    align_corners: bool,
+}
+
+impl ResizeOp {
+    fn taps(&self, n_in: usize, n_out: usize) -> Option<AxisTaps> {
         if n_in == n_out {
             None
-        } else if align_corners {
+        } else if self.align_corners {
             Some(AxisTaps::align_corners(n_in, n_out))
         } else {
             Some(AxisTaps::half_pixel(n_in, n_out))
         }
-    };
-    let (tw, th) = (taps(w_in, w), taps(h_in, h));
-    let planes = n * c;
-    let mut out = vec![0f32; planes * h * w];
-    let (storage, layout) = x.storage_and_layout();
-    let candle_core::Storage::Cpu(cpu) = &*storage else {
-        candle_core::bail!("resize_direct runs on the CPU only");
-    };
-    let Some((a, b)) = layout.contiguous_offsets() else {
-        candle_core::bail!("resize_direct needs a contiguous input");
-    };
-    let xd = &cpu.as_slice::<f32>()?[a..b];
-    // One input row resampled along the columns.
-    let row = |src: &[f32], dst: &mut [f32]| match &tw {
-        None => dst.copy_from_slice(src),
-        Some(t) => {
-            for (j, d) in dst.iter_mut().enumerate() {
-                *d = src[t.i0[j] as usize] * t.w0[j] + src[t.i1[j] as usize] * t.w1[j];
-            }
-        }
-    };
-    let plane = |p: usize, dst: &mut [f32]| {
-        let src = &xd[p * h_in * w_in..(p + 1) * h_in * w_in];
-        let (mut r0, mut r1) = (vec![0f32; w], vec![0f32; w]);
-        for (i, drow) in dst.chunks_mut(w).enumerate() {
-            match &th {
-                None => row(&src[i * w_in..(i + 1) * w_in], drow),
-                Some(t) => {
-                    let (i0, i1) = (t.i0[i] as usize, t.i1[i] as usize);
-                    row(&src[i0 * w_in..(i0 + 1) * w_in], &mut r0);
-                    row(&src[i1 * w_in..(i1 + 1) * w_in], &mut r1);
-                    for j in 0..w {
-                        drow[j] = r0[j] * t.w0[i] + r1[j] * t.w1[i];
-                    }
-                }
-            }
-        }
-    };
+    }
+}
+
+/// Runs `plane(p, dst)` for every plane, the planes split across candle's threads.
+fn for_planes(out: &mut [f32], plane_len: usize, plane: impl Fn(usize, &mut [f32]) + Sync) {
+    let planes = out.len() / plane_len.max(1);
     // candle's thread count (`RAYON_NUM_THREADS`, `cliport --threads`), not every core.
     let threads = candle_core::utils::get_num_threads().clamp(1, 8);
-    let threads = if planes * h * w < 1 << 16 { 1 } else { threads };
+    let threads = if out.len() < 1 << 16 { 1 } else { threads };
     let per = planes.div_ceil(threads).max(1);
+    if threads == 1 {
+        for (k, dst) in out.chunks_mut(plane_len).enumerate() {
+            plane(k, dst);
+        }
+        return;
+    }
     std::thread::scope(|sc| {
-        for (t, chunk) in out.chunks_mut(per * h * w).enumerate() {
+        for (t, chunk) in out.chunks_mut(per * plane_len).enumerate() {
             let plane = &plane;
             sc.spawn(move || {
-                for (k, dst) in chunk.chunks_mut(h * w).enumerate() {
+                for (k, dst) in chunk.chunks_mut(plane_len).enumerate() {
                     plane(t * per + k, dst);
                 }
             });
         }
     });
-    drop(storage);
-    Tensor::from_vec(out, (n, c, h, w), x.device())
+}
+
+fn contiguous_slice<'a>(s: &'a candle_core::CpuStorage, l: &candle_core::Layout) -> Result<&'a [f32]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
+        None => candle_core::bail!("resize: expected a contiguous tensor"),
+    }
+}
+
+impl candle_core::CustomOp1 for ResizeOp {
+    fn name(&self) -> &'static str {
+        "cliport-resize-bilinear"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s: &candle_core::CpuStorage,
+        l: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let (n, c, h_in, w_in) = l.shape().dims4()?;
+        let (h, w) = (self.h, self.w);
+        let xd = contiguous_slice(s, l)?;
+        let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
+        let mut out = vec![0f32; n * c * h * w];
+        // One input row resampled along the columns.
+        let row = |src: &[f32], dst: &mut [f32]| match &tw {
+            None => dst.copy_from_slice(src),
+            Some(t) => {
+                for (j, d) in dst.iter_mut().enumerate() {
+                    *d = src[t.i0[j] as usize] * t.w0[j] + src[t.i1[j] as usize] * t.w1[j];
+                }
+            }
+        };
+        for_planes(&mut out, h * w, |p, dst| {
+            let src = &xd[p * h_in * w_in..(p + 1) * h_in * w_in];
+            let (mut r0, mut r1) = (vec![0f32; w], vec![0f32; w]);
+            for (i, drow) in dst.chunks_mut(w).enumerate() {
+                match &th {
+                    None => row(&src[i * w_in..(i + 1) * w_in], drow),
+                    Some(t) => {
+                        let (i0, i1) = (t.i0[i] as usize, t.i1[i] as usize);
+                        row(&src[i0 * w_in..(i0 + 1) * w_in], &mut r0);
+                        row(&src[i1 * w_in..(i1 + 1) * w_in], &mut r1);
+                        for j in 0..w {
+                            drow[j] = r0[j] * t.w0[i] + r1[j] * t.w1[i];
+                        }
+                    }
+                }
+            }
+        });
+        Ok((candle_core::CpuStorage::F32(out), (n, c, h, w).into()))
+    }
+
+    /// The adjoint: each output gradient goes back to the (up to four) inputs it was made
+    /// from, with the same weights (rows first, then columns).
+    fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let (n, c, h_in, w_in) = x.dims4()?;
+        let (h, w) = (self.h, self.w);
+        let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
+        let grad = grad.contiguous()?;
+        let (gs, gl) = grad.storage_and_layout();
+        let candle_core::Storage::Cpu(gcpu) = &*gs else {
+            candle_core::bail!("resize: the gradient is not on the CPU");
+        };
+        let gd = contiguous_slice(gcpu, gl)?;
+        let mut gx = vec![0f32; n * c * h_in * w_in];
+        for_planes(&mut gx, h_in * w_in, |p, dst| {
+            let g = &gd[p * h * w..(p + 1) * h * w];
+            // Rows: [h, w] → [h_in, w].
+            let mut mid = vec![0f32; h_in * w];
+            match &th {
+                None => mid.copy_from_slice(g),
+                Some(t) => {
+                    for (i, grow) in g.chunks(w).enumerate() {
+                        let (i0, i1) = (t.i0[i] as usize, t.i1[i] as usize);
+                        for (j, &v) in grow.iter().enumerate() {
+                            mid[i0 * w + j] += v * t.w0[i];
+                            mid[i1 * w + j] += v * t.w1[i];
+                        }
+                    }
+                }
+            }
+            // Columns: [h_in, w] → [h_in, w_in].
+            for (mrow, drow) in mid.chunks(w).zip(dst.chunks_mut(w_in)) {
+                match &tw {
+                    None => drow.copy_from_slice(mrow),
+                    Some(t) => {
+                        for (j, &v) in mrow.iter().enumerate() {
+                            drow[t.i0[j] as usize] += v * t.w0[j];
+                            drow[t.i1[j] as usize] += v * t.w1[j];
+                        }
+                    }
+                }
+            }
+        });
+        drop(gs);
+        Ok(Some(Tensor::from_vec(gx, x.shape(), x.device())?))
+    }
 }
 
 /// `nn.UpsamplingBilinear2d(scale_factor=2)` / `Up`'s upsample: bilinear ×2, `align_corners=True`.
@@ -173,6 +267,30 @@ mod tests {
 
     fn t(v: &[f32], h: usize, w: usize) -> Tensor {
         Tensor::from_slice(v, (1, 1, h, w), &Device::Cpu).unwrap()
+    }
+
+    /// The fused op against the op-by-op graph: the same values, the same gradients.
+    #[test]
+    fn fused_op_equals_the_op_by_op_graph_in_value_and_gradient() {
+        let v: Vec<f32> = (0..2 * 3 * 5 * 7)
+            .map(|i| ((i * 37) % 23) as f32 * 0.37 - 3.0)
+            .collect();
+        let x = candle_core::Var::from_vec(v, (2, 3, 5, 7), &Device::Cpu).unwrap();
+        for &(h, w, ac) in &[(10, 14, true), (4, 6, false), (5, 9, false), (11, 7, true), (3, 7, false)] {
+            let ours = resize_bilinear(x.as_tensor(), h, w, ac).unwrap();
+            let theirs = resize_taps(x.as_tensor(), h, w, ac).unwrap();
+            let d = crate::model::compare::max_abs_diff(&ours, &theirs).unwrap();
+            assert!(d <= 1e-6, "{h}x{w} ac={ac}: value {d}");
+            let n: usize = ours.dims().iter().product();
+            let wts: Vec<f32> = (0..n).map(|i| ((i * 13) % 7) as f32 - 2.5).collect();
+            let wts = Tensor::from_vec(wts, ours.dims(), &Device::Cpu).unwrap();
+            let ga = (&ours * &wts).unwrap().sum_all().unwrap().backward().unwrap();
+            let gb = (&theirs * &wts).unwrap().sum_all().unwrap().backward().unwrap();
+            let (ga, gb) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());
+            let scale = gb.abs().unwrap().flatten_all().unwrap().max(0).unwrap();
+            let d = crate::model::compare::max_abs_diff(ga, gb).unwrap();
+            assert!(d <= 1e-5 * scale.to_scalar::<f32>().unwrap(), "{h}x{w} ac={ac}: gradient {d}");
+        }
     }
 
     #[test]
