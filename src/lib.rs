@@ -20,6 +20,7 @@
 //! ```
 
 pub mod agent;
+pub mod allocator;
 pub mod atomic_file;
 pub mod checkpoint;
 pub mod clip;
