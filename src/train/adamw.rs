@@ -31,8 +31,8 @@ impl Default for AdamWParams {
 struct Slot {
     name: String,
     var: Var,
-    m: Tensor,
-    v: Tensor,
+    m: Vec<f32>,
+    v: Vec<f32>,
 }
 
 /// The optimiser over named variables.
@@ -51,9 +51,13 @@ impl AdamW {
         let slots = vars
             .into_iter()
             .map(|(name, var)| {
-                let m = var.zeros_like()?;
-                let v = var.zeros_like()?;
-                Ok(Slot { name, var, m, v })
+                let n = var.elem_count();
+                Ok(Slot {
+                    name,
+                    var,
+                    m: vec![0.0; n],
+                    v: vec![0.0; n],
+                })
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Self {
@@ -73,23 +77,35 @@ impl AdamW {
     }
 
     /// One update from the gradients (variables without a gradient keep their value and moments).
+    /// One fused pass per variable over its values, moments and gradient (the same f32
+    /// arithmetic, in the same order, as the tensor expression in the tests).
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
         self.t += 1;
         let p = self.params;
-        let bc1 = 1.0 - p.beta1.powi(self.t as i32);
-        let bc2 = 1.0 - p.beta2.powi(self.t as i32);
+        let bc1 = (1.0 - p.beta1.powi(self.t as i32)) as f32;
+        let bc2 = (1.0 - p.beta2.powi(self.t as i32)) as f32;
+        let (b1, b2) = (p.beta1 as f32, p.beta2 as f32);
+        let (c1, c2) = ((1.0 - p.beta1) as f32, (1.0 - p.beta2) as f32);
+        let (lr, eps) = (p.lr as f32, p.eps as f32);
+        let decay = (1.0 - p.lr * p.weight_decay) as f32;
         for s in &mut self.slots {
             let Some(g) = grads.get(s.var.as_tensor()) else {
                 continue;
             };
-            // Gradients carry the graph of the step that made them: the moments must not, or
-            // every step's graph stays alive through them (memory grows without bound).
-            let g = g.detach();
-            s.m = ((&s.m * p.beta1)? + (&g * (1.0 - p.beta1))?)?.detach();
-            s.v = ((&s.v * p.beta2)? + (g.sqr()? * (1.0 - p.beta2))?)?.detach();
-            let update = ((&s.m / bc1)? / ((&s.v / bc2)?.sqrt()? + p.eps)?)?;
-            let theta = (s.var.as_tensor() * (1.0 - p.lr * p.weight_decay))?;
-            s.var.set(&(theta - (update * p.lr)?)?)?;
+            let g = g.flatten_all()?.to_vec1::<f32>()?;
+            let mut theta = s.var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+            if g.len() != theta.len() {
+                candle_core::bail!("gradient of `{}` has {} values for {}", s.name, g.len(), theta.len());
+            }
+            for (((x, m), v), g) in theta.iter_mut().zip(&mut s.m).zip(&mut s.v).zip(&g) {
+                *m = *m * b1 + *g * c1;
+                *v = *v * b2 + (*g * *g) * c2;
+                let update = (*m / bc1) / ((*v / bc2).sqrt() + eps);
+                *x = *x * decay - update * lr;
+            }
+            let shape = s.var.as_tensor().shape().clone();
+            s.var
+                .set(&Tensor::from_vec(theta, shape, s.var.as_tensor().device())?)?;
         }
         Ok(())
     }
@@ -98,8 +114,12 @@ impl AdamW {
     pub fn state(&self) -> HashMap<String, Tensor> {
         let mut out = HashMap::new();
         for s in &self.slots {
-            out.insert(format!("m.{}", s.name), s.m.clone());
-            out.insert(format!("v.{}", s.name), s.v.clone());
+            let t = s.var.as_tensor();
+            for (kind, data) in [("m", &s.m), ("v", &s.v)] {
+                if let Ok(x) = Tensor::from_slice(data, t.shape(), t.device()) {
+                    out.insert(format!("{kind}.{}", s.name), x);
+                }
+            }
         }
         out
     }
@@ -111,7 +131,9 @@ impl AdamW {
             for (kind, slot) in [("m", &mut s.m), ("v", &mut s.v)] {
                 let key = format!("{kind}.{}", s.name);
                 match state.get(&key) {
-                    Some(x) if x.dims() == s.var.dims() => *slot = x.clone(),
+                    Some(x) if x.dims() == s.var.dims() => {
+                        *slot = x.to_dtype(candle_core::DType::F32)?.flatten_all()?.to_vec1()?
+                    }
                     Some(x) => candle_core::bail!(
                         "optimiser state `{key}` has shape {:?}, expected {:?}",
                         x.dims(),
@@ -155,5 +177,68 @@ mod tests {
         other.restore(&state, opt.steps()).unwrap();
         assert_eq!(other.steps(), 200);
         assert!(other.restore(&HashMap::new(), 0).is_err());
+    }
+
+    /// The op-by-op AdamW update the fused loop replaces.
+    fn reference_update(
+        x: &Tensor,
+        m: &Tensor,
+        v: &Tensor,
+        g: &Tensor,
+        p: AdamWParams,
+        t: i32,
+    ) -> (Tensor, Tensor, Tensor) {
+        let bc1 = 1.0 - p.beta1.powi(t);
+        let bc2 = 1.0 - p.beta2.powi(t);
+        let m = ((m * p.beta1).unwrap() + (g * (1.0 - p.beta1)).unwrap()).unwrap();
+        let v = ((v * p.beta2).unwrap() + (g.sqr().unwrap() * (1.0 - p.beta2)).unwrap()).unwrap();
+        let update = ((&m / bc1).unwrap()
+            / ((&v / bc2).unwrap().sqrt().unwrap() + p.eps).unwrap())
+        .unwrap();
+        let theta = (x * (1.0 - p.lr * p.weight_decay)).unwrap();
+        ((theta - (update * p.lr).unwrap()).unwrap(), m, v)
+    }
+
+    #[test]
+    fn fused_update_equals_the_tensor_expression() {
+        let dev = Device::Cpu;
+        let init: Vec<f32> = (0..50).map(|i| ((i * 7 % 13) as f32 - 6.0) / 3.0).collect();
+        let x = Var::from_vec(init.clone(), (5, 10), &dev).unwrap();
+        let p = AdamWParams {
+            lr: 3e-3,
+            weight_decay: 0.1,
+            eps: 1e-12,
+            ..Default::default()
+        };
+        let mut opt = AdamW::new(vec![("x".into(), x.clone())], p).unwrap();
+        let mut rx = Tensor::from_vec(init, (5, 10), &dev).unwrap();
+        let mut rm = rx.zeros_like().unwrap();
+        let mut rv = rx.zeros_like().unwrap();
+        for t in 1..=5 {
+            // loss = Σ x³ / 3 + Σ x: gradient x² + 1 (computed by candle).
+            let xt = x.as_tensor();
+            let loss = ((xt.powf(3.0).unwrap().sum_all().unwrap() / 3.0).unwrap()
+                + xt.sum_all().unwrap())
+            .unwrap();
+            let g = (rx.sqr().unwrap() + 1.0).unwrap();
+            opt.step(&loss.backward().unwrap()).unwrap();
+            (rx, rm, rv) = reference_update(&rx, &rm, &rv, &g, p, t);
+            let d = (x.as_tensor() - &rx)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            let scale = rx.abs().unwrap().flatten_all().unwrap().max(0).unwrap();
+            let scale = scale.to_scalar::<f32>().unwrap();
+            assert!(d <= 1e-5 * scale, "step {t}: {d}");
+        }
+        let st = opt.state();
+        let dm = (&st["m.x"] - &rm).unwrap().abs().unwrap().flatten_all().unwrap();
+        assert!(dm.max(0).unwrap().to_scalar::<f32>().unwrap() < 1e-5);
     }
 }
