@@ -81,6 +81,31 @@ impl Attention {
             .ok_or_else(|| candle_core::Error::Msg("no attention output".into()))
     }
 
+    /// Pick logits `[B, H, W]` of a batch of raw images `[B, 6, H, W]` with one sentence
+    /// feature per image `l [B, embed]` (training): every image gets exactly the logits
+    /// [`Self::forward`] gives it alone, in either BatchNorm mode.
+    pub fn forward_batch(&self, img: &Tensor, l: &Tensor, bn: BnMode) -> Result<Tensor> {
+        let (b, _, _, _) = img.dims4()?;
+        if l.dim(0)? != b {
+            candle_core::bail!("{b} images need {b} sentence features, got {}", l.dim(0)?);
+        }
+        let x = self.stream_input(img)?;
+        let (_, _, sh, sw) = x.dims4()?;
+        let (x1, lat) = self.spatial.forward(&x)?;
+        let v = self.semantic.visual(&x)?;
+        let x2 = self
+            .semantic
+            .decode(&v, &lat, l, bn, sh, sw, &mut |_, _| {})?;
+        let logits = self.fusion.forward(&x1, &x2)?;
+        let logits = match &self.warp {
+            Some(t) => t.apply(&logits)?,
+            None => logits,
+        };
+        let (h, w) = self.in_shape;
+        let (pr, pc) = self.padding();
+        logits.narrow(2, pr, h)?.narrow(3, pc, w)?.squeeze(1)
+    }
+
     /// Pick logits for several BatchNorm modes at once (the spatial stream and CLIP are
     /// mode-independent and run once). `trace(mode, name, tensor)` sees the stream outputs
     /// (`spatial_out`, `lat0`…`lat5`, `semantic_out`) and the decoder checkpoints.

@@ -71,10 +71,21 @@ impl LangMult {
         })
     }
 
-    /// `x [B, C, H, W]`, `l [1, lang_dim]` (the sentence feature).
+    /// `x [N, C, H, W]`, `l [G, lang_dim]`: one sentence feature per sample of a batch, sample
+    /// `g` owning the `N/G` consecutive entries `g·N/G ..` of `x` (one image, or the crops of
+    /// one pick). `G = 1` broadcasts one instruction over every entry, as the original does.
     pub fn forward(&self, x: &Tensor, l: &Tensor) -> Result<Tensor> {
         let p = self.proj.forward(l)?;
-        let c = p.dim(1)?;
-        x.broadcast_mul(&p.reshape((1, c, 1, 1))?)
+        let (g, c) = p.dims2()?;
+        if g == 1 {
+            return x.broadcast_mul(&p.reshape((1, c, 1, 1))?);
+        }
+        let (n, cx, h, w) = x.dims4()?;
+        if n % g != 0 {
+            candle_core::bail!("{g} sentence features cannot be shared by {n} entries");
+        }
+        x.reshape((g, n / g, cx, h * w))?
+            .broadcast_mul(&p.reshape((g, 1, c, 1))?)?
+            .reshape((n, cx, h, w))
     }
 }

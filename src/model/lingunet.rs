@@ -53,7 +53,8 @@ impl Up {
         })
     }
 
-    fn forward(&self, x: &Tensor, skip: &Tensor, bn: BnMode) -> Result<Tensor> {
+    /// `groups`: independent samples in the batch (see [`BatchNorm2d::forward_grouped`]).
+    fn forward(&self, x: &Tensor, skip: &Tensor, bn: BnMode, groups: usize) -> Result<Tensor> {
         let x = upsample2x(x)?;
         let (_, _, sh, sw) = skip.dims4()?;
         let (_, _, xh, xw) = x.dims4()?;
@@ -66,8 +67,13 @@ impl Up {
             x
         };
         let x = Tensor::cat(&[skip, &x], 1)?;
-        let x = self.bn_a.forward(&self.conv_a.forward(&x)?, bn)?.relu()?;
-        self.bn_b.forward(&self.conv_b.forward(&x)?, bn)?.relu()
+        let x = self
+            .bn_a
+            .forward_grouped(&self.conv_a.forward(&x)?, bn, groups)?
+            .relu()?;
+        self.bn_b
+            .forward_grouped(&self.conv_b.forward(&x)?, bn, groups)?
+            .relu()
     }
 }
 
@@ -123,7 +129,9 @@ impl LingUNetDecoder {
     }
 
     /// Decodes CLIP features `v`, the spatial laterals `lat` (layer5 … layer10 outputs) and the
-    /// sentence feature `l [1, lang]` to the stream output `[N, out, h, w]`.
+    /// sentence feature `l [G, lang]` to the stream output `[N, out, h, w]`. A batch holds `G`
+    /// independent samples (one sentence feature each, `N/G` consecutive entries each); in
+    /// batch-statistics mode each sample's BatchNorms see only its own entries.
     #[allow(clippy::too_many_arguments)]
     pub fn forward(
         &self,
@@ -153,7 +161,8 @@ impl LingUNetDecoder {
         if lat.len() != 6 {
             candle_core::bail!("LingUNet needs 6 laterals, got {}", lat.len());
         }
-        let x = self.conv1.forward(&v.layer4)?.relu()?;
+        let groups = l.dim(0)?;
+        let x = self.conv1.forward_relu(&v.layer4)?;
         trace("conv1", &x);
         let x = self.lang[0].forward(&x, l)?;
         let skips = [&v.layer3, &v.layer2, &v.layer1];
@@ -162,7 +171,7 @@ impl LingUNetDecoder {
             if i > 0 {
                 x = self.lang[i].forward(&x, l)?;
             }
-            x = self.up[i].forward(&x, skips[i], bn)?;
+            x = self.up[i].forward(&x, skips[i], bn, groups)?;
             x = self.lat_fusion[i].forward(&x, &lat[i])?;
             trace(&format!("lat_fusion{}", i + 1), &x);
         }

@@ -38,11 +38,52 @@ impl BatchNorm2d {
 
     /// Normalises `x [N, C, H, W]` with the statistics `mode` selects.
     pub fn forward(&self, x: &Tensor, mode: BnMode) -> Result<Tensor> {
-        let (mean, var) = match mode {
-            BnMode::Running => (self.running_mean.clone(), self.running_var.clone()),
-            BnMode::Batch => batch_statistics(x)?,
-        };
-        self.normalise(x, &mean, &var)
+        self.forward_grouped(x, mode, 1)
+    }
+
+    /// As [`Self::forward`] for a batch of `groups` independent samples, each owning `N/groups`
+    /// consecutive entries of `x` (one image, or the R crops of one pick). In batch-statistics
+    /// mode each sample is normalised with its own statistics, over its entries × H × W: a batch
+    /// of B samples gives every sample exactly what a call on that sample alone would.
+    /// `groups == 1` is PyTorch's BatchNorm over the whole of N × H × W.
+    pub fn forward_grouped(&self, x: &Tensor, mode: BnMode, groups: usize) -> Result<Tensor> {
+        match mode {
+            BnMode::Running => {
+                self.normalise(x, &self.running_mean.clone(), &self.running_var.clone())
+            }
+            BnMode::Batch if groups <= 1 => {
+                let (mean, var) = batch_statistics(x)?;
+                self.normalise(x, &mean, &var)
+            }
+            BnMode::Batch => {
+                let (n, c, h, w) = x.dims4()?;
+                if n % groups != 0 {
+                    candle_core::bail!("BatchNorm: {n} entries cannot form {groups} groups");
+                }
+                let per = n / groups;
+                // [G, per, C, H·W] → per-(group, channel) statistics over per × H × W.
+                let xg = x.reshape((groups, per, c, h * w))?;
+                let x64 = xg
+                    .to_dtype(DType::F64)?
+                    .transpose(1, 2)?
+                    .contiguous()?
+                    .reshape((groups, c, per * h * w))?;
+                let mean = x64.mean_keepdim(2)?;
+                let var = x64.broadcast_sub(&mean)?.sqr()?.mean(2)?;
+                let (mean, var) = (
+                    mean.squeeze(2)?.to_dtype(x.dtype())?,
+                    var.to_dtype(x.dtype())?,
+                );
+                let scale = self
+                    .weight
+                    .unsqueeze(0)?
+                    .broadcast_div(&(var + self.eps)?.sqrt()?)?;
+                let shift = self.bias.unsqueeze(0)?.broadcast_sub(&(mean * &scale)?)?;
+                xg.broadcast_mul(&scale.reshape((groups, 1, c, 1))?)?
+                    .broadcast_add(&shift.reshape((groups, 1, c, 1))?)?
+                    .reshape((n, c, h, w))
+            }
+        }
     }
 
     /// `x` normalised with the given per-channel mean and variance, then scaled and shifted.
@@ -101,5 +142,37 @@ mod tests {
             .unwrap();
         assert_eq!(yr[0], 0.0);
         assert_eq!(yr[2], 3.0);
+    }
+
+    #[test]
+    fn grouped_batch_statistics_equal_separate_calls() {
+        let dev = Device::Cpu;
+        let bn = BatchNorm2d {
+            weight: Tensor::new(&[1.5f32, 0.5, 2.0], &dev).unwrap(),
+            bias: Tensor::new(&[0.1f32, -1.0, 0.3], &dev).unwrap(),
+            running_mean: Tensor::zeros(3, DType::F32, &dev).unwrap(),
+            running_var: Tensor::ones(3, DType::F32, &dev).unwrap(),
+            eps: 1e-5,
+        };
+        let v: Vec<f32> = (0..6 * 3 * 4 * 5)
+            .map(|i| ((i * 37 % 101) as f32 / 13.0).sin() * (1.0 + (i % 7) as f32))
+            .collect();
+        let x = Tensor::from_vec(v, (6, 3, 4, 5), &dev).unwrap();
+        // Three samples of two entries each.
+        let grouped = bn.forward_grouped(&x, BnMode::Batch, 3).unwrap();
+        for g in 0..3 {
+            let alone = bn.forward(&x.narrow(0, 2 * g, 2).unwrap(), BnMode::Batch).unwrap();
+            let d = crate::model::compare::max_abs_diff(&grouped.narrow(0, 2 * g, 2).unwrap(), &alone)
+                .unwrap();
+            assert!(d < 1e-5, "group {g}: {d}");
+        }
+        // One group is the plain BatchNorm; groups must divide N.
+        let one = bn.forward_grouped(&x, BnMode::Batch, 1).unwrap();
+        let plain = bn.forward(&x, BnMode::Batch).unwrap();
+        assert_eq!(crate::model::compare::max_abs_diff(&one, &plain).unwrap(), 0.0);
+        assert!(bn.forward_grouped(&x, BnMode::Batch, 4).is_err());
+        // Grouped statistics differ from whole-batch ones (the test can fail).
+        let d = crate::model::compare::max_abs_diff(&grouped, &plain).unwrap();
+        assert!(d > 1e-3, "{d}");
     }
 }

@@ -124,6 +124,44 @@ impl Transport {
         Ok(TransportFeatures { key, kernel })
     }
 
+    /// Features of a batch (training): raw images `[B, 6, H, W]`, one pick pixel and one
+    /// sentence feature per image (`l_key`, `l_query`: `[B, embed]`). The key map is
+    /// `[B, out, H+2p, W+2p]`, the kernels `[B·R, out, 2p, 2p]` (sample b's R kernels from
+    /// `b·R`); each sample gets what [`Self::features`] gives it alone, in either BatchNorm mode
+    /// (in batch-statistics mode a sample's R crops share their statistics, as there).
+    pub fn features_batch(
+        &self,
+        img: &Tensor,
+        picks: &[Pixel],
+        l_key: &Tensor,
+        l_query: &Tensor,
+        bn: BnMode,
+    ) -> Result<TransportFeatures> {
+        let (b, _, _, _) = img.dims4()?;
+        if picks.len() != b || l_key.dim(0)? != b || l_query.dim(0)? != b {
+            candle_core::bail!(
+                "a batch of {b} images needs {b} picks and sentence features, got {}, {}, {}",
+                picks.len(),
+                l_key.dim(0)?,
+                l_query.dim(0)?
+            );
+        }
+        for &p in picks {
+            self.check_pick(p)?;
+        }
+        let padded = self.padded(img)?;
+        let crops = picks
+            .iter()
+            .enumerate()
+            .map(|(i, &p)| self.crops(&padded.narrow(0, i, 1)?, p))
+            .collect::<Result<Vec<_>>>()?;
+        let crops = Tensor::cat(&crops, 0)?;
+        let kernel = self.kernel(&crops, l_query, bn)?;
+        drop(crops);
+        let key = self.key(&padded, l_key, bn)?;
+        Ok(TransportFeatures { key, kernel })
+    }
+
     /// Features for several BatchNorm modes at once: the spatial streams and CLIP are
     /// mode-independent and run once, only the decoders run per mode.
     pub fn features_modes(
