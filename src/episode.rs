@@ -43,6 +43,10 @@ pub struct StepRecord {
     pub expert: Option<Action>,
     /// What the suction primitive did with it (what the tip touched, what it held).
     pub outcome: PrimitiveOutcome,
+    /// Observation cells (`row · 320 + col`) the scripted expert could have drawn the pick of
+    /// its action from (the visible top of the object it picks): the soft pick label. Only for
+    /// steps with an expert action (the oracle's, or a relabelling label).
+    pub pick_cells: Option<Vec<u32>>,
     /// Cumulative reward after this action.
     pub reward: f64,
 }
@@ -154,6 +158,11 @@ pub fn run_prepared_episode(
                 }
             }
         };
+        let labelled = match &policy {
+            Policy::Oracle => Some(&action),
+            _ => expert.as_ref(),
+        };
+        let pick_cells = labelled.map(|a| world.pick_cells(a.pick_px));
         // The primitive settles the world afterwards (spec §5.4).
         let outcome = world.pick_place(&action.pick, &action.place);
         last_missed = outcome.picked.is_none();
@@ -175,6 +184,7 @@ pub fn run_prepared_episode(
                 action,
                 expert,
                 outcome,
+                pick_cells,
                 reward,
             },
             affordances,

@@ -5,6 +5,8 @@
 //! before each action and after the last one; `pick_pose`, `place_pose` f64 [T, 7]
 //! (x, y, z, qx, qy, qz, qw); `pick_px`, `place_px` i64 [T, 2] (row, col); `rot_index` i64 [T];
 //! `confidence` f32 [T, 2] (pick, place); `reward` f64 [T] (gain of each action).
+//! Optional: `pick_mask` u8 [T, 320, 160], 1 on every cell the expert could have picked for
+//! its action (the visible top of the object it picks; files from before it lack it).
 //! Metadata (strings): `format` = [`FORMAT`], `task`, `seed`, `split`, `instructions` (JSON list,
 //! one per action), `total_reward`, `steps`.
 //!
@@ -38,6 +40,9 @@ pub struct EpisodeData {
     /// Reward gained by each action.
     pub rewards: Vec<f64>,
     pub total_reward: f64,
+    /// For each action, the observation cells (`row · 320 + col`, increasing) the expert could
+    /// have drawn its pick from; `None` for files written before masks were stored.
+    pub pick_cells: Option<Vec<Vec<u32>>>,
 }
 
 impl EpisodeData {
@@ -46,7 +51,7 @@ impl EpisodeData {
         let records = steps
             .into_iter()
             .zip(result.rewards.iter().copied())
-            .map(|(s, gain)| (s.obs, s.instruction, s.action, gain));
+            .map(|(s, gain)| (s.obs, s.instruction, s.action, s.pick_cells, gain));
         Self::from_records(split, records, result)
     }
 
@@ -67,25 +72,31 @@ impl EpisodeData {
             let gain = s.reward - previous_total;
             previous_total = s.reward;
             let label = s.expert.filter(|_| !repeat)?;
-            Some((s.obs, s.instruction, label, gain))
+            Some((s.obs, s.instruction, label, s.pick_cells, gain))
         });
         Self::from_records(split, records, result)
     }
 
-    /// (observation, instruction, action, reward gained) per stored step, then the result's
-    /// final observation.
+    /// (observation, instruction, action, the expert's pick cells, reward gained) per stored
+    /// step, then the result's final observation. Pick cells are kept only when every step has
+    /// them.
     fn from_records(
         split: &str,
-        records: impl Iterator<Item = (Observation, String, Action, f64)>,
+        records: impl Iterator<Item = (Observation, String, Action, Option<Vec<u32>>, f64)>,
         result: &EpisodeResult,
     ) -> Self {
         let (mut observations, mut instructions, mut actions, mut rewards) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for (obs, instruction, action, gain) in records {
+        let mut cells = Some(Vec::new());
+        for (obs, instruction, action, c, gain) in records {
             observations.push(obs);
             instructions.push(instruction);
             actions.push(action);
             rewards.push(gain);
+            cells = cells.zip(c).map(|(mut all, c)| {
+                all.push(c);
+                all
+            });
         }
         observations.push(result.final_observation.clone());
         Self {
@@ -97,6 +108,7 @@ impl EpisodeData {
             actions,
             rewards,
             total_reward: result.total_reward,
+            pick_cells: cells,
         }
     }
 
@@ -172,7 +184,27 @@ pub fn write_episode(path: &Path, ep: &EpisodeData) -> Result<(), DataError> {
             .flat_map(|a| [a.pick_confidence, a.place_confidence]),
     );
     let reward = bytes_f64(ep.rewards.iter().copied());
-    let tensors: Vec<(&str, TensorView)> = vec![
+    let mask: Option<Vec<u8>> = match &ep.pick_cells {
+        Some(cells) if cells.len() != t => {
+            return Err(wr(std::io::Error::other(format!(
+                "{} pick masks for {t} actions",
+                cells.len()
+            ))))
+        }
+        Some(cells) => {
+            let mut m = vec![0u8; t * OBS_H * OBS_W];
+            for (i, c) in cells.iter().enumerate() {
+                for &k in c {
+                    if let Some(v) = m.get_mut(i * OBS_H * OBS_W + k as usize) {
+                        *v = 1;
+                    }
+                }
+            }
+            Some(m)
+        }
+        None => None,
+    };
+    let mut tensors: Vec<(&str, TensorView)> = vec![
         (
             "color",
             TensorView::new(Dtype::U8, vec![t + 1, OBS_H, OBS_W, 3], &color)
@@ -212,6 +244,12 @@ pub fn write_episode(path: &Path, ep: &EpisodeData) -> Result<(), DataError> {
             TensorView::new(Dtype::F64, vec![ep.rewards.len()], &reward).map_err(layout(path))?,
         ),
     ];
+    if let Some(m) = &mask {
+        tensors.push((
+            "pick_mask",
+            TensorView::new(Dtype::U8, vec![t, OBS_H, OBS_W], m).map_err(layout(path))?,
+        ));
+    }
     let meta: HashMap<String, String> = [
         ("format", FORMAT.to_string()),
         ("task", ep.task.clone()),
@@ -327,6 +365,21 @@ pub fn read_episode(path: &Path) -> Result<EpisodeData, DataError> {
             place_confidence: conf[2 * i + 1],
         })
         .collect();
+    let pick_cells = match st.tensor("pick_mask") {
+        Err(_) => None,
+        Ok(_) => {
+            let m = tensor("pick_mask", Dtype::U8, &[steps, OBS_H, OBS_W])?;
+            Some(
+                m.chunks_exact(cell)
+                    .map(|plane| {
+                        (0..cell as u32)
+                            .filter(|&k| plane[k as usize] != 0)
+                            .collect()
+                    })
+                    .collect(),
+            )
+        }
+    };
     let instructions: Vec<String> = serde_json::from_str(&get("instructions")?)
         .map_err(|e| bad(format!("metadata `instructions`: {e}")))?;
     if instructions.len() != steps {
@@ -348,6 +401,7 @@ pub fn read_episode(path: &Path) -> Result<EpisodeData, DataError> {
         total_reward: get("total_reward")?
             .parse()
             .map_err(|_| bad("metadata `total_reward` is not a number".into()))?,
+        pick_cells,
     })
 }
 
@@ -377,6 +431,7 @@ mod tests {
             actions: vec![action],
             rewards: vec![1.0],
             total_reward: 1.0,
+            pick_cells: Some(vec![vec![192 * 160 + 79, 192 * 160 + 80, 193 * 160 + 80]]),
         }
     }
 
@@ -389,6 +444,13 @@ mod tests {
         assert_eq!(read_episode(&path).unwrap(), ep);
         // Only the episode file is left: no temporary files.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        // Files without masks (written before them) read back without.
+        let old = EpisodeData {
+            pick_cells: None,
+            ..ep
+        };
+        write_episode(&path, &old).unwrap();
+        assert_eq!(read_episode(&path).unwrap().pick_cells, None);
     }
 
     #[test]

@@ -52,6 +52,29 @@ pub fn to_model(p: Pixel, stride: usize) -> Pixel {
     Pixel::new(p.row / s, p.col / s)
 }
 
+/// Observation cells (`row · OBS_W + col`) as a distribution over the model's grid (`w`
+/// columns, stride `s`): each coarse cell weighted by how many of the cells fall in it, as flat
+/// indices `row · w + col` in increasing order.
+pub fn cells_to_model(cells: &[u32], stride: usize, w: usize) -> Vec<(usize, f32)> {
+    let s = stride.max(1);
+    let mut idx: Vec<usize> = cells
+        .iter()
+        .map(|&k| {
+            let (r, c) = (k as usize / OBS_W, k as usize % OBS_W);
+            (r / s) * w + c / s
+        })
+        .collect();
+    idx.sort_unstable();
+    let mut out: Vec<(usize, f32)> = Vec::new();
+    for i in idx {
+        match out.last_mut() {
+            Some((j, n)) if *j == i => *n += 1.0,
+            _ => out.push((i, 1.0)),
+        }
+    }
+    out
+}
+
 /// The observation pixel at the centre of coarse cell `p`.
 pub fn to_observation(p: Pixel, stride: usize) -> Pixel {
     let s = stride.max(1);

@@ -438,6 +438,20 @@ impl World {
         self.top_down_with(TASK_Z_MAX, Background::Table, RaySampling::Corner)
     }
 
+    /// The cells (`row · OBS_W + col`, increasing) the scripted expert draws a pick from when it
+    /// picks the object owning cell `px` in [`Self::oracle_map`] (that object's visible top);
+    /// empty when no object owns `px`. This is the soft pick label of the expert's action.
+    pub fn pick_cells(&self, px: crate::render::Pixel) -> Vec<u32> {
+        let map = self.oracle_map();
+        let k = px.row * crate::render::OBS_W + px.col;
+        match map.owner.get(k).copied().flatten() {
+            Some(id) => (0..map.owner.len() as u32)
+                .filter(|&i| map.owner[i as usize] == Some(id))
+                .collect(),
+            None => Vec::new(),
+        }
+    }
+
     /// The policy observation (spec §3): colour (shaded albedo, table 47) and height maps over
     /// the observation bounds, by vertical ray casts.
     pub fn observe(&self) -> Observation {

@@ -28,6 +28,42 @@ pub fn one_hot_ce(logits: &Tensor, target: usize) -> Result<HeadLoss> {
     })
 }
 
+/// Loss of logits (flattened in C order) against the distribution `target` (flat index,
+/// weight; weights are normalised to sum 1): `(lse − Σ q·x) / n`, which is [`one_hot_ce`] for a
+/// single index. `nll` is the cross-entropy −Σ q·log p.
+pub fn soft_ce(logits: &Tensor, target: &[(usize, f32)]) -> Result<HeadLoss> {
+    let flat = logits.flatten_all()?;
+    let n = flat.dim(0)?;
+    let total: f32 = target.iter().map(|&(_, w)| w).sum();
+    if target.is_empty() || !(total > 0.0) {
+        candle_core::bail!("a soft label needs at least one cell of positive weight");
+    }
+    if let Some(&(i, _)) = target.iter().find(|&&(i, _)| i >= n) {
+        candle_core::bail!("label index {i} outside the {n} logits");
+    }
+    if target.len() == 1 {
+        return one_hot_ce(logits, target[0].0);
+    }
+    let mut q = vec![0f32; n];
+    for &(i, w) in target {
+        q[i] += w / total;
+    }
+    let q = Tensor::from_vec(q, n, logits.device())?;
+    let m = flat.max(0)?.detach();
+    let lse = (flat.broadcast_sub(&m)?.exp()?.sum_all()?.log()? + &m)?;
+    let nll = (lse - (flat * q)?.sum_all()?)?;
+    Ok(HeadLoss {
+        nll: nll.to_scalar::<f32>()?,
+        loss: (nll / n as f64)?,
+    })
+}
+
+/// Soft pick loss of logits `[H, W]` over weighted cells (`row · W + col`, weight).
+pub fn soft_pick_loss(logits: &Tensor, cells: &[(usize, f32)]) -> Result<HeadLoss> {
+    logits.dims2()?;
+    soft_ce(logits, cells)
+}
+
 /// Pick loss of logits `[H, W]` at (row, col).
 pub fn pick_loss(logits: &Tensor, row: usize, col: usize) -> Result<HeadLoss> {
     let (_, w) = logits.dims2()?;
@@ -65,5 +101,41 @@ mod tests {
             assert!((gi - want).abs() < 1e-6);
         }
         assert!(pick_loss(x.as_tensor(), 2, 0).is_err());
+    }
+
+    #[test]
+    fn soft_label_on_one_cell_is_the_one_hot_loss_and_spreads_otherwise() {
+        let x = Var::new(&[[1f32, 2.0, -0.5], [0.5, -1.0, 3.0]], &Device::Cpu).unwrap();
+        let grad = |l: &HeadLoss| {
+            l.loss
+                .backward()
+                .unwrap()
+                .get(&x)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        };
+        let hot = pick_loss(x.as_tensor(), 1, 0).unwrap();
+        let soft = soft_pick_loss(x.as_tensor(), &[(3, 2.5)]).unwrap();
+        assert_eq!(hot.nll, soft.nll);
+        assert_eq!(grad(&hot), grad(&soft));
+        // Two cells, equal weight: the NLL is the mean of the two one-hot NLLs, and the
+        // gradient is softmax − q.
+        let two = soft_pick_loss(x.as_tensor(), &[(1, 1.0), (5, 1.0)]).unwrap();
+        let (a, b) = (
+            pick_loss(x.as_tensor(), 0, 1).unwrap().nll,
+            pick_loss(x.as_tensor(), 1, 2).unwrap().nll,
+        );
+        assert!((two.nll - (a + b) / 2.0).abs() < 1e-5, "{} {a} {b}", two.nll);
+        let v = [1f32, 2.0, -0.5, 0.5, -1.0, 3.0];
+        let z: f32 = v.iter().map(|a| a.exp()).sum();
+        for (i, g) in grad(&two).iter().enumerate() {
+            let q = if i == 1 || i == 5 { 0.5 } else { 0.0 };
+            assert!((g - (v[i].exp() / z - q) / 6.0).abs() < 1e-6, "{i}");
+        }
+        assert!(soft_pick_loss(x.as_tensor(), &[]).is_err());
+        assert!(soft_pick_loss(x.as_tensor(), &[(6, 1.0)]).is_err());
     }
 }
