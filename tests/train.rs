@@ -6,7 +6,7 @@ use cliport::data::{episode_file_name, write_episode, EpisodeData};
 use cliport::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
 use cliport::model::ModelConfig;
 use cliport::tasks::{make_task_in, split_seeds, Split};
-use cliport::train::{AdamWParams, ClipSource, DemoPool, TrainSettings, Trainer};
+use cliport::train::{AdamWParams, ClipSource, DemoPool, PickLabel, TrainSettings, Trainer};
 use std::path::Path;
 
 const TASK: &str = "put-block-in-bowl-seen-colors";
@@ -60,6 +60,8 @@ fn settings(lr: f64, rotations: usize) -> TrainSettings {
         seed: 3,
         augment: true,
         clip: ClipSource::Random { seed: 1 },
+        pick_label: PickLabel::OneHot,
+        batch: 1,
     }
 }
 
@@ -77,7 +79,7 @@ fn a_few_steps_lower_the_loss_on_the_demos() {
     let total = |t: &mut Trainer| -> f32 {
         samples
             .iter()
-            .map(|x| t.evaluate(x).unwrap())
+            .map(|x| t.evaluate(std::slice::from_ref(x)).unwrap())
             .map(|st| st.pick_nll + st.place_nll)
             .sum()
     };
@@ -450,4 +452,49 @@ fn f16_export_is_written_only_when_its_actions_agree() {
     let (ok, err) = export(&tmp.path().join("none"), &["--check-agreement", "0"]);
     assert!(!ok && err.contains("at least 1 episode"), "{err}");
     assert!(!tmp.path().join("none").exists());
+}
+
+/// `--batch 4` is the mean of four `--batch 1` updates: its gradient equals the mean of the
+/// four single-sample gradients, in both BatchNorm modes (running statistics, and batch
+/// statistics, which a batch computes per sample).
+#[test]
+fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
+    use cliport::model::BnMode;
+    let tmp = tempfile::tempdir().unwrap();
+    write_demos(tmp.path(), 2);
+    let pool = DemoPool::open(&[tmp.path().to_path_buf()], None).unwrap();
+    let s = settings(1e-4, 2);
+    let samples: Vec<_> = (0..4)
+        .map(|i| pool.draw(s.seed, i, s.model.n_rotations, true).unwrap())
+        .collect();
+    for bn in [BnMode::Running, BnMode::Batch] {
+        let mut t = Trainer::new(s.clone(), tmp.path()).unwrap();
+        t.set_bn_mode(bn);
+        let batch = t.gradients(&samples).unwrap();
+        let singles: Vec<_> = samples
+            .iter()
+            .map(|x| t.gradients(std::slice::from_ref(x)).unwrap())
+            .collect();
+        assert!(batch.len() > 100, "{} gradients", batch.len());
+        let mut worst = 0f32;
+        for (name, g) in &batch {
+            let mut mean = singles[0][name].zeros_like().unwrap();
+            for one in &singles {
+                mean = (mean + &one[name]).unwrap();
+            }
+            let mean = (mean / 4.0).unwrap();
+            let scale = mean.abs().unwrap().flatten_all().unwrap().max(0).unwrap();
+            let scale = scale.to_scalar::<f32>().unwrap();
+            let d = cliport::model::compare::max_abs_diff(g, &mean).unwrap();
+            if scale > 0.0 {
+                worst = worst.max(d / scale);
+            }
+            assert!(d <= 1e-5 * scale, "{bn:?} {name}: max|Δ| {d} vs max|mean| {scale}");
+        }
+        eprintln!("{bn:?}: worst relative difference {worst:.2e}");
+        // The samples differ, so the single gradients differ (the comparison can fail).
+        let name = batch.keys().next().unwrap();
+        let d = cliport::model::compare::max_abs_diff(&singles[0][name], &singles[1][name]);
+        assert!(d.unwrap() > 0.0);
+    }
 }

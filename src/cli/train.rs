@@ -5,7 +5,11 @@ use anyhow::{bail, Context};
 use clap::Args;
 use cliport::model::ModelConfig;
 use cliport::train::trainer::{checkpoint_step, replace_dir};
-use cliport::train::{validate, AdamWParams, ClipSource, DemoPool, TrainSettings, Trainer};
+use cliport::train::{
+    validate, AdamWParams, ClipSource, DemoPool, DrawPlan, PickLabel, Prefetcher, TrainSettings,
+    Trainer,
+};
+use std::sync::Arc;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -28,9 +32,26 @@ pub struct TrainArgs {
     /// random: fine for a smoke run, useless for a policy.
     #[arg(long)]
     clip: Option<PathBuf>,
-    /// Total steps (batch size 1); with --resume, the run continues up to this step.
+    /// Total steps (updates); with --resume, the run continues up to this step.
     #[arg(long, default_value_t = 1000)]
     steps: u64,
+    /// Samples per update (the loss is their mean). 1 is the original protocol; a larger batch
+    /// runs the network once on all of them (each sample gets its own BatchNorm statistics, so
+    /// the gradient is the mean of the B single-sample gradients) and is many times faster per
+    /// sample on a CPU. With --resume: changes the run's batch from the resumed step on
+    /// (recorded in log.jsonl); without, the run keeps its own [default: 1].
+    #[arg(long)]
+    batch: Option<usize>,
+    /// Pick label: `one-hot` (the cell the expert drew, the original) or `soft` (uniform over
+    /// every cell the expert could have drawn: the picked object's visible top; needs episode
+    /// files that store pick masks, as `cliport demos` writes them). With --resume: changes the
+    /// run's label (recorded in log.jsonl) [default: one-hot].
+    #[arg(long, value_enum)]
+    pick_label: Option<PickLabelArg>,
+    /// Memory budget (GiB) of the demonstrations decoded once and kept in memory; episodes
+    /// beyond it are read from disk when drawn.
+    #[arg(long, default_value_t = 8.0)]
+    cache_gb: f64,
     /// AdamW learning rate (the original: Adam at 1e-4) [default: 1e-4]. With --resume it
     /// replaces the run's rate from the resumed step on (a step schedule); without, the run
     /// keeps its own.
@@ -83,6 +104,21 @@ pub struct TrainArgs {
     resume: bool,
 }
 
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum PickLabelArg {
+    OneHot,
+    Soft,
+}
+
+impl From<PickLabelArg> for PickLabel {
+    fn from(a: PickLabelArg) -> Self {
+        match a {
+            PickLabelArg::OneHot => PickLabel::OneHot,
+            PickLabelArg::Soft => PickLabel::Soft,
+        }
+    }
+}
+
 #[derive(serde::Serialize, serde::Deserialize)]
 struct Best {
     step: u64,
@@ -100,13 +136,21 @@ fn check_lr(lr: f64) -> anyhow::Result<()> {
 }
 
 pub fn main(args: TrainArgs) -> anyhow::Result<()> {
-    let pool = DemoPool::open(&args.data, args.demos)?;
+    if args.batch == Some(0) {
+        bail!("--batch must be at least 1");
+    }
+    if !(args.cache_gb.is_finite() && args.cache_gb >= 0.0) {
+        bail!("--cache-gb must be a number of GiB ≥ 0 (found {})", args.cache_gb);
+    }
+    let cache_bytes = (args.cache_gb * (1u64 << 30) as f64) as usize;
+    let pool = DemoPool::open(&args.data, args.demos)?.with_cache_bytes(cache_bytes);
     let val_tasks = if args.val_tasks.is_empty() {
         pool.tasks()
     } else {
         args.val_tasks.clone()
     };
     let latest_file = args.out.join("latest");
+    let mut resume_changes: Vec<String> = Vec::new();
     let mut trainer = if args.resume {
         let name = std::fs::read_to_string(&latest_file).with_context(|| {
             format!(
@@ -127,6 +171,26 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
             );
             t.set_lr(lr);
         }
+        let mut changes = Vec::new();
+        if let Some(b) = args.batch {
+            if b != t.settings().batch {
+                changes.push(format!("batch {} → {b}", t.settings().batch));
+                t.set_batch(b)?;
+            }
+        }
+        if let Some(l) = args.pick_label.map(PickLabel::from) {
+            if l != t.settings().pick_label {
+                changes.push(format!(
+                    "pick label {:?} → {l:?}",
+                    t.settings().pick_label
+                ));
+                t.set_pick_label(l);
+            }
+        }
+        for c in &changes {
+            eprintln!("{c} from step {}", t.step());
+        }
+        resume_changes = changes;
         t
     } else {
         if latest_file.exists() {
@@ -176,6 +240,9 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
                     .with_context(|| format!("`{}` is not a CLIP config", sidecar.display()))?;
             }
         }
+        if args.pick_label == Some(PickLabelArg::Soft) {
+            pool.check_soft_labels()?;
+        }
         // Everything checkable is checked: only now does the run folder appear, and a failure
         // while setting it up removes what this call created.
         let created = !args.out.exists();
@@ -208,6 +275,8 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
             seed: args.seed,
             augment: !args.no_augment,
             clip,
+            pick_label: args.pick_label.map(PickLabel::from).unwrap_or_default(),
+            batch: args.batch.unwrap_or(1),
         };
         let config = serde_json::json!({ "settings": settings, "data": args.data, "demos_per_folder": pool.counts(), "init_from": args.init_from });
         write_atomic(
@@ -230,6 +299,16 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
         .create(true)
         .append(true)
         .open(&log_path)?;
+    for c in &resume_changes {
+        writeln!(
+            log,
+            "{}",
+            serde_json::json!({ "step": start, "event": "resume", "change": c })
+        )?;
+    }
+    if args.resume && trainer.settings().pick_label == PickLabel::Soft {
+        pool.check_soft_labels()?;
+    }
     let best_path = args.out.join("best.json");
     let mut best: Option<Best> = std::fs::read_to_string(&best_path)
         .ok()
@@ -237,10 +316,12 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
 
     let s = trainer.settings().clone();
     eprintln!(
-        "training `{}` ({} trainable values, {} rotations) on {} folder(s) {:?}, steps {start}..{}",
+        "training `{}` ({} trainable values, {} rotations, batch {}, {:?} pick label) on {} folder(s) {:?}, steps {start}..{}",
         s.model.name,
         trainer.store().trainable_count(),
         s.model.n_rotations,
+        s.batch,
+        s.pick_label,
         pool.counts().len(),
         pool.counts(),
         args.steps
@@ -254,21 +335,34 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
     );
     bar.set_position(start);
     let mut ema: Option<f32> = None;
+    // Decoding, drawing and augmenting run ahead on their own thread.
+    let mut prefetch = Prefetcher::start(
+        Arc::new(pool),
+        DrawPlan {
+            seed: s.seed,
+            first: trainer.samples(),
+            batch: s.batch,
+            n_rotations: s.model.n_rotations,
+            augment: s.augment,
+        },
+        2,
+    );
     while trainer.step() < args.steps {
         let step = trainer.step();
-        let sample = pool.draw(s.seed, step, s.model.n_rotations, s.augment)?;
+        let batch = prefetch.next_batch()?;
         let st = trainer
-            .train_step(&sample)
+            .train_batch(&batch)
             .with_context(|| format!("step {}", step + 1))?;
         let nll = st.pick_nll + st.place_nll;
         ema = Some(ema.map_or(nll, |e| 0.95 * e + 0.05 * nll));
         writeln!(log, "{}", serde_json::to_string(&st)?)?;
         bar.set_position(st.step);
         bar.set_message(format!(
-            "nll {:.3} (avg {:.3}), {:.2} s/step",
+            "nll {:.3} (avg {:.3}), {:.2} s/step, {:.1} samples/s",
             nll,
             ema.unwrap_or(nll),
-            st.seconds
+            st.seconds,
+            st.batch as f64 / st.seconds.max(1e-9)
         ));
         if st.step % args.save_every.max(1) == 0 || st.step == args.steps {
             let name = format!("ckpt-{:07}", st.step);

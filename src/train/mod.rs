@@ -15,16 +15,19 @@ pub mod export;
 pub mod init;
 pub mod loss;
 pub mod params;
+pub mod prefetch;
 pub mod sample;
+pub mod throughput;
 pub mod trainer;
 pub mod validate;
 
 pub use adamw::{AdamW, AdamWParams};
 pub use error::TrainError;
 pub use params::{FrozenClip, ParamStore};
-pub use sample::{DemoPool, Sample};
+pub use prefetch::{DrawPlan, Prefetcher};
+pub use sample::{DemoPool, Sample, DEFAULT_CACHE_BYTES};
 pub use trainer::{
-    is_checkpoint_folder, load_checkpoint_model, ClipSource, StepStats, TrainSettings, Trainer,
+    is_checkpoint_folder, load_checkpoint_model, ClipSource, PickLabel, StepStats, TrainSettings, Trainer,
     CHECKPOINT_MODEL, CHECKPOINT_OPTIMIZER, CHECKPOINT_STATE,
 };
 pub use validate::{validate, ValReport};

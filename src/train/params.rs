@@ -28,11 +28,22 @@ pub enum FrozenClip {
 }
 
 impl FrozenClip {
-    /// Reads a CLIP safetensors file (OpenAI names), as written by `cliport pretrain-clip`.
+    /// Reads a CLIP safetensors file (OpenAI names), as written by `cliport pretrain-clip`, or
+    /// the CLIP inside CLIPort weights (a bundle's `model.safetensors`: the attention stream's
+    /// copy, under `attention.attn_stream_two.clip_rn50.`).
     pub fn from_file(path: &Path) -> std::result::Result<Self, TrainError> {
         let sd = crate::checkpoint::read_weights(path)?.upcast_f32()?;
-        let map: HashMap<String, Tensor> =
+        let mut map: HashMap<String, Tensor> =
             sd.iter().map(|(k, t)| (k.to_string(), t.clone())).collect();
+        if map.keys().any(|k| k.starts_with(CLIPORT_CLIP_PREFIX)) {
+            map = map
+                .into_iter()
+                .filter_map(|(k, t)| {
+                    k.strip_prefix(CLIPORT_CLIP_PREFIX)
+                        .map(|c| (c.to_string(), t))
+                })
+                .collect();
+        }
         Ok(Self::Weights(Arc::new(map)))
     }
 }
@@ -58,6 +69,9 @@ struct Inner {
 pub struct ParamStore {
     inner: Arc<Inner>,
 }
+
+/// Where CLIPort weights keep the attention stream's CLIP.
+pub const CLIPORT_CLIP_PREFIX: &str = "attention.attn_stream_two.clip_rn50.";
 
 /// The CLIP key of a transporter tensor name: the part after `clip_rn50.`.
 pub fn clip_key(name: &str) -> Option<&str> {

@@ -6,7 +6,7 @@
 //! the frozen CLIP comes from). [`load_checkpoint_model`] turns one back into a [`Cliport`].
 
 use super::adamw::{AdamW, AdamWParams};
-use super::loss::{pick_loss, place_loss};
+use super::loss::{pick_loss, place_loss, soft_pick_loss};
 use super::params::{FrozenClip, ParamStore};
 use super::sample::Sample;
 use super::TrainError;
@@ -70,6 +70,16 @@ pub struct TrainSettings {
     /// The SE(2) augmentation of spec §15.1.
     pub augment: bool,
     pub clip: ClipSource,
+    /// The pick label (runs from before this field: one-hot).
+    #[serde(default)]
+    pub pick_label: PickLabel,
+    /// Samples per update (runs from before this field: 1).
+    #[serde(default = "one")]
+    pub batch: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// Losses and time of one step.
@@ -83,12 +93,28 @@ pub struct StepStats {
     /// −log p of the expert (rotation, place pixel).
     pub place_nll: f32,
     pub seconds: f64,
+    /// Samples in the update (losses and NLLs are means over them).
+    pub batch: usize,
+}
+
+/// The pick label a run trains on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PickLabel {
+    /// One-hot on the cell the expert drew (the original).
+    #[default]
+    OneHot,
+    /// Uniform over every cell the expert could have drawn: the picked object's visible top.
+    Soft,
 }
 
 #[derive(Serialize, Deserialize)]
 struct StateFile {
     format: String,
     step: u64,
+    /// Samples trained on so far (absent in runs from before batches: one per step).
+    #[serde(default)]
+    samples: Option<u64>,
     settings: TrainSettings,
 }
 
@@ -109,8 +135,14 @@ pub fn is_checkpoint_folder(dir: &Path) -> bool {
 pub struct Trainer {
     settings: TrainSettings,
     store: ParamStore,
+    /// The network being trained (its weights are the store's variables).
+    model: Cliport,
     opt: AdamW,
     step: u64,
+    /// Samples trained on so far (the index of the next one to draw).
+    samples: u64,
+    /// BatchNorm statistics while training (batch statistics, as the original trains).
+    bn: BnMode,
     tokenizer: ClipTokenizer,
     text: HashMap<String, EncodedInstruction>,
 }
@@ -118,22 +150,28 @@ pub struct Trainer {
 impl Trainer {
     /// A fresh run: initial weights from the seed; `base` resolves a relative CLIP path.
     pub fn new(settings: TrainSettings, base: &Path) -> Result<Self, TrainError> {
-        Self::build(settings, base, None, 0, None)
+        Self::build(settings, base, None, (0, 0), None)
     }
 
     fn build(
         settings: TrainSettings,
         base: &Path,
         weights: Option<HashMap<String, Tensor>>,
-        step: u64,
+        (step, samples): (u64, u64),
         optim: Option<HashMap<String, Tensor>>,
     ) -> Result<Self, TrainError> {
+        if settings.batch == 0 {
+            return Err(TrainError::Data("a batch needs at least one sample".into()));
+        }
         let store = ParamStore::transporter(settings.clip.frozen(base)?, settings.seed);
         if let Some(w) = weights {
             store.load(w)?;
         }
-        // Building once creates every variable.
-        Cliport::new(&settings.model, store.var_builder())?;
+        // Built once: it creates every variable, and its tensors are views of the variables
+        // (updated in place by the optimiser), so the same network serves every step.
+        let mut model = Cliport::new(&settings.model, store.var_builder())?;
+        // Every semantic stream holds the same frozen CLIP.
+        model.set_shared_text(true, true);
         let mut opt = AdamW::new(store.vars(), settings.optim)?;
         if let Some(o) = optim {
             opt.restore(&o, step)?;
@@ -141,8 +179,11 @@ impl Trainer {
         Ok(Self {
             settings,
             store,
+            model,
             opt,
             step,
+            samples,
+            bn: BnMode::Batch,
             tokenizer: ClipTokenizer::bundled()?,
             text: HashMap::new(),
         })
@@ -163,17 +204,34 @@ impl Trainer {
         self.step
     }
 
-    pub fn store(&self) -> &ParamStore {
-        &self.store
+    /// Samples trained on so far: the index of the next sample to draw.
+    pub fn samples(&self) -> u64 {
+        self.samples
     }
 
-    /// The network on the current weights (tensors shared with training: use it for one
-    /// step, then rebuild).
-    fn live_model(&self) -> Result<Cliport, TrainError> {
-        let mut m = Cliport::new(&self.settings.model, self.store.var_builder())?;
-        // Every semantic stream holds the same frozen CLIP.
-        m.set_shared_text(true, true);
-        Ok(m)
+    /// Changes the batch size from the next step on (kept in the next checkpoints).
+    pub fn set_batch(&mut self, batch: usize) -> Result<(), TrainError> {
+        if batch == 0 {
+            return Err(TrainError::Data("a batch needs at least one sample".into()));
+        }
+        self.settings.batch = batch;
+        Ok(())
+    }
+
+    /// The BatchNorm statistics the training forward uses: [`BnMode::Batch`] (the default, as
+    /// the original trains: each sample normalised with its own statistics) or
+    /// [`BnMode::Running`] (the stored running statistics; for tests and diagnostics).
+    pub fn set_bn_mode(&mut self, bn: BnMode) {
+        self.bn = bn;
+    }
+
+    /// Changes the pick label from the next step on (kept in the next checkpoints).
+    pub fn set_pick_label(&mut self, label: PickLabel) {
+        self.settings.pick_label = label;
+    }
+
+    pub fn store(&self) -> &ParamStore {
+        &self.store
     }
 
     /// A detached copy of the current network, for evaluation.
@@ -187,74 +245,138 @@ impl Trainer {
         Ok(m)
     }
 
-    fn encoded(
-        &mut self,
-        model: &Cliport,
-        instruction: &str,
-    ) -> Result<EncodedInstruction, TrainError> {
+    fn encoded(&mut self, instruction: &str) -> Result<EncodedInstruction, TrainError> {
         if let Some(e) = self.text.get(instruction) {
             return Ok(e.clone());
         }
         let ids = self.tokenizer.encode(instruction)?;
         let n = ids.len();
-        let e = model.encode(&Tensor::from_vec(ids, (1, n), &Device::Cpu)?)?;
+        let e = self
+            .model
+            .encode(&Tensor::from_vec(ids, (1, n), &Device::Cpu)?)?;
         self.text.insert(instruction.to_string(), e.clone());
         Ok(e)
     }
 
-    /// Losses of a sample without updating anything.
-    pub fn evaluate(&mut self, s: &Sample) -> Result<StepStats, TrainError> {
+    /// Losses of a batch without updating anything.
+    pub fn evaluate(&mut self, batch: &[Sample]) -> Result<StepStats, TrainError> {
         let t = Instant::now();
-        let model = self.live_model()?;
-        let (loss, pick_nll, place_nll) = self.losses(&model, s)?;
+        let (loss, pick_nll, place_nll) = self.losses(batch)?;
         Ok(StepStats {
             step: self.step,
             loss: loss.to_scalar()?,
             pick_nll,
             place_nll,
             seconds: t.elapsed().as_secs_f64(),
+            batch: batch.len(),
         })
     }
 
-    fn losses(&mut self, model: &Cliport, s: &Sample) -> Result<(Tensor, f32, f32), TrainError> {
-        let l = self.encoded(model, &s.instruction)?;
-        // Labels are observation pixels; the model may see a coarser grid.
+    /// The batch's loss (mean over its samples of pick + place loss) and mean NLLs. Every
+    /// sample gets exactly the logits it would get alone: the network runs once on the whole
+    /// batch, with one sentence feature per sample and per-sample BatchNorm statistics.
+    fn losses(&mut self, batch: &[Sample]) -> Result<(Tensor, f32, f32), TrainError> {
+        if batch.is_empty() {
+            return Err(TrainError::Data("an empty batch".into()));
+        }
         let stride = self.settings.model.obs_stride;
-        let img = model.image_tensor(&input_grid::model_input(&s.image, stride)?)?;
-        let (pick_px, place_px) = (
-            input_grid::to_model(s.pick, stride),
-            input_grid::to_model(s.place, stride),
-        );
-        // Training mode: every BatchNorm normalises with the statistics of the current call.
-        let pick = model.attention.forward(&img, &l.attention, BnMode::Batch)?;
-        let pl = pick_loss(&pick, pick_px.row, pick_px.col)?;
+        let (h, w) = self.settings.model.in_shape;
+        let mut pixels = Vec::with_capacity(batch.len() * h * w * 6);
+        let (mut la, mut lk, mut lq) = (Vec::new(), Vec::new(), Vec::new());
+        for s in batch {
+            let e = self.encoded(&s.instruction)?;
+            la.push(e.attention);
+            lk.push(e.key);
+            lq.push(e.query);
+            pixels.extend_from_slice(&input_grid::model_input(&s.image, stride)?);
+        }
+        let b = batch.len();
+        let img = Tensor::from_vec(pixels, (b, h, w, 6), &Device::Cpu)?
+            .permute((0, 3, 1, 2))?
+            .contiguous()?;
+        let (la, lk, lq) = (Tensor::cat(&la, 0)?, Tensor::cat(&lk, 0)?, Tensor::cat(&lq, 0)?);
+        let picks: Vec<_> = batch
+            .iter()
+            .map(|s| input_grid::to_model(s.pick, stride))
+            .collect();
+        // Training mode: every BatchNorm normalises with the statistics of its own sample.
+        let model = &self.model;
+        let pick = model.attention.forward_batch(&img, &la, self.bn)?;
         let f = model
             .transport
-            .features(&img, pick_px, &l.key, &l.query, BnMode::Batch)?;
-        let place = place_logits(
-            &f.key,
-            &f.kernel,
-            self.settings.model.pad_size(),
-            CorrelationMethod::Fft,
-        )?;
-        let ql = place_loss(&place, s.rot, place_px.row, place_px.col)?;
-        Ok(((pl.loss + ql.loss)?, pl.nll, ql.nll))
+            .features_batch(&img, &picks, &lk, &lq, self.bn)?;
+        let r = self.settings.model.n_rotations;
+        let pad = self.settings.model.pad_size();
+        let mut total: Option<Tensor> = None;
+        let (mut pick_nll, mut place_nll) = (0f32, 0f32);
+        for (i, s) in batch.iter().enumerate() {
+            let pl = match &s.pick_cells {
+                Some(cells) if self.settings.pick_label == PickLabel::Soft => {
+                    let cells = input_grid::cells_to_model(cells, stride, w);
+                    soft_pick_loss(&pick.get(i)?, &cells)?
+                }
+                None if self.settings.pick_label == PickLabel::Soft => {
+                    return Err(TrainError::Data(format!(
+                        "a soft pick label needs the pick's cells, which record {} of {} (seed {}) lacks",
+                        s.origin.2, s.origin.0, s.origin.1
+                    )))
+                }
+                _ => pick_loss(&pick.get(i)?, picks[i].row, picks[i].col)?,
+            };
+            let place = place_logits(
+                &f.key.narrow(0, i, 1)?,
+                &f.kernel.narrow(0, i * r, r)?,
+                pad,
+                CorrelationMethod::Fft,
+            )?;
+            let place_px = input_grid::to_model(s.place, stride);
+            let ql = place_loss(&place, s.rot, place_px.row, place_px.col)?;
+            pick_nll += pl.nll;
+            place_nll += ql.nll;
+            let l = (pl.loss + ql.loss)?;
+            total = Some(match total {
+                None => l,
+                Some(t) => (t + l)?,
+            });
+        }
+        let n = b as f64;
+        let total = total.ok_or_else(|| TrainError::Data("an empty batch".into()))?;
+        Ok(((total / n)?, pick_nll / b as f32, place_nll / b as f32))
+    }
+
+    /// The gradients of the batch's loss, by trainable variable name (tests, diagnostics).
+    pub fn gradients(&mut self, batch: &[Sample]) -> Result<HashMap<String, Tensor>, TrainError> {
+        let (loss, _, _) = self.losses(batch)?;
+        let grads = loss.backward()?;
+        let mut out = HashMap::new();
+        for (name, var) in self.store.vars() {
+            if let Some(g) = grads.get(var.as_tensor()) {
+                out.insert(name, g.detach());
+            }
+        }
+        Ok(out)
     }
 
     /// One AdamW update on one sample (batch size 1, as the original).
     pub fn train_step(&mut self, s: &Sample) -> Result<StepStats, TrainError> {
+        self.train_batch(std::slice::from_ref(s))
+    }
+
+    /// One AdamW update on the mean loss of a batch of samples.
+    pub fn train_batch(&mut self, batch: &[Sample]) -> Result<StepStats, TrainError> {
         let t = Instant::now();
-        let model = self.live_model()?;
-        let (loss, pick_nll, place_nll) = self.losses(&model, s)?;
+        let (loss, pick_nll, place_nll) = self.losses(batch)?;
         let grads = loss.backward()?;
         self.opt.step(&grads)?;
         self.step += 1;
+        self.samples += batch.len() as u64;
         Ok(StepStats {
             step: self.step,
             loss: loss.to_scalar()?,
             pick_nll,
             place_nll,
             seconds: t.elapsed().as_secs_f64(),
+            batch: batch.len(),
         })
     }
 
@@ -269,6 +391,7 @@ impl Trainer {
         let state = StateFile {
             format: STATE_FORMAT.into(),
             step: self.step,
+            samples: Some(self.samples),
             settings: self.settings.clone(),
         };
         let json =
@@ -280,13 +403,16 @@ impl Trainer {
     /// A fresh run (step 0, fresh optimiser) whose initial trainable weights are those of
     /// another run's checkpoint folder: fine-tuning on other data or over another frozen CLIP.
     /// The checkpoint must be of the same network (`settings.model`, CLIP aside).
+    ///
+    /// `ckpt` may also be a weights folder (`config.json` + `model.safetensors`, as `cliport
+    /// export` writes and `weights/` ships): its trained tensors start the run (its CLIP copies
+    /// are ignored: the run's frozen CLIP is `settings.clip`).
     pub fn init_from(
         settings: TrainSettings,
         base: &Path,
         ckpt: &Path,
     ) -> Result<Self, TrainError> {
-        let state = read_state(ckpt)?;
-        let mut theirs = state.settings.model.clone();
+        let mut theirs = Self::model_of_checkpoint(ckpt)?;
         theirs.clip = settings.model.clip.clone();
         if theirs != settings.model {
             return Err(TrainError::BadCheckpoint {
@@ -302,12 +428,25 @@ impl Trainer {
                 ),
             });
         }
-        let weights = read_map(&ckpt.join(CHECKPOINT_MODEL))?;
-        Self::build(settings, base, Some(weights), 0, None)
+        let weights = read_map(&ckpt.join(CHECKPOINT_MODEL))?
+            .into_iter()
+            .filter(|(k, _)| super::params::clip_key(k).is_none())
+            .collect();
+        Self::build(settings, base, Some(weights), (0, 0), None)
     }
 
-    /// The network configuration a checkpoint folder was trained with.
+    /// The network configuration a checkpoint folder was trained with (or a weights folder's
+    /// `config.json`).
     pub fn model_of_checkpoint(ckpt: &Path) -> Result<ModelConfig, TrainError> {
+        let bundle_config = ckpt.join(crate::model::load::BUNDLE_CONFIG);
+        if !ckpt.join(CHECKPOINT_STATE).exists() && bundle_config.is_file() {
+            let text = std::fs::read_to_string(&bundle_config)
+                .map_err(|e| TrainError::io(&bundle_config, e))?;
+            return serde_json::from_str(&text).map_err(|e| TrainError::BadCheckpoint {
+                path: bundle_config,
+                why: format!("not a model config: {e}"),
+            });
+        }
         Ok(read_state(ckpt)?.settings.model)
     }
 
@@ -316,7 +455,14 @@ impl Trainer {
         let state = read_state(dir)?;
         let weights = read_map(&dir.join(CHECKPOINT_MODEL))?;
         let optim = read_map(&dir.join(CHECKPOINT_OPTIMIZER))?;
-        Self::build(state.settings, dir, Some(weights), state.step, Some(optim))
+        let samples = state.samples.unwrap_or(state.step);
+        Self::build(
+            state.settings,
+            dir,
+            Some(weights),
+            (state.step, samples),
+            Some(optim),
+        )
     }
 }
 
