@@ -20,7 +20,9 @@ pub struct BenchArgs {
     /// Only tasks whose name contains this text.
     #[arg(long)]
     task: Option<String>,
-    /// Which stage groups to time, comma-separated: tabletop, clip, model, eval (or all).
+    /// Which stage groups to time, comma-separated: tabletop, clip, model, eval, train (or all).
+    /// `train` times training updates: samples per second and the share of time spent in
+    /// matrix products.
     /// `model` times one act() of the `--preset` model (formula weights unless `--checkpoint`);
     /// `eval` times whole episodes per minute with the oracle (and with the model when
     /// `--checkpoint` is given).
@@ -32,9 +34,19 @@ pub struct BenchArgs {
     /// Weights for the `model` and `eval` stages (our safetensors or an original .ckpt).
     #[arg(long)]
     checkpoint: Option<std::path::PathBuf>,
+    /// Samples per update for the `train` stage (which times `--steps` updates of the
+    /// `--preset` network, widened or narrowed by `--width-mult`, over a random CLIP).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    batch: u64,
+    /// Timed updates of the `train` stage (after one warm-up update).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    steps: u64,
+    /// Width of the `train` stage's streams relative to the original (default: the preset's).
+    #[arg(long)]
+    width_mult: Option<f64>,
 }
 
-const STAGES: [&str; 4] = ["tabletop", "clip", "model", "eval"];
+const STAGES: [&str; 5] = ["tabletop", "clip", "model", "eval", "train"];
 
 /// Mean wall-clock milliseconds of each stage for one task.
 #[derive(Serialize)]
@@ -280,6 +292,46 @@ fn bench_eval(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
     Ok(serde_json::to_value(all)?)
 }
 
+fn bench_train(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
+    let mut model = cliport::model::ModelConfig::preset(&args.preset).ok_or_else(|| {
+        anyhow::anyhow!(
+            "unknown --preset `{}`; known: {}",
+            args.preset,
+            cliport::model::ModelConfig::preset_names().join(", ")
+        )
+    })?;
+    if let Some(w) = args.width_mult {
+        if !(w.is_finite() && w > 0.0 && w <= 1.0) {
+            anyhow::bail!("--width-mult must be in (0, 1], got {w}");
+        }
+        model.width_mult = w;
+    }
+    let bar = ProgressBar::new_spinner();
+    bar.set_message(format!(
+        "timing {} updates of batch {} ({} at width {})",
+        args.steps, args.batch, model.name, model.width_mult
+    ));
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    let t = cliport::train::throughput::measure(model, args.batch as usize, args.steps as usize)?;
+    bar.finish_and_clear();
+    if !args.json {
+        println!(
+            "train: {} (width {}, {} trainable values), batch {}: {:.3} s/update, {:.2} samples/s; \
+             matrix products {:.0} % of the time ({:.1} GMAC/s); CPU {:.2}× wall",
+            t.preset,
+            t.width_mult,
+            t.trainable_values,
+            t.batch,
+            t.seconds_per_step,
+            t.samples_per_second,
+            100.0 * t.matmul_share,
+            t.matmul_gmacs,
+            t.cpu_per_wall
+        );
+    }
+    Ok(serde_json::to_value(t)?)
+}
+
 pub fn main(args: BenchArgs) -> anyhow::Result<()> {
     let mut stages: Vec<String> = Vec::new();
     for s in &args.stages {
@@ -307,6 +359,7 @@ pub fn main(args: BenchArgs) -> anyhow::Result<()> {
             "tabletop" => bench_tabletop(&args)?,
             "clip" => bench_clip(&args)?,
             "model" => bench_model(&args)?,
+            "train" => bench_train(&args)?,
             _ => bench_eval(&args)?,
         };
         out.insert(s.clone(), v);
