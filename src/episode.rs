@@ -5,7 +5,7 @@
 use crate::agent::{Action, Affordances, Agent, AgentError};
 use crate::render::Observation;
 use crate::sim::{PrimitiveOutcome, World};
-use crate::tasks::{fill_template, Task, TaskError};
+use crate::tasks::{fill_template, ObjectLabel, PickRole, Task, TaskError};
 
 /// Who chooses the actions.
 pub enum Policy<'a> {
@@ -43,6 +43,11 @@ pub struct StepRecord {
     pub expert: Option<Action>,
     /// What the suction primitive did with it (what the tip touched, what it held).
     pub outcome: PrimitiveOutcome,
+    /// What the pick held, judged against the goal before the action (goal object still to be
+    /// placed, another object, nothing).
+    pub pick_role: PickRole,
+    /// Colour and kind of the object the pick held (`None` when it held nothing).
+    pub picked_object: Option<ObjectLabel>,
     /// Cumulative reward after this action.
     pub reward: f64,
 }
@@ -69,6 +74,12 @@ pub struct EpisodeResult {
     /// Actions whose pick held nothing (the tip came down on the table or a fixed object):
     /// the scene is unchanged, so a deterministic policy repeats them.
     pub missed_picks: usize,
+    /// Actions whose pick held a goal object still to be placed ([`PickRole::Goal`]).
+    pub picked_goal: usize,
+    /// Actions whose pick held another object: a distractor, or a goal object already placed.
+    pub picked_other: usize,
+    /// Actions whose pick held nothing (equals `missed_picks`).
+    pub picked_nothing: usize,
 }
 
 /// Why an episode could not be run.
@@ -118,6 +129,7 @@ pub fn run_prepared_episode(
     let mut total = 0.0;
     let mut gave_up = false;
     let mut missed_picks = 0;
+    let (mut picked_goal, mut picked_other) = (0, 0);
     let mut last_missed = false;
     for index in 0..max_steps {
         if task.done() {
@@ -154,12 +166,18 @@ pub fn run_prepared_episode(
                 }
             }
         };
+        // What a grounded pick would hold, from the goal state before the action.
+        let pending = task.pending_goal_objects(world);
         // The primitive settles the world afterwards (spec §5.4).
         let outcome = world.pick_place(&action.pick, &action.place);
-        last_missed = outcome.picked.is_none();
-        if last_missed {
-            missed_picks += 1;
+        let pick_role = PickRole::of(outcome.picked, &pending);
+        match pick_role {
+            PickRole::Goal => picked_goal += 1,
+            PickRole::Other => picked_other += 1,
+            PickRole::Nothing => missed_picks += 1,
         }
+        last_missed = pick_role == PickRole::Nothing;
+        let picked_object = outcome.picked.and_then(|id| ObjectLabel::of(world, id));
         let reward = task.reward(world);
         rewards.push(reward - total);
         total = reward;
@@ -175,6 +193,8 @@ pub fn run_prepared_episode(
                 action,
                 expert,
                 outcome,
+                pick_role,
+                picked_object,
                 reward,
             },
             affordances,
@@ -191,6 +211,9 @@ pub fn run_prepared_episode(
         final_observation: world.observe(),
         oracle_gave_up: gave_up,
         missed_picks,
+        picked_goal,
+        picked_other,
+        picked_nothing: missed_picks,
     })
 }
 
@@ -217,20 +240,30 @@ mod tests {
                 rot: 0,
             }),
             &opts,
-            &mut |s, _| held.push(s.outcome.picked.is_some()),
+            &mut |s, _| {
+                held.push(s.outcome.picked.is_some());
+                assert_eq!((s.pick_role, &s.picked_object), (PickRole::Nothing, &None));
+            },
         )
         .unwrap();
         assert_eq!((r.steps, r.missed_picks), (3, 3));
+        assert_eq!((r.picked_goal, r.picked_other, r.picked_nothing), (0, 0, 3));
         assert_eq!(held, [false; 3]);
         let r = run_episode(task.as_mut(), 10001, Policy::Oracle, &opts, &mut |s, _| {
             assert!(
                 s.outcome.picked.is_some(),
                 "the expert's pick holds a block"
-            )
+            );
+            assert_eq!(s.pick_role, PickRole::Goal);
+            assert_eq!(
+                s.picked_object.as_ref().map(|o| o.kind.as_str()),
+                Some("block")
+            );
         })
         .unwrap();
         assert!(r.steps > 0);
         assert_eq!(r.missed_picks, 0);
+        assert_eq!((r.picked_goal, r.picked_nothing), (r.steps, 0));
     }
 
     #[test]

@@ -62,6 +62,35 @@ impl Goal {
         )
     }
 
+    /// Whether object `i` is in its goal place now. A pose goal asks the reward's test (on an
+    /// allowed target within the metric's tolerances); a zone goal asks for every sample point
+    /// inside the zone (an object without sample points: the pose test against the targets).
+    pub fn object_placed(&self, i: usize, world: &World) -> bool {
+        let pose = world.pose(self.objects[i].id);
+        let on_target = || {
+            (0..self.targets.len()).any(|j| self.matches[i][j] && self.object_matches(i, &pose, j))
+        };
+        match &self.metric {
+            Metric::Pose { .. } => on_target(),
+            Metric::Zone { zone, size, zmax } => {
+                let points = &self.objects[i].points;
+                if points.is_empty() {
+                    on_target()
+                } else {
+                    points_in_zone(points, &pose, zone, *size, *zmax) == points.len()
+                }
+            }
+        }
+    }
+
+    /// The objects of this goal not yet in their goal place ([`Goal::object_placed`]).
+    pub fn pending_objects(&self, world: &World) -> Vec<ObjectId> {
+        (0..self.objects.len())
+            .filter(|&i| !self.object_placed(i, world))
+            .map(|i| self.objects[i].id)
+            .collect()
+    }
+
     /// Score of this goal in the current world, in [0, weight].
     pub fn score(&self, world: &World) -> f64 {
         if self.objects.is_empty() {
@@ -214,6 +243,18 @@ mod tests {
     }
 
     #[test]
+    fn placed_objects_are_no_longer_pending() {
+        let mut w = World::new();
+        let g = block_goal(&mut w, [[0.5, 0.0], [0.3, 0.3]], [0.52, 0.01], 1.0);
+        let (near, far) = (g.objects[0].id, g.objects[1].id);
+        assert_eq!(g.pending_objects(&w), [far]);
+        w.set_pose(far, Pose::from_yaw([0.51, 0.02, 0.02], 0.0));
+        assert!(g.pending_objects(&w).is_empty());
+        w.set_pose(near, Pose::from_yaw([0.7, 0.3, 0.02], 0.0));
+        assert_eq!(g.pending_objects(&w), [near]);
+    }
+
+    #[test]
     fn completed_goals_stay_paid_and_rewards_can_shrink() {
         let mut w = World::new();
         let g1 = block_goal(&mut w, [[0.5, 0.0], [0.5, 0.0]], [0.5, 0.0], 0.5);
@@ -261,13 +302,23 @@ mod tests {
             instruction: "pack".into(),
         };
         assert_eq!(goal.score(&w), 0.0);
+        assert_eq!(goal.pending_objects(&w), [id]);
         w.set_pose(id, Pose::from_yaw([0.52, 0.01, 0.027], 0.7));
         w.settle();
         assert_eq!(goal.score(&w), 1.0);
+        assert!(
+            goal.pending_objects(&w).is_empty(),
+            "packed, though off its slot"
+        );
         // Centred on the +x wall: one of the three x layers of sample points lies outside.
         let edge = crate::tasks::frames::apply(&zone, [0.1, 0.0, 0.0]);
         w.set_pose(id, Pose::from_yaw([edge[0], edge[1], 0.027], 0.3));
         let s = goal.score(&w);
         assert!((s - 2.0 / 3.0).abs() < 1e-9, "{s}");
+        assert_eq!(
+            goal.pending_objects(&w),
+            [id],
+            "partly outside: still to be packed"
+        );
     }
 }

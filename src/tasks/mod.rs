@@ -15,6 +15,7 @@ mod metric;
 mod oracle;
 mod palette;
 mod partition;
+mod pick_role;
 mod placement;
 mod split;
 mod template;
@@ -29,13 +30,14 @@ pub use language::{fill_template, ground_instruction, Grounding};
 pub use metric::{pose_matches, zone_points};
 pub use palette::{palette, Palette};
 pub use partition::kd_partition;
+pub use pick_role::{ObjectLabel, PickRole};
 pub use placement::{free_mask, random_pose, random_size};
 pub use split::{split_seeds, Split, FIRST_TEST_SEED};
 pub use template::{Template, TemplateError};
 pub use variant_task::VariantTask;
 
 use crate::agent::Action;
-use crate::sim::World;
+use crate::sim::{ObjectId, World};
 
 /// Slot values of a goal: placeholder name → text (`{"colors": "blue and yellow"}`).
 pub type Slots = BTreeMap<String, String>;
@@ -73,6 +75,14 @@ pub trait Task: Send {
     fn done(&self) -> bool;
     /// The scripted expert's next action (spec §8); `None` when it gives up (nothing visible).
     fn oracle(&mut self, world: &World) -> Option<Action>;
+    /// The objects of the current goal not yet in their goal place: what a grounded pick holds
+    /// next (empty once no goal is left). Later goals' objects are not listed.
+    fn pending_goal_objects(&self, world: &World) -> Vec<ObjectId>;
+    /// What a pick of `id` in `world` (the world before the action) means for the goal:
+    /// [`PickRole::Goal`] for an object still to be placed, else [`PickRole::Other`].
+    fn pick_role(&self, world: &World, id: ObjectId) -> PickRole {
+        PickRole::of(Some(id), &self.pending_goal_objects(world))
+    }
     /// Step budget of the current episode (some tasks set it at reset).
     fn max_steps(&self) -> usize;
     /// Fixes the split (train colours/shapes vs eval ones) for later resets. Without it the split

@@ -47,6 +47,17 @@ impl Palette {
         self.aliases.get(&lower).map(|s| s.as_str())
     }
 
+    /// The palette name of an exact RGB (the brown box's material reads as `brown`).
+    pub fn name_of(&self, rgb: [u8; 3]) -> Option<&str> {
+        if rgb == self.container {
+            return self.canonical("brown");
+        }
+        self.colors
+            .iter()
+            .find(|(_, c)| *c == rgb)
+            .map(|(n, _)| n.as_str())
+    }
+
     /// Colour names in palette order.
     pub fn names(&self) -> impl Iterator<Item = &str> {
         self.colors.iter().map(|(n, _)| n.as_str())
@@ -103,6 +114,9 @@ mod tests {
         assert_eq!(p.rgb("red"), Some([255, 87, 89]));
         assert_eq!(p.rgb("Grey"), Some([186, 176, 172]));
         assert_eq!(p.rgb("gold"), None);
+        assert_eq!(p.name_of([255, 87, 89]), Some("red"));
+        assert_eq!(p.name_of(p.container), Some("brown"));
+        assert_eq!(p.name_of([1, 2, 3]), None);
         assert_eq!(p.shapes.len(), 20);
         assert_eq!(p.shape_index("Letter E shape"), Some(14));
         assert_eq!(p.shape_symmetry(11), 0.0);

@@ -6,7 +6,7 @@ use super::goal::Progress;
 use super::oracle::expert_action;
 use super::{Slots, Split, Task, TaskError};
 use crate::agent::Action;
-use crate::sim::World;
+use crate::sim::{ObjectId, World};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -115,6 +115,13 @@ impl Task for VariantTask {
             self.progress.clear();
         }
         action
+    }
+
+    fn pending_goal_objects(&self, world: &World) -> Vec<ObjectId> {
+        self.progress
+            .current()
+            .map(|goal| goal.pending_objects(world))
+            .unwrap_or_default()
     }
 
     fn max_steps(&self) -> usize {
