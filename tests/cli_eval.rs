@@ -52,8 +52,23 @@ fn eval_writes_table_json_csv_and_chart_and_merge_joins_shards() {
         table.contains("| packing-shapes | `please pack the {shape}` | 2 |"),
         "{table}"
     );
+    // The expert always picks the named shape.
+    assert!(
+        table
+            .lines()
+            .next()
+            .unwrap()
+            .ends_with("| missed picks / ep | picked goal % | picked other % | picked nothing % |"),
+        "{table}"
+    );
+    assert!(table.contains("| 0.00 | 100.0 | 0.0 | 0.0 |"), "{table}");
     let csv = std::fs::read_to_string(d.join("all/r.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert!(
+        csv.starts_with("task,agent,template_index,template,episodes,mean_reward,ci95,success_rate,mean_steps,mean_missed_picks,picked_goal,picked_other,picked_nothing\n"),
+        "{csv}"
+    );
+    assert!(csv.lines().nth(1).unwrap().ends_with(",0,1,0,0"), "{csv}");
     assert!(std::fs::read_to_string(d.join("all/r.svg"))
         .unwrap()
         .contains("</svg>"));

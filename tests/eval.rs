@@ -307,6 +307,60 @@ fn merged_shards_equal_the_unsharded_run() {
 }
 
 #[test]
+fn reports_from_before_pick_classification_merge_with_shares_absent() {
+    let dir = tempfile::tempdir().unwrap();
+    let def = plan_sweep(&request(&["packing-shapes"], None, 2)).unwrap();
+    let shard = |s: &str| {
+        run(
+            &def,
+            &RunOptions {
+                shard: Some(s.parse().unwrap()),
+                ..Default::default()
+            },
+        )
+    };
+    // Shard 1 as an older `cliport eval` wrote it: no pick counts anywhere.
+    let mut old: serde_json::Value = serde_json::from_str(&shard("1/2").to_json()).unwrap();
+    for part in ["episodes", "summary"] {
+        for item in old[part].as_array_mut().unwrap() {
+            let fields = item.as_object_mut().unwrap();
+            for key in ["picked_goal", "picked_other", "picked_nothing"] {
+                assert!(fields.remove(key).is_some(), "{part}.{key}");
+            }
+        }
+    }
+    let old_path = dir.path().join("old.json");
+    std::fs::write(&old_path, old.to_string()).unwrap();
+    let old = SweepReport::read_json(&old_path).unwrap();
+    assert_eq!(old.episodes[0].picked_goal, None);
+    assert_eq!(old.summary[0].picked_goal, None);
+    let new = shard("2/2");
+    assert_eq!(new.episodes[0].picked_goal, Some(new.episodes[0].steps));
+
+    let merged = merge_reports(&[("old.json".into(), old), ("new.json".into(), new)]).unwrap();
+    assert!(merged.meta.complete);
+    assert_eq!(merged.episodes[0].picked_goal, None);
+    assert!(merged.episodes[1].picked_goal.is_some());
+    // The row mixes an episode of unknown picks with a known one: its shares are unknown.
+    let row = &merged.summary[0];
+    assert_eq!(
+        (row.picked_goal, row.picked_other, row.picked_nothing),
+        (None, None, None)
+    );
+    assert!(
+        merged.to_markdown().contains("| — | — | — |"),
+        "{}",
+        merged.to_markdown()
+    );
+    let csv = merged.to_csv();
+    assert!(csv.lines().nth(1).unwrap().ends_with(",,,"), "{csv}");
+    let json: serde_json::Value = serde_json::from_str(&merged.to_json()).unwrap();
+    assert!(json["summary"][0].get("picked_goal").is_none(), "{json}");
+    assert!(json["episodes"][0].get("picked_goal").is_none(), "{json}");
+    assert_eq!(json["episodes"][1]["picked_other"], 0);
+}
+
+#[test]
 fn json_report_has_the_documented_schema() {
     let def = plan_sweep(&request(&["packing-shapes"], None, 2)).unwrap();
     let report = run(&def, &RunOptions::default());
@@ -323,6 +377,9 @@ fn json_report_has_the_documented_schema() {
         ("mean_steps", "number"),
         ("mean_missed_picks", "number"),
         ("ci95", "number"),
+        ("picked_goal", "number"),
+        ("picked_other", "number"),
+        ("picked_nothing", "number"),
     ] {
         assert_eq!(json_kind(&summary[0][key]), kind, "summary.{key}");
     }
@@ -339,11 +396,20 @@ fn json_report_has_the_documented_schema() {
         ("steps", "number"),
         ("success", "bool"),
         ("missed_picks", "number"),
+        ("picked_goal", "number"),
+        ("picked_other", "number"),
+        ("picked_nothing", "number"),
     ] {
         assert_eq!(json_kind(&episodes[0][key]), kind, "episodes.{key}");
     }
-    // The expert's picks always hold a piece.
+    // The expert's picks always hold a piece, and it is the named shape.
     assert_eq!(summary[0]["mean_missed_picks"], 0.0);
+    assert_eq!(summary[0]["picked_goal"], 1.0);
+    assert_eq!(summary[0]["picked_other"], 0.0);
+    assert_eq!(summary[0]["picked_nothing"], 0.0);
+    for e in episodes {
+        assert_eq!(e["picked_goal"], e["steps"], "{e}");
+    }
     let meta = &v["meta"];
     for (key, kind) in [
         ("weights", "null"),

@@ -120,6 +120,9 @@ mod tests {
                     steps: 1,
                     success: false,
                     missed_picks: 0,
+                    picked_goal: 1,
+                    picked_other: 0,
+                    picked_nothing: 0,
                 };
                 EpisodeRecord::new(j, out)
             })

@@ -17,6 +17,13 @@ pub struct EpisodeOutcome {
     pub success: bool,
     /// Actions whose pick held nothing ([`crate::episode::EpisodeResult::missed_picks`]).
     pub missed_picks: usize,
+    /// Actions whose pick held a goal object still to be placed
+    /// ([`crate::episode::EpisodeResult::picked_goal`]).
+    pub picked_goal: usize,
+    /// Actions whose pick held another object (a distractor, or a goal object already placed).
+    pub picked_other: usize,
+    /// Actions whose pick held nothing.
+    pub picked_nothing: usize,
 }
 
 /// One episode record. Field names are part of the `--json` schema.
@@ -36,6 +43,16 @@ pub struct EpisodeRecord {
     /// Actions whose pick held nothing (0 in records written before this field existed).
     #[serde(default)]
     pub missed_picks: usize,
+    /// Actions whose pick held a goal object still to be placed. Absent (`None`) in records
+    /// written before the pick classification existed: unknown, not 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub picked_goal: Option<usize>,
+    /// Actions whose pick held another object (absent in older records).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub picked_other: Option<usize>,
+    /// Actions whose pick held nothing (absent in older records; else equal to `missed_picks`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub picked_nothing: Option<usize>,
 }
 
 /// Rounds to 1e-6. Such values survive a JSON round trip bit for bit (a short decimal parses
@@ -63,7 +80,15 @@ impl EpisodeRecord {
             template_index: job.template_index,
             job: job.index,
             missed_picks: outcome.missed_picks,
+            picked_goal: Some(outcome.picked_goal),
+            picked_other: Some(outcome.picked_other),
+            picked_nothing: Some(outcome.picked_nothing),
         }
+    }
+
+    /// The pick counts (goal, other, nothing), if this record has all three.
+    pub fn pick_counts(&self) -> Option<[usize; 3]> {
+        Some([self.picked_goal?, self.picked_other?, self.picked_nothing?])
     }
 
     /// Whether this record is the result of `job` (same place, task, template and seed).
@@ -110,10 +135,14 @@ mod tests {
             steps: 2,
             success: true,
             missed_picks: 3,
+            picked_goal: 1,
+            picked_other: 0,
+            picked_nothing: 3,
         };
         let rec = EpisodeRecord::new(&job, out);
         assert!(rec.is_for(&job));
         assert_eq!(rec.missed_picks, 3);
+        assert_eq!(rec.pick_counts(), Some([1, 0, 3]));
         let other = Job {
             seed: 9,
             ..job.clone()
@@ -126,5 +155,35 @@ mod tests {
         assert_ne!(old, json);
         let read: EpisodeRecord = serde_json::from_str(&old).unwrap();
         assert_eq!(read.missed_picks, 0);
+    }
+
+    #[test]
+    fn records_without_pick_counts_read_as_absent_and_stay_so() {
+        // A record as `cliport eval` wrote it before picks were classified.
+        let old = r#"{"task":"packing-shapes","seed":10001,"template":"pack the {shape}",
+            "instruction":"pack the heart","rewards":[1.0],"steps":1,"success":true,
+            "total_reward":1.0,"template_index":0,"job":0,"missed_picks":0}"#;
+        let rec: EpisodeRecord = serde_json::from_str(old).unwrap();
+        assert_eq!(
+            (rec.picked_goal, rec.picked_other, rec.picked_nothing),
+            (None, None, None)
+        );
+        assert_eq!(rec.pick_counts(), None);
+        // Written again, the fields stay absent rather than turning into zeros.
+        let json = serde_json::to_string(&rec).unwrap();
+        assert!(!json.contains("picked_"), "{json}");
+        assert_eq!(serde_json::from_str::<EpisodeRecord>(&json).unwrap(), rec);
+        // A new record writes them.
+        let new = EpisodeRecord {
+            picked_goal: Some(1),
+            picked_other: Some(0),
+            picked_nothing: Some(0),
+            ..rec
+        };
+        let json = serde_json::to_string(&new).unwrap();
+        assert!(
+            json.contains("\"picked_goal\":1,\"picked_other\":0,\"picked_nothing\":0"),
+            "{json}"
+        );
     }
 }

@@ -78,13 +78,13 @@ impl SweepReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "| task | template | episodes | mean reward | ± CI95 | success % | mean steps | missed picks / ep |"
+            "| task | template | episodes | mean reward | ± CI95 | success % | mean steps | missed picks / ep | picked goal % | picked other % | picked nothing % |"
         );
-        let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|");
+        let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
         for r in &self.summary {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {:.3} | {:.3} | {:.1} | {:.2} | {:.2} |",
+                "| {} | {} | {} | {:.3} | {:.3} | {:.1} | {:.2} | {:.2} | {} | {} | {} |",
                 r.task,
                 markdown_cell(&r.template),
                 r.episodes,
@@ -92,7 +92,10 @@ impl SweepReport {
                 r.ci95,
                 100.0 * r.success_rate,
                 r.mean_steps,
-                r.mean_missed_picks
+                r.mean_missed_picks,
+                percent_cell(r.picked_goal),
+                percent_cell(r.picked_other),
+                percent_cell(r.picked_nothing)
             );
         }
         s
@@ -101,12 +104,12 @@ impl SweepReport {
     /// CSV of the summary (RFC 4180 quoting).
     pub fn to_csv(&self) -> String {
         let mut s = String::from(
-            "task,agent,template_index,template,episodes,mean_reward,ci95,success_rate,mean_steps,mean_missed_picks\n",
+            "task,agent,template_index,template,episodes,mean_reward,ci95,success_rate,mean_steps,mean_missed_picks,picked_goal,picked_other,picked_nothing\n",
         );
         for r in &self.summary {
             let _ = writeln!(
                 s,
-                "{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{}",
                 csv_field(&r.task),
                 csv_field(&r.agent),
                 r.template_index,
@@ -116,7 +119,10 @@ impl SweepReport {
                 r.ci95,
                 r.success_rate,
                 r.mean_steps,
-                r.mean_missed_picks
+                r.mean_missed_picks,
+                csv_share(r.picked_goal),
+                csv_share(r.picked_other),
+                csv_share(r.picked_nothing)
             );
         }
         s
@@ -133,6 +139,16 @@ impl SweepReport {
 
 fn markdown_cell(s: &str) -> String {
     format!("`{}`", s.replace('|', "\\|").replace('`', "'"))
+}
+
+/// A share as a percentage with one decimal; `—` when unknown.
+fn percent_cell(share: Option<f64>) -> String {
+    share.map_or_else(|| "—".to_string(), |x| format!("{:.1}", 100.0 * x))
+}
+
+/// A share as it is (empty when unknown).
+fn csv_share(share: Option<f64>) -> String {
+    share.map(|x| x.to_string()).unwrap_or_default()
 }
 
 fn csv_field(s: &str) -> String {
@@ -157,5 +173,13 @@ mod tests {
     #[test]
     fn markdown_cell_escapes_pipes() {
         assert_eq!(markdown_cell("a|b"), "`a\\|b`");
+    }
+
+    #[test]
+    fn unknown_pick_shares_show_as_a_dash_and_an_empty_field() {
+        assert_eq!(percent_cell(Some(0.25)), "25.0");
+        assert_eq!(percent_cell(None), "—");
+        assert_eq!(csv_share(Some(0.25)), "0.25");
+        assert_eq!(csv_share(None), "");
     }
 }

@@ -147,6 +147,9 @@ mod tests {
                 steps: 1,
                 success: r >= 1.0,
                 missed_picks: 0,
+                picked_goal: 1,
+                picked_other: 0,
+                picked_nothing: 0,
             })
         }
     }

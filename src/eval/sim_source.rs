@@ -94,6 +94,9 @@ impl EpisodeSource for SimEpisodes {
             steps: result.steps,
             success: result.success,
             missed_picks: result.missed_picks,
+            picked_goal: result.picked_goal,
+            picked_other: result.picked_other,
+            picked_nothing: result.picked_nothing,
         })
     }
 }

@@ -139,6 +139,9 @@ mod tests {
             steps: 1,
             success: x >= 1.0,
             missed_picks: 0,
+            picked_goal: 1,
+            picked_other: 0,
+            picked_nothing: 0,
         }
     }
 

@@ -22,6 +22,31 @@ pub struct SummaryRow {
     /// 1.96 · s / √n with the sample standard deviation s (0 for one episode).
     pub ci95: f64,
     pub template_index: usize,
+    /// Share of the row's picks that held a goal object still to be placed (count / all
+    /// picks). Absent when a record of the row predates the pick classification, or when the
+    /// row has no picks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub picked_goal: Option<f64>,
+    /// Share of picks that held another object (a distractor, or a goal object already placed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub picked_other: Option<f64>,
+    /// Share of picks that held nothing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub picked_nothing: Option<f64>,
+}
+
+/// Shares (goal, other, nothing) of all picks of `rs`; `None` unless every record has its
+/// counts and there is at least one pick.
+fn pick_shares(rs: &[&EpisodeRecord]) -> Option<[f64; 3]> {
+    let mut sums = [0usize; 3];
+    for r in rs {
+        let c = r.pick_counts()?;
+        for (s, c) in sums.iter_mut().zip(c) {
+            *s += c;
+        }
+    }
+    let total: usize = sums.iter().sum();
+    (total > 0).then(|| sums.map(|c| quantize(c as f64 / total as f64)))
 }
 
 /// Groups records by (task, template) in the order they first appear (the sweep's order when
@@ -39,6 +64,7 @@ pub fn summarize(records: &[EpisodeRecord], agent: &str) -> Vec<SummaryRow> {
         .into_iter()
         .map(|((task, template_index), rs)| {
             let n = rs.len() as f64;
+            let shares = pick_shares(&rs);
             let mean = rs.iter().map(|r| r.total_reward).sum::<f64>() / n;
             let var = if rs.len() > 1 {
                 rs.iter()
@@ -61,6 +87,9 @@ pub fn summarize(records: &[EpisodeRecord], agent: &str) -> Vec<SummaryRow> {
                 ),
                 ci95: quantize(1.96 * var.sqrt() / n.sqrt()),
                 template_index,
+                picked_goal: shares.map(|s| s[0]),
+                picked_other: shares.map(|s| s[1]),
+                picked_nothing: shares.map(|s| s[2]),
             }
         })
         .collect()
@@ -83,6 +112,9 @@ mod tests {
             template_index: ti,
             job: 0,
             missed_picks: 0,
+            picked_goal: Some(steps),
+            picked_other: Some(0),
+            picked_nothing: Some(0),
         }
     }
 
@@ -95,6 +127,7 @@ mod tests {
             rec("b", 0, 0.0, 6, false),
         ];
         rs[3].missed_picks = 5;
+        (rs[3].picked_goal, rs[3].picked_other, rs[3].picked_nothing) = (Some(0), Some(1), Some(5));
         let rows = summarize(&rs, "oracle");
         assert_eq!(rows.len(), 2);
         assert_eq!(
@@ -114,5 +147,41 @@ mod tests {
         assert_eq!(rows[0].ci95, quantize(1.96 * 0.5 / 3f64.sqrt()));
         assert_eq!(rows[1].ci95, 0.0);
         assert_eq!(rows[1].agent, "oracle");
+        // Picks of row 0: 2 + 4 + 0 goal, 1 other, 5 nothing out of 12.
+        assert_eq!(rows[0].picked_goal, Some(0.5));
+        assert_eq!(rows[0].picked_other, Some(quantize(1.0 / 12.0)));
+        assert_eq!(rows[0].picked_nothing, Some(quantize(5.0 / 12.0)));
+        assert_eq!(
+            (
+                rows[1].picked_goal,
+                rows[1].picked_other,
+                rows[1].picked_nothing
+            ),
+            (Some(1.0), Some(0.0), Some(0.0))
+        );
+    }
+
+    #[test]
+    fn pick_shares_are_absent_over_old_records_or_no_picks() {
+        let mut old = rec("a", 0, 1.0, 2, true);
+        (old.picked_goal, old.picked_other, old.picked_nothing) = (None, None, None);
+        let rows = summarize(
+            &[rec("a", 0, 1.0, 2, true), old, rec("b", 0, 0.0, 0, false)],
+            "oracle",
+        );
+        // One record of row `a` does not know its picks: the row's shares are unknown, not 0.
+        assert_eq!(
+            (
+                rows[0].picked_goal,
+                rows[0].picked_other,
+                rows[0].picked_nothing
+            ),
+            (None, None, None)
+        );
+        // Row `b` took no action: there is no share to give.
+        assert_eq!(rows[1].picked_goal, None);
+        let json = serde_json::to_string(&rows[0]).unwrap();
+        assert!(!json.contains("picked_"), "{json}");
+        assert_eq!(serde_json::from_str::<SummaryRow>(&json).unwrap(), rows[0]);
     }
 }
