@@ -48,6 +48,12 @@ fn run_grounds_the_instruction_and_prints_each_step() {
         out.contains("conf 1.00") && out.contains("final score: 1.000"),
         "{out}"
     );
+    // Each pick names what it held, judged against the goal.
+    assert!(out.contains("        picked: gray block (goal)"), "{out}");
+    assert!(
+        out.contains("picks: ") && out.contains(" of a goal object"),
+        "{out}"
+    );
     assert!(
         err.is_empty(),
         "asked for the oracle: nothing to note, got {err}"

@@ -203,8 +203,9 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
                 s.reward
             );
             last = s.reward;
-            if s.outcome.picked.is_none() {
-                println!("        nothing picked: {}", missed_pick(s.outcome.touched));
+            match &s.picked_object {
+                None => println!("        nothing picked: {}", missed_pick(s.outcome.touched)),
+                Some(object) => println!("        picked: {object} ({})", s.pick_role),
             }
         },
     )?;
@@ -229,6 +230,10 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
     if result.oracle_gave_up {
         eprintln!("warning: the expert found nothing visible to pick and stopped");
     }
+    println!(
+        "picks: {} of a goal object, {} of another object, {} holding nothing",
+        result.picked_goal, result.picked_other, result.picked_nothing
+    );
     println!(
         "final score: {:.3} after {} step(s) — {}",
         result.total_reward,
