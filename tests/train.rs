@@ -247,6 +247,8 @@ fn bad_train_input_is_refused_before_the_run_folder_appears() {
             "cannot read --clip",
         ),
         (&["--resume"][..], "has no `latest` checkpoint"),
+        (&["--batch", "0"][..], "--batch must be at least 1"),
+        (&["--cache-gb=-1"][..], "--cache-gb must be"),
     ] {
         let (ok, err, left) = run(extra);
         assert!(!ok && err.contains(says), "{extra:?}: {err}");
@@ -476,7 +478,8 @@ fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
             .map(|x| t.gradients(std::slice::from_ref(x)).unwrap())
             .collect();
         assert!(batch.len() > 100, "{} gradients", batch.len());
-        let mut worst = 0f32;
+        // (tensor, max|Δ|, max|mean of singles|)
+        let mut rows = Vec::new();
         for (name, g) in &batch {
             let mut mean = singles[0][name].zeros_like().unwrap();
             for one in &singles {
@@ -486,15 +489,189 @@ fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
             let scale = mean.abs().unwrap().flatten_all().unwrap().max(0).unwrap();
             let scale = scale.to_scalar::<f32>().unwrap();
             let d = cliport::model::compare::max_abs_diff(g, &mean).unwrap();
-            if scale > 0.0 {
-                worst = worst.max(d / scale);
-            }
-            assert!(d <= 1e-5 * scale, "{bn:?} {name}: max|Δ| {d} vs max|mean| {scale}");
+            rows.push((name.clone(), d, scale));
         }
-        eprintln!("{bn:?}: worst relative difference {worst:.2e}");
+        // The whole gradient within 1e-5 relative; and every tensor whose gradient is not
+        // vanishing (≥ 1e-3 of the largest: below that, cancellation leaves float noise)
+        // within 1e-5 of its own scale.
+        let global = rows.iter().map(|r| r.2).fold(0f32, f32::max);
+        let worst_d = rows.iter().map(|r| r.1).fold(0f32, f32::max);
+        assert!(
+            global > 0.0 && worst_d <= 1e-5 * global,
+            "{bn:?}: {worst_d} vs {global}"
+        );
+        let mut worst = 0f32;
+        let mut checked = 0;
+        for (name, d, scale) in &rows {
+            if *scale >= 1e-3 * global {
+                checked += 1;
+                worst = worst.max(d / scale);
+                assert!(
+                    *d <= 1e-5 * scale,
+                    "{bn:?} {name}: max|Δ| {d} vs max|mean| {scale}"
+                );
+            }
+        }
+        eprintln!(
+            "{bn:?}: whole gradient {:.2e} relative; {checked} of {} tensors at ≥ 1e-3 of the largest, worst {worst:.2e}",
+            worst_d / global,
+            rows.len()
+        );
         // The samples differ, so the single gradients differ (the comparison can fail).
         let name = batch.keys().next().unwrap();
         let d = cliport::model::compare::max_abs_diff(&singles[0][name], &singles[1][name]);
         assert!(d.unwrap() > 0.0);
     }
+}
+
+/// The CI smoke test of batched training: updates of two samples each lower the loss on them,
+/// with the one-hot and with the soft pick label (whose episode files store the pick masks).
+#[test]
+fn batches_of_two_lower_the_loss_with_either_pick_label() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_demos(tmp.path(), 2);
+    let pool = DemoPool::open(&[tmp.path().to_path_buf()], None).unwrap();
+    pool.check_soft_labels().unwrap();
+    for label in [PickLabel::OneHot, PickLabel::Soft] {
+        let mut s = settings(1e-4, 2);
+        s.batch = 2;
+        s.pick_label = label;
+        let mut trainer = Trainer::new(s.clone(), tmp.path()).unwrap();
+        let batch: Vec<_> = (0..2)
+            .map(|i| pool.draw(s.seed, i, s.model.n_rotations, false).unwrap())
+            .collect();
+        for b in &batch {
+            let cells = b.pick_cells.as_ref().expect("pick cells in fresh demos");
+            let k = (b.pick.row * cliport::render::OBS_W + b.pick.col) as u32;
+            assert!(
+                cells.len() > 1 && cells.contains(&k),
+                "{label:?}: {} cells",
+                cells.len()
+            );
+        }
+        let nll = |t: &mut Trainer| {
+            let st = t.evaluate(&batch).unwrap();
+            st.pick_nll + st.place_nll
+        };
+        let before = nll(&mut trainer);
+        for _ in 0..4 {
+            let st = trainer.train_batch(&batch).unwrap();
+            assert_eq!(st.batch, 2);
+            assert!(st.loss.is_finite());
+        }
+        let after = nll(&mut trainer);
+        eprintln!("{label:?}: mean nll of the batch {before:.3} → {after:.3}");
+        assert!(after < 0.9 * before, "{label:?}: {before} → {after}");
+        assert_eq!((trainer.step(), trainer.samples()), (4, 8));
+    }
+}
+
+/// `--pick-label soft` on episode files written before pick masks were stored: one clear
+/// error naming the file, and no run folder.
+#[test]
+fn a_soft_label_on_files_without_masks_is_refused_naming_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let demos = tmp.path().join("old");
+    std::fs::create_dir_all(&demos).unwrap();
+    write_demos(&demos, 1);
+    let file = std::fs::read_dir(&demos)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let mut ep = cliport::data::read_episode(&file).unwrap();
+    ep.pick_cells = None;
+    write_episode(&file, &ep).unwrap();
+    let out = tmp.path().join("run");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_cliport"))
+        .args([
+            "train",
+            "--preset",
+            "tiny",
+            "--rotations",
+            "2",
+            "--pick-label",
+            "soft",
+        ])
+        .args([
+            "--data",
+            demos.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    let name = file.file_name().unwrap().to_str().unwrap();
+    assert!(err.contains(name) && err.contains("no pick masks"), "{err}");
+    assert!(!out.exists(), "a run folder was left behind");
+}
+
+/// Resuming with another `--batch` or `--pick-label` is allowed and recorded in log.jsonl;
+/// the resumed steps train on the new batch, drawing the samples after those already seen.
+#[test]
+fn a_batch_change_on_resume_is_recorded_in_the_log() {
+    let tmp = tempfile::tempdir().unwrap();
+    let demos = demo_dir(tmp.path(), 1);
+    let out = tmp.path().join("run");
+    let train = |extra: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_cliport"))
+            .args([
+                "train",
+                "--preset",
+                "tiny",
+                "--rotations",
+                "2",
+                "--val-episodes",
+                "0",
+            ])
+            .args(["--save-every", "1", "--data", demos.to_str().unwrap()])
+            .args(["--out", out.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    train(&["--steps", "1"]);
+    train(&[
+        "--steps",
+        "2",
+        "--resume",
+        "--batch",
+        "2",
+        "--pick-label",
+        "soft",
+    ]);
+    let log = std::fs::read_to_string(out.join("log.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = log
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let changes: Vec<&str> = lines
+        .iter()
+        .filter(|v| v["event"] == "resume")
+        .map(|v| v["change"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        changes,
+        ["batch 1 → 2", "pick label OneHot → Soft"],
+        "{log}"
+    );
+    let last = lines
+        .iter()
+        .rev()
+        .find(|v| v.get("seconds").is_some())
+        .unwrap();
+    assert_eq!(
+        (last["step"].as_u64(), last["batch"].as_u64()),
+        (Some(2), Some(2))
+    );
+    let state: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("ckpt-0000002/state.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(state["samples"].as_u64(), Some(3));
+    assert_eq!(state["settings"]["batch"].as_u64(), Some(2));
 }

@@ -9,10 +9,10 @@ use cliport::train::{
     validate, AdamWParams, ClipSource, DemoPool, DrawPlan, PickLabel, Prefetcher, TrainSettings,
     Trainer,
 };
-use std::sync::Arc;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
@@ -140,7 +140,10 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
         bail!("--batch must be at least 1");
     }
     if !(args.cache_gb.is_finite() && args.cache_gb >= 0.0) {
-        bail!("--cache-gb must be a number of GiB ≥ 0 (found {})", args.cache_gb);
+        bail!(
+            "--cache-gb must be a number of GiB ≥ 0 (found {})",
+            args.cache_gb
+        );
     }
     let cache_bytes = (args.cache_gb * (1u64 << 30) as f64) as usize;
     let pool = DemoPool::open(&args.data, args.demos)?.with_cache_bytes(cache_bytes);
@@ -180,10 +183,7 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
         }
         if let Some(l) = args.pick_label.map(PickLabel::from) {
             if l != t.settings().pick_label {
-                changes.push(format!(
-                    "pick label {:?} → {l:?}",
-                    t.settings().pick_label
-                ));
+                changes.push(format!("pick label {:?} → {l:?}", t.settings().pick_label));
                 t.set_pick_label(l);
             }
         }

@@ -59,7 +59,9 @@ impl Geometry {
             candle_core::bail!("conv: input {x:?} and weight {w:?} must both have 4 dimensions");
         };
         if ci != c || k != k2 || s == 0 || h + 2 * p < k || wd + 2 * p < k {
-            candle_core::bail!("conv: input {x:?} does not fit weight {w:?} (stride {s}, padding {p})");
+            candle_core::bail!(
+                "conv: input {x:?} does not fit weight {w:?} (stride {s}, padding {p})"
+            );
         }
         Ok(Self {
             b,
@@ -258,7 +260,11 @@ impl CustomOp3 for ConvOp {
         let (xs, xl) = x_c.storage_and_layout();
         let (ws, wl) = w_c.storage_and_layout();
         let (gs, gl) = grad_c.storage_and_layout();
-        let (xv, wv, gv) = (cpu_slice(&xs, xl)?, cpu_slice(&ws, wl)?, cpu_slice(&gs, gl)?);
+        let (xv, wv, gv) = (
+            cpu_slice(&xs, xl)?,
+            cpu_slice(&ws, wl)?,
+            cpu_slice(&gs, gl)?,
+        );
         // The output is relu(z): no gradient where it is 0.
         let masked: Option<Vec<f32>> = if self.relu {
             let res_c = res.contiguous()?;
@@ -366,21 +372,49 @@ mod tests {
             let x = Var::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
             let wt = Var::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();
             let bias = Var::from_vec(values_of(&[o], 3), o, &dev).unwrap();
-            let ours = conv2d_fused(x.as_tensor(), wt.as_tensor(), bias.as_tensor(), s, p, relu)
-                .unwrap();
-            let theirs = x
-                .as_tensor()
-                .conv2d(wt.as_tensor(), p, s, 1, 1)
+            let ours =
+                conv2d_fused(x.as_tensor(), wt.as_tensor(), bias.as_tensor(), s, p, relu).unwrap();
+            // Stride s = the stride-1 result at every s-th row and column (candle's own
+            // strided backward mis-sizes ∂x when (H + 2p − k) is not a multiple of s).
+            let full = x.as_tensor().conv2d(wt.as_tensor(), p, 1, 1, 1).unwrap();
+            let (_, _, fh, fw) = full.dims4().unwrap();
+            let (ho, wo) = (fh.div_ceil(s), fw.div_ceil(s));
+            let theirs = full
+                .pad_with_zeros(2, 0, ho * s - fh)
+                .unwrap()
+                .pad_with_zeros(3, 0, wo * s - fw)
+                .unwrap()
+                .reshape((b, o, ho, s, wo, s))
+                .unwrap()
+                .narrow(3, 0, 1)
+                .unwrap()
+                .narrow(5, 0, 1)
+                .unwrap()
+                .reshape((b, o, ho, wo))
                 .unwrap()
                 .broadcast_add(&bias.as_tensor().reshape((1, o, 1, 1)).unwrap())
                 .unwrap();
             let theirs = if relu { theirs.relu().unwrap() } else { theirs };
             assert_eq!(ours.dims(), theirs.dims());
             let case = format!("k{k} s{s} p{p} b{b} relu {relu}");
-            assert!(rel(&ours, &theirs) < 1e-5, "{case}: value {}", rel(&ours, &theirs));
+            assert!(
+                rel(&ours, &theirs) < 1e-5,
+                "{case}: value {}",
+                rel(&ours, &theirs)
+            );
             let weights = Tensor::from_vec(values_of(ours.dims(), 4), ours.dims(), &dev).unwrap();
-            let ga = (&ours * &weights).unwrap().sum_all().unwrap().backward().unwrap();
-            let gb = (&theirs * &weights).unwrap().sum_all().unwrap().backward().unwrap();
+            let ga = (&ours * &weights)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let gb = (&theirs * &weights)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
             for (name, v) in [("x", &x), ("w", &wt), ("b", &bias)] {
                 let (a, r) = (ga.get(v).unwrap(), gb.get(v).unwrap());
                 assert!(rel(a, r) < 1e-5, "{case}: ∂{name} {}", rel(a, r));

@@ -72,7 +72,10 @@ impl<'a> Mat<'a> {
 pub fn sgemm(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool, threads: usize) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     assert!(b.rows == k, "sgemm: {m}×{k} times {}×{n}", b.rows);
-    assert!(dst.len() >= m * n && a.fits() && b.fits(), "sgemm: slice too short");
+    assert!(
+        dst.len() >= m * n && a.fits() && b.fits(),
+        "sgemm: slice too short"
+    );
     if m == 0 || n == 0 {
         return;
     }
@@ -137,7 +140,13 @@ mod tests {
         assert_eq!(c, [116.0, 128.0, 278.0, 308.0]);
         // aᵀ [3, 2] × a [2, 3] = [3, 3]
         let mut d = [0f32; 9];
-        sgemm(&mut d, Mat::rows(&a, 2, 3).t(), Mat::rows(&a, 2, 3), false, 2);
+        sgemm(
+            &mut d,
+            Mat::rows(&a, 2, 3).t(),
+            Mat::rows(&a, 2, 3),
+            false,
+            2,
+        );
         assert_eq!(d, [17.0, 22.0, 27.0, 22.0, 29.0, 36.0, 27.0, 36.0, 45.0]);
     }
 }

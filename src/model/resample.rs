@@ -157,7 +157,10 @@ fn for_planes(out: &mut [f32], plane_len: usize, plane: impl Fn(usize, &mut [f32
     });
 }
 
-fn contiguous_slice<'a>(s: &'a candle_core::CpuStorage, l: &candle_core::Layout) -> Result<&'a [f32]> {
+fn contiguous_slice<'a>(
+    s: &'a candle_core::CpuStorage,
+    l: &candle_core::Layout,
+) -> Result<&'a [f32]> {
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
         None => candle_core::bail!("resize: expected a contiguous tensor"),
@@ -276,7 +279,13 @@ mod tests {
             .map(|i| ((i * 37) % 23) as f32 * 0.37 - 3.0)
             .collect();
         let x = candle_core::Var::from_vec(v, (2, 3, 5, 7), &Device::Cpu).unwrap();
-        for &(h, w, ac) in &[(10, 14, true), (4, 6, false), (5, 9, false), (11, 7, true), (3, 7, false)] {
+        for &(h, w, ac) in &[
+            (10, 14, true),
+            (4, 6, false),
+            (5, 9, false),
+            (11, 7, true),
+            (3, 7, false),
+        ] {
             let ours = resize_bilinear(x.as_tensor(), h, w, ac).unwrap();
             let theirs = resize_taps(x.as_tensor(), h, w, ac).unwrap();
             let d = crate::model::compare::max_abs_diff(&ours, &theirs).unwrap();
@@ -284,12 +293,25 @@ mod tests {
             let n: usize = ours.dims().iter().product();
             let wts: Vec<f32> = (0..n).map(|i| ((i * 13) % 7) as f32 - 2.5).collect();
             let wts = Tensor::from_vec(wts, ours.dims(), &Device::Cpu).unwrap();
-            let ga = (&ours * &wts).unwrap().sum_all().unwrap().backward().unwrap();
-            let gb = (&theirs * &wts).unwrap().sum_all().unwrap().backward().unwrap();
+            let ga = (&ours * &wts)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let gb = (&theirs * &wts)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
             let (ga, gb) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());
             let scale = gb.abs().unwrap().flatten_all().unwrap().max(0).unwrap();
             let d = crate::model::compare::max_abs_diff(ga, gb).unwrap();
-            assert!(d <= 1e-5 * scale.to_scalar::<f32>().unwrap(), "{h}x{w} ac={ac}: gradient {d}");
+            assert!(
+                d <= 1e-5 * scale.to_scalar::<f32>().unwrap(),
+                "{h}x{w} ac={ac}: gradient {d}"
+            );
         }
     }
 

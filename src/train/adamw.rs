@@ -95,7 +95,12 @@ impl AdamW {
             let g = g.flatten_all()?.to_vec1::<f32>()?;
             let mut theta = s.var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
             if g.len() != theta.len() {
-                candle_core::bail!("gradient of `{}` has {} values for {}", s.name, g.len(), theta.len());
+                candle_core::bail!(
+                    "gradient of `{}` has {} values for {}",
+                    s.name,
+                    g.len(),
+                    theta.len()
+                );
             }
             for (((x, m), v), g) in theta.iter_mut().zip(&mut s.m).zip(&mut s.v).zip(&g) {
                 *m = *m * b1 + *g * c1;
@@ -132,7 +137,10 @@ impl AdamW {
                 let key = format!("{kind}.{}", s.name);
                 match state.get(&key) {
                     Some(x) if x.dims() == s.var.dims() => {
-                        *slot = x.to_dtype(candle_core::DType::F32)?.flatten_all()?.to_vec1()?
+                        *slot = x
+                            .to_dtype(candle_core::DType::F32)?
+                            .flatten_all()?
+                            .to_vec1()?
                     }
                     Some(x) => candle_core::bail!(
                         "optimiser state `{key}` has shape {:?}, expected {:?}",
@@ -192,9 +200,8 @@ mod tests {
         let bc2 = 1.0 - p.beta2.powi(t);
         let m = ((m * p.beta1).unwrap() + (g * (1.0 - p.beta1)).unwrap()).unwrap();
         let v = ((v * p.beta2).unwrap() + (g.sqr().unwrap() * (1.0 - p.beta2)).unwrap()).unwrap();
-        let update = ((&m / bc1).unwrap()
-            / ((&v / bc2).unwrap().sqrt().unwrap() + p.eps).unwrap())
-        .unwrap();
+        let update =
+            ((&m / bc1).unwrap() / ((&v / bc2).unwrap().sqrt().unwrap() + p.eps).unwrap()).unwrap();
         let theta = (x * (1.0 - p.lr * p.weight_decay)).unwrap();
         ((theta - (update * p.lr).unwrap()).unwrap(), m, v)
     }
@@ -238,7 +245,12 @@ mod tests {
             assert!(d <= 1e-5 * scale, "step {t}: {d}");
         }
         let st = opt.state();
-        let dm = (&st["m.x"] - &rm).unwrap().abs().unwrap().flatten_all().unwrap();
+        let dm = (&st["m.x"] - &rm)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap();
         assert!(dm.max(0).unwrap().to_scalar::<f32>().unwrap() < 1e-5);
     }
 }

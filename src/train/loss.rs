@@ -35,7 +35,7 @@ pub fn soft_ce(logits: &Tensor, target: &[(usize, f32)]) -> Result<HeadLoss> {
     let flat = logits.flatten_all()?;
     let n = flat.dim(0)?;
     let total: f32 = target.iter().map(|&(_, w)| w).sum();
-    if target.is_empty() || !(total > 0.0) {
+    if target.is_empty() || total.is_nan() || total <= 0.0 {
         candle_core::bail!("a soft label needs at least one cell of positive weight");
     }
     if let Some(&(i, _)) = target.iter().find(|&&(i, _)| i >= n) {
@@ -128,7 +128,11 @@ mod tests {
             pick_loss(x.as_tensor(), 0, 1).unwrap().nll,
             pick_loss(x.as_tensor(), 1, 2).unwrap().nll,
         );
-        assert!((two.nll - (a + b) / 2.0).abs() < 1e-5, "{} {a} {b}", two.nll);
+        assert!(
+            (two.nll - (a + b) / 2.0).abs() < 1e-5,
+            "{} {a} {b}",
+            two.nll
+        );
         let v = [1f32, 2.0, -0.5, 0.5, -1.0, 3.0];
         let z: f32 = v.iter().map(|a| a.exp()).sum();
         for (i, g) in grad(&two).iter().enumerate() {

@@ -27,7 +27,7 @@ pub use params::{FrozenClip, ParamStore};
 pub use prefetch::{DrawPlan, Prefetcher};
 pub use sample::{DemoPool, Sample, DEFAULT_CACHE_BYTES};
 pub use trainer::{
-    is_checkpoint_folder, load_checkpoint_model, ClipSource, PickLabel, StepStats, TrainSettings, Trainer,
-    CHECKPOINT_MODEL, CHECKPOINT_OPTIMIZER, CHECKPOINT_STATE,
+    is_checkpoint_folder, load_checkpoint_model, ClipSource, PickLabel, StepStats, TrainSettings,
+    Trainer, CHECKPOINT_MODEL, CHECKPOINT_OPTIMIZER, CHECKPOINT_STATE,
 };
 pub use validate::{validate, ValReport};

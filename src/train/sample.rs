@@ -120,12 +120,7 @@ fn episode_bytes(ep: &EpisodeData) -> usize {
         .iter()
         .map(|o| o.color.len() + 4 * o.height.len())
         .sum();
-    let cells: usize = ep
-        .pick_cells
-        .iter()
-        .flatten()
-        .map(|c| 4 * c.len())
-        .sum();
+    let cells: usize = ep.pick_cells.iter().flatten().map(|c| 4 * c.len()).sum();
     obs + cells + 1024
 }
 

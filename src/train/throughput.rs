@@ -82,7 +82,9 @@ pub fn bench_trainer(model: ModelConfig, batch: usize) -> Result<Trainer, TrainE
 /// Times `steps` updates of `batch` samples (after a warm-up update).
 pub fn measure(model: ModelConfig, batch: usize, steps: usize) -> Result<TrainTiming, TrainError> {
     if batch == 0 || steps == 0 {
-        return Err(TrainError::Data("a measurement needs a batch and steps ≥ 1".into()));
+        return Err(TrainError::Data(
+            "a measurement needs a batch and steps ≥ 1".into(),
+        ));
     }
     let samples = expert_samples(batch * (steps + 1), model.n_rotations, 1)?;
     let (preset, width_mult) = (model.name.clone(), model.width_mult);

@@ -294,7 +294,11 @@ impl Trainer {
         let img = Tensor::from_vec(pixels, (b, h, w, 6), &Device::Cpu)?
             .permute((0, 3, 1, 2))?
             .contiguous()?;
-        let (la, lk, lq) = (Tensor::cat(&la, 0)?, Tensor::cat(&lk, 0)?, Tensor::cat(&lq, 0)?);
+        let (la, lk, lq) = (
+            Tensor::cat(&la, 0)?,
+            Tensor::cat(&lk, 0)?,
+            Tensor::cat(&lq, 0)?,
+        );
         let picks: Vec<_> = batch
             .iter()
             .map(|s| input_grid::to_model(s.pick, stride))
