@@ -32,6 +32,7 @@ pub mod model;
 pub mod render;
 pub mod sim;
 pub mod tasks;
+pub mod threads;
 pub mod train;
 pub mod viz;
 

@@ -316,12 +316,13 @@ fn bench_train(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
     bar.finish_and_clear();
     if !args.json {
         println!(
-            "train: {} (width {}, {} trainable values), batch {}: {:.3} s/update, {:.2} samples/s; \
+            "train: {} (width {}, {} trainable values), batch {}, {} thread(s) per op: {:.3} s/update, {:.2} samples/s; \
              matrix products {:.0} % of the time ({:.1} GMAC/s); CPU {:.2}× wall",
             t.preset,
             t.width_mult,
             t.trainable_values,
             t.batch,
+            t.op_threads,
             t.seconds_per_step,
             t.samples_per_second,
             100.0 * t.matmul_share,
@@ -347,11 +348,14 @@ pub fn main(args: BenchArgs) -> anyhow::Result<()> {
             );
         }
     }
-    if let Some(c) = &args.checkpoint {
-        super::prefer_threads_for(&cliport::eval::AgentSpec::Cliport {
+    match &args.checkpoint {
+        Some(c) => super::prefer_threads_for(&cliport::eval::AgentSpec::Cliport {
             weights: None,
             checkpoint: Some(c.clone()),
-        });
+        }),
+        None => {
+            cliport::threads::fix_op_threads(None);
+        }
     }
     let mut out = serde_json::Map::new();
     for s in &stages {

@@ -61,7 +61,10 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
             super::prefer_threads_for(&spec);
             build_agent(&spec)?
         }
-        None => None,
+        None => {
+            cliport::threads::fix_op_threads(None);
+            None
+        }
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output folder `{}`", args.out.display()))?;

@@ -14,6 +14,7 @@ mod tokenizer;
 mod train;
 
 use clap::{Parser, Subcommand};
+use cliport::threads::THREADS_ENV;
 
 /// CLIPort: a language-conditioned pick-and-place agent in a simulated tabletop.
 #[derive(Parser)]
@@ -70,6 +71,15 @@ pub fn main() -> std::process::ExitCode {
         // no other thread exists that could read the environment concurrently).
         std::env::set_var(THREADS_ENV, n.to_string());
     }
+    // Commands that may run a learned agent fix the count from its weights' preference
+    // (`prefer_threads_for`); every other command fixes it now, to every core.
+    let agent_commands = matches!(
+        cli.command,
+        Command::Run(_) | Command::Eval(_) | Command::Demos(_) | Command::Bench(_)
+    );
+    if !agent_commands {
+        cliport::threads::fix_op_threads(None);
+    }
     let result: anyhow::Result<()> = match cli.command {
         Command::Run(args) => run::main(args),
         Command::Eval(args) => eval::run(args),
@@ -97,20 +107,12 @@ pub fn main() -> std::process::ExitCode {
     }
 }
 
-/// The thread-count variable candle and rayon read.
-const THREADS_ENV: &str = "RAYON_NUM_THREADS";
-
 /// Gives the learned agent of `spec` the per-operation thread count its network prefers
 /// ([`cliport::eval::preferred_op_threads`]) unless the user chose one (`--threads` or
 /// RAYON_NUM_THREADS). Call it before any tensor work: candle sizes its thread pool once.
 pub(crate) fn prefer_threads_for(spec: &cliport::eval::AgentSpec) {
-    if std::env::var_os(THREADS_ENV).is_some() {
-        return;
-    }
-    if let Some(n) = cliport::eval::preferred_op_threads(spec) {
-        // Still single-threaded here: nothing reads the environment concurrently.
-        std::env::set_var(THREADS_ENV, n.to_string());
-    }
+    // Still single-threaded here: nothing reads the environment concurrently.
+    cliport::threads::fix_op_threads(cliport::eval::preferred_op_threads(spec));
 }
 
 /// The error and its causes joined by `: `, leaving out a cause whose text the message before

@@ -32,6 +32,8 @@ pub struct TrainTiming {
     pub matmul_gmacs: f64,
     /// Process CPU time over wall time (2 = both of two cores busy).
     pub cpu_per_wall: f64,
+    /// Threads per tensor operation (candle's count).
+    pub op_threads: usize,
 }
 
 /// `n` augmented training samples of expert episodes (packing-boxes-pairs, train seeds).
@@ -116,5 +118,6 @@ pub fn measure(model: ModelConfig, batch: usize, steps: usize) -> Result<TrainTi
         matmul_share: mm_s / wall,
         matmul_gmacs: macs as f64 / mm_s.max(1e-12) * 1e-9,
         cpu_per_wall: cpu.map_or(f64::NAN, |c| c / wall),
+        op_threads: candle_core::utils::get_num_threads(),
     })
 }
