@@ -312,6 +312,7 @@ fn bench_train(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
         args.steps, args.batch, model.name, model.width_mult
     ));
     bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    cliport::allocator::keep_freed_memory();
     let t = cliport::train::throughput::measure(model, args.batch as usize, args.steps as usize)?;
     bar.finish_and_clear();
     if !args.json {

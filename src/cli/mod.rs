@@ -64,8 +64,11 @@ enum Command {
 
 pub fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    // Tensors of every step reuse the memory the previous one freed (no page faults).
-    cliport::allocator::keep_freed_memory();
+    // Training steps reuse the memory the previous one freed (no page faults). Not for acting:
+    // there the retained memory only raises the peak RSS.
+    if matches!(cli.command, Command::Train(_) | Command::PretrainClip(_)) {
+        cliport::allocator::keep_freed_memory();
+    }
     if let Some(n) = cli.threads {
         // Read once, when candle builds its thread pools (no tensor work has happened yet, and
         // no other thread exists that could read the environment concurrently).
