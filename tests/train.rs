@@ -518,9 +518,13 @@ fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
             rows.len()
         );
         // The samples differ, so the single gradients differ (the comparison can fail).
-        let name = batch.keys().next().unwrap();
+        // (The tensor with the largest gradient: some tensors get none from some samples.)
+        let name = &rows.iter().max_by(|a, b| a.2.total_cmp(&b.2)).unwrap().0;
         let d = cliport::model::compare::max_abs_diff(&singles[0][name], &singles[1][name]);
-        assert!(d.unwrap() > 0.0);
+        assert!(
+            d.unwrap() > 0.0,
+            "{name}: samples 0 and 1 give the same gradient"
+        );
     }
 }
 
