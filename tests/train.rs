@@ -249,6 +249,8 @@ fn bad_train_input_is_refused_before_the_run_folder_appears() {
         (&["--resume"][..], "has no `latest` checkpoint"),
         (&["--batch", "0"][..], "--batch must be at least 1"),
         (&["--cache-gb=-1"][..], "--cache-gb must be"),
+        (&["--batch", "100000"][..], "more than the"),
+        (&["--max-memory-gb", "0"][..], "--max-memory-gb must be"),
     ] {
         let (ok, err, left) = run(extra);
         assert!(!ok && err.contains(says), "{extra:?}: {err}");

@@ -52,6 +52,11 @@ pub struct TrainArgs {
     /// beyond it are read from disk when drawn.
     #[arg(long, default_value_t = 8.0)]
     cache_gb: f64,
+    /// Memory (GiB) the run may use [default: 90 % of this machine's]. A run whose estimate
+    /// (the demonstrations it keeps, the network, and --batch samples of activations, about
+    /// 108 MB each for `fast`) exceeds it is refused before it starts.
+    #[arg(long)]
+    max_memory_gb: Option<f64>,
     /// AdamW learning rate (the original: Adam at 1e-4) [default: 1e-4]. With --resume it
     /// replaces the run's rate from the resumed step on (a step schedule); without, the run
     /// keeps its own.
@@ -187,6 +192,7 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
                 t.set_pick_label(l);
             }
         }
+        check_memory(&args, &t.settings().model, t.settings().batch, &pool)?;
         for c in &changes {
             eprintln!("{c} from step {}", t.step());
         }
@@ -240,6 +246,7 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
                     .with_context(|| format!("`{}` is not a CLIP config", sidecar.display()))?;
             }
         }
+        check_memory(&args, &model, args.batch.unwrap_or(1), &pool)?;
         if args.pick_label == Some(PickLabelArg::Soft) {
             pool.check_soft_labels()?;
         }
@@ -416,6 +423,42 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
         checkpoint_step(&args.out.join(std::fs::read_to_string(&latest_file)?.trim()))?,
         args.out.display()
     );
+    Ok(())
+}
+
+/// Refuses a run whose estimated memory ([`cliport::train::memory`]) exceeds
+/// `--max-memory-gb` (default: 90 % of the machine's), naming what takes it.
+fn check_memory(
+    args: &TrainArgs,
+    model: &ModelConfig,
+    batch: usize,
+    pool: &DemoPool,
+) -> anyhow::Result<()> {
+    use cliport::train::memory;
+    let gib = (1u64 << 30) as f64;
+    let cap = match args.max_memory_gb {
+        Some(g) if g.is_finite() && g > 0.0 => (g * gib) as u64,
+        Some(g) => bail!("--max-memory-gb must be a positive number of GiB (found {g})"),
+        None => match memory::physical_bytes() {
+            Some(b) => b / 10 * 9,
+            None => return Ok(()),
+        },
+    };
+    let cache = pool.disk_bytes().min((args.cache_gb * gib) as u64);
+    let need = memory::run_bytes(model, batch, cache);
+    if need > cap {
+        bail!(
+            "--batch {batch} needs about {:.1} GiB ({:.2} GiB per sample of the `{}` network at \
+             width {}, plus {:.1} GiB of kept demonstrations), more than the {:.1} GiB allowed \
+             (--max-memory-gb); use a smaller --batch or --cache-gb",
+            need as f64 / gib,
+            memory::sample_bytes(model) as f64 / gib,
+            model.name,
+            model.width_mult,
+            cache as f64 / gib,
+            cap as f64 / gib
+        );
+    }
     Ok(())
 }
 

@@ -14,6 +14,7 @@ mod error;
 pub mod export;
 pub mod init;
 pub mod loss;
+pub mod memory;
 pub mod params;
 pub mod prefetch;
 pub mod sample;

@@ -162,6 +162,17 @@ impl DemoPool {
         self
     }
 
+    /// Bytes of the episode files used (about what they take once decoded).
+    pub fn disk_bytes(&self) -> u64 {
+        self.sets
+            .iter()
+            .zip(&self.counts)
+            .flat_map(|(ds, &n)| ds.paths().iter().take(n))
+            .filter_map(|p| std::fs::metadata(p).ok())
+            .map(|m| m.len())
+            .sum()
+    }
+
     /// Bytes of decoded episodes held now.
     pub fn cached_bytes(&self) -> usize {
         self.cache.lock().map(|c| c.bytes).unwrap_or(0)
