@@ -37,8 +37,9 @@ pub struct TrainArgs {
     steps: u64,
     /// Samples per update (the loss is their mean). 1 is the original protocol; a larger batch
     /// runs the network once on all of them (each sample gets its own BatchNorm statistics, so
-    /// the gradient is the mean of the B single-sample gradients) and is many times faster per
-    /// sample on a CPU. With --resume: changes the run's batch from the resumed step on
+    /// the gradient is the mean of the B single-sample gradients). On this project's 2-core
+    /// machine batch 4 trained the `fast` network about 10 % faster per sample than batch 1;
+    /// a larger batch mostly pays on a wider network or a GPU. With --resume: changes the run's batch from the resumed step on
     /// (recorded in log.jsonl); without, the run keeps its own [default: 1].
     #[arg(long)]
     batch: Option<usize>,
@@ -100,8 +101,10 @@ pub struct TrainArgs {
     #[arg(long = "val-task")]
     val_tasks: Vec<String>,
     /// Start a new run from the trained weights of another run's checkpoint folder (e.g.
-    /// RUN/ckpt-0006000), with a fresh optimiser at step 0: to fine-tune over another --clip or
-    /// other data. The network (preset, rotations) is the checkpoint's.
+    /// RUN/ckpt-0006000) or of a weights folder (e.g. weights/tabletop-fast, with `--clip
+    /// weights/tabletop-fast/model.safetensors` for its CLIP), with a fresh optimiser at step
+    /// 0: to fine-tune over another --clip or other data. The network (preset, rotations) is
+    /// the checkpoint's.
     #[arg(long, value_name = "CKPT", conflicts_with = "resume")]
     init_from: Option<PathBuf>,
     /// Continue the run in --out from its latest checkpoint (weights, optimiser moments, step).

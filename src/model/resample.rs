@@ -193,14 +193,22 @@ impl candle_core::CustomOp1 for ResizeOp {
         };
         for_planes(&mut out, h * w, |p, dst| {
             let src = &xd[p * h_in * w_in..(p + 1) * h_in * w_in];
-            let (mut r0, mut r1) = (vec![0f32; w], vec![0f32; w]);
-            for (i, drow) in dst.chunks_mut(w).enumerate() {
-                match &th {
-                    None => row(&src[i * w_in..(i + 1) * w_in], drow),
-                    Some(t) => {
+            match &th {
+                None => {
+                    for (i, drow) in dst.chunks_mut(w).enumerate() {
+                        row(&src[i * w_in..(i + 1) * w_in], drow);
+                    }
+                }
+                Some(t) => {
+                    // Every input row resampled along the columns once, then the rows mixed
+                    // (the same products and sums per element as row by row).
+                    let mut mid = vec![0f32; h_in * w];
+                    for (srow, mrow) in src.chunks(w_in).zip(mid.chunks_mut(w)) {
+                        row(srow, mrow);
+                    }
+                    for (i, drow) in dst.chunks_mut(w).enumerate() {
                         let (i0, i1) = (t.i0[i] as usize, t.i1[i] as usize);
-                        row(&src[i0 * w_in..(i0 + 1) * w_in], &mut r0);
-                        row(&src[i1 * w_in..(i1 + 1) * w_in], &mut r1);
+                        let (r0, r1) = (&mid[i0 * w..(i0 + 1) * w], &mid[i1 * w..(i1 + 1) * w]);
                         for j in 0..w {
                             drow[j] = r0[j] * t.w0[i] + r1[j] * t.w1[i];
                         }
