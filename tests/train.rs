@@ -488,8 +488,7 @@ fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
                 mean = (mean + &one[name]).unwrap();
             }
             let mean = (mean / 4.0).unwrap();
-            let scale = mean.abs().unwrap().flatten_all().unwrap().max(0).unwrap();
-            let scale = scale.to_scalar::<f32>().unwrap();
+            let scale = cliport::model::compare::max_abs(&mean).unwrap();
             let d = cliport::model::compare::max_abs_diff(g, &mean).unwrap();
             rows.push((name.clone(), d, scale));
         }

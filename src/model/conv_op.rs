@@ -341,18 +341,9 @@ mod tests {
             .collect()
     }
 
+    /// `max|Δ| / max|ref|` ([`crate::model::compare::max_rel_diff`]).
     fn rel(a: &Tensor, b: &Tensor) -> f32 {
-        let d = crate::model::compare::max_abs_diff(a, b).unwrap();
-        let s = b
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        d / s.max(1e-30)
+        crate::model::compare::max_rel_diff(a, b).unwrap()
     }
 
     /// Result and gradients (x, w, b) of the fused op against candle's op-by-op graph

@@ -314,12 +314,9 @@ mod tests {
                 .backward()
                 .unwrap();
             let (ga, gb) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());
-            let scale = gb.abs().unwrap().flatten_all().unwrap().max(0).unwrap();
+            let scale = crate::model::compare::max_abs(gb).unwrap();
             let d = crate::model::compare::max_abs_diff(ga, gb).unwrap();
-            assert!(
-                d <= 1e-5 * scale.to_scalar::<f32>().unwrap(),
-                "{h}x{w} ac={ac}: gradient {d}"
-            );
+            assert!(d <= 1e-5 * scale, "{h}x{w} ac={ac}: gradient {d}");
         }
     }
 

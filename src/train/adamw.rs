@@ -208,6 +208,7 @@ mod tests {
 
     #[test]
     fn fused_update_equals_the_tensor_expression() {
+        use crate::model::compare::{max_abs, max_abs_diff};
         let dev = Device::Cpu;
         let init: Vec<f32> = (0..50).map(|i| ((i * 7 % 13) as f32 - 6.0) / 3.0).collect();
         let x = Var::from_vec(init.clone(), (5, 10), &dev).unwrap();
@@ -230,27 +231,11 @@ mod tests {
             let g = (rx.sqr().unwrap() + 1.0).unwrap();
             opt.step(&loss.backward().unwrap()).unwrap();
             (rx, rm, rv) = reference_update(&rx, &rm, &rv, &g, p, t);
-            let d = (x.as_tensor() - &rx)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
-            let scale = rx.abs().unwrap().flatten_all().unwrap().max(0).unwrap();
-            let scale = scale.to_scalar::<f32>().unwrap();
+            let d = max_abs_diff(x.as_tensor(), &rx).unwrap();
+            let scale = max_abs(&rx).unwrap();
             assert!(d <= 1e-5 * scale, "step {t}: {d}");
         }
         let st = opt.state();
-        let dm = (&st["m.x"] - &rm)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap();
-        assert!(dm.max(0).unwrap().to_scalar::<f32>().unwrap() < 1e-5);
+        assert!(max_abs_diff(&st["m.x"], &rm).unwrap() < 1e-5);
     }
 }
