@@ -8,6 +8,7 @@
 //! the output. Backward, per image, with the upstream gradient masked by the ReLU:
 //! `∂w += g · colsᵀ`, `∂b += Σ g`, `∂x = col2im(wᵀ · g)` (only when `x` needs it).
 
+use super::cpu_data::{f32s, storage_f32s};
 use super::gemm::{sgemm, Mat};
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use std::cell::RefCell;
@@ -188,22 +189,6 @@ fn threads() -> usize {
     candle_core::utils::get_num_threads().clamp(1, 8)
 }
 
-fn slice<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
-    let data = s.as_slice::<f32>()?;
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("conv: expected a contiguous tensor"),
-    }
-}
-
-/// The values of a contiguous f32 CPU tensor's storage (no copy).
-fn cpu_slice<'a>(s: &'a candle_core::Storage, l: &Layout) -> Result<&'a [f32]> {
-    match s {
-        candle_core::Storage::Cpu(c) => slice(c, l),
-        _ => candle_core::bail!("conv: the training op runs on the CPU"),
-    }
-}
-
 impl CustomOp3 for ConvOp {
     fn name(&self) -> &'static str {
         "cliport-conv2d"
@@ -219,7 +204,7 @@ impl CustomOp3 for ConvOp {
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let g = Geometry::new(l1.dims(), l2.dims(), self.stride, self.padding)?;
-        let (x, w, bias) = (slice(s1, l1)?, slice(s2, l2)?, slice(s3, l3)?);
+        let (x, w, bias) = (f32s(s1, l1)?, f32s(s2, l2)?, f32s(s3, l3)?);
         if bias.len() != g.o {
             candle_core::bail!("conv: bias has {} values for {} channels", bias.len(), g.o);
         }
@@ -261,15 +246,15 @@ impl CustomOp3 for ConvOp {
         let (ws, wl) = w_c.storage_and_layout();
         let (gs, gl) = grad_c.storage_and_layout();
         let (xv, wv, gv) = (
-            cpu_slice(&xs, xl)?,
-            cpu_slice(&ws, wl)?,
-            cpu_slice(&gs, gl)?,
+            storage_f32s(&xs, xl)?,
+            storage_f32s(&ws, wl)?,
+            storage_f32s(&gs, gl)?,
         );
         // The output is relu(z): no gradient where it is 0.
         let masked: Option<Vec<f32>> = if self.relu {
             let res_c = res.contiguous()?;
             let (rs, rl) = res_c.storage_and_layout();
-            let rv = cpu_slice(&rs, rl)?;
+            let rv = storage_f32s(&rs, rl)?;
             Some(
                 gv.iter()
                     .zip(rv)

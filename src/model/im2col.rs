@@ -1,25 +1,13 @@
 //! Inference-only convolution: a hand-written im2col (row copies, zero padding, any stride)
 //! into bands of at most a few million elements, each followed by one GEMM in which the batch
-//! is folded into the columns. Used when no gradient is tracked; candle's own `conv2d` (slower
-//! on this CPU) serves training.
+//! is folded into the columns. Used when no gradient is tracked; training uses the fused op
+//! of [`super::conv_op`].
 
-use candle_core::{DType, Device, Result, Storage, Tensor};
+use super::cpu_data::with_f32s;
+use candle_core::{DType, Device, Result, Tensor};
 
 /// Elements of one band of the column matrix.
 const BAND_ELEMS: usize = 6 << 20;
-
-/// Reads a contiguous f32 tensor's data.
-fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
-    let (storage, layout) = t.storage_and_layout();
-    let Storage::Cpu(cpu) = &*storage else {
-        candle_core::bail!("im2col conv runs on the CPU only");
-    };
-    let data = cpu.as_slice::<f32>()?;
-    match layout.contiguous_offsets() {
-        Some((a, b)) => f(&data[a..b]),
-        None => candle_core::bail!("im2col conv needs a contiguous input"),
-    }
-}
 
 /// `x [B, C, H, W]` ⋆ `w_mat [O, C·k·k]` (stride `s`, zero padding `p`) → `[B, O, Ho, Wo]`.
 pub fn conv2d_im2col(x: &Tensor, w_mat: &Tensor, k: usize, s: usize, p: usize) -> Result<Tensor> {
@@ -37,7 +25,7 @@ pub fn conv2d_im2col(x: &Tensor, w_mat: &Tensor, k: usize, s: usize, p: usize) -
     let mut out = vec![0f32; b * o * ho * wo];
     // candle's thread count (`RAYON_NUM_THREADS`, `cliport --threads`), not every core.
     let threads = candle_core::utils::get_num_threads().clamp(1, 8);
-    with_slice(&x, |xd| {
+    with_f32s(&x, |xd| {
         let mut vr0 = 0;
         while vr0 < vrows {
             let nr = rows_per_band.min(vrows - vr0);
@@ -85,7 +73,7 @@ pub fn conv2d_im2col(x: &Tensor, w_mat: &Tensor, k: usize, s: usize, p: usize) -
                 }
             });
             let mut rd = vec![0f32; o * ncol];
-            with_slice(&w_mat, |wd| {
+            with_f32s(&w_mat, |wd| {
                 super::gemm::sgemm(
                     &mut rd,
                     super::gemm::Mat::rows(wd, o, kk),

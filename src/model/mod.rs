@@ -9,6 +9,7 @@ pub mod config;
 pub mod conv;
 pub mod conv_op;
 pub mod correlation;
+pub mod cpu_data;
 pub mod fusion;
 pub mod gemm;
 pub mod im2col;

@@ -157,16 +157,6 @@ fn for_planes(out: &mut [f32], plane_len: usize, plane: impl Fn(usize, &mut [f32
     });
 }
 
-fn contiguous_slice<'a>(
-    s: &'a candle_core::CpuStorage,
-    l: &candle_core::Layout,
-) -> Result<&'a [f32]> {
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
-        None => candle_core::bail!("resize: expected a contiguous tensor"),
-    }
-}
-
 impl candle_core::CustomOp1 for ResizeOp {
     fn name(&self) -> &'static str {
         "cliport-resize-bilinear"
@@ -179,7 +169,7 @@ impl candle_core::CustomOp1 for ResizeOp {
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
         let (n, c, h_in, w_in) = l.shape().dims4()?;
         let (h, w) = (self.h, self.w);
-        let xd = contiguous_slice(s, l)?;
+        let xd = super::cpu_data::f32s(s, l)?;
         let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
         let mut out = vec![0f32; n * c * h * w];
         // One input row resampled along the columns.
@@ -227,10 +217,7 @@ impl candle_core::CustomOp1 for ResizeOp {
         let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
         let grad = grad.contiguous()?;
         let (gs, gl) = grad.storage_and_layout();
-        let candle_core::Storage::Cpu(gcpu) = &*gs else {
-            candle_core::bail!("resize: the gradient is not on the CPU");
-        };
-        let gd = contiguous_slice(gcpu, gl)?;
+        let gd = super::cpu_data::storage_f32s(&gs, gl)?;
         let mut gx = vec![0f32; n * c * h_in * w_in];
         for_planes(&mut gx, h_in * w_in, |p, dst| {
             let g = &gd[p * h * w..(p + 1) * h * w];
