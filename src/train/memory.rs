@@ -25,12 +25,7 @@ pub fn run_bytes(cfg: &ModelConfig, batch: usize, cache_bytes: u64) -> u64 {
 }
 
 /// Physical memory of this machine (`MemTotal`), where the OS reports it.
-pub fn physical_bytes() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
+pub use crate::model::profile::physical_bytes;
 
 #[cfg(test)]
 mod tests {
