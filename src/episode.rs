@@ -81,9 +81,8 @@ pub struct EpisodeResult {
     /// Actions whose pick held a goal object still to be placed ([`PickRole::Goal`]).
     pub picked_goal: usize,
     /// Actions whose pick held another object: a distractor, or a goal object already placed.
+    /// (Those that held nothing are `missed_picks`.)
     pub picked_other: usize,
-    /// Actions whose pick held nothing (equals `missed_picks`).
-    pub picked_nothing: usize,
 }
 
 /// Why an episode could not be run.
@@ -223,7 +222,6 @@ pub fn run_prepared_episode(
         missed_picks,
         picked_goal,
         picked_other,
-        picked_nothing: missed_picks,
     })
 }
 
@@ -257,7 +255,7 @@ mod tests {
         )
         .unwrap();
         assert_eq!((r.steps, r.missed_picks), (3, 3));
-        assert_eq!((r.picked_goal, r.picked_other, r.picked_nothing), (0, 0, 3));
+        assert_eq!((r.picked_goal, r.picked_other, r.missed_picks), (0, 0, 3));
         assert_eq!(held, [false; 3]);
         let r = run_episode(task.as_mut(), 10001, Policy::Oracle, &opts, &mut |s, _| {
             assert!(
@@ -273,7 +271,7 @@ mod tests {
         .unwrap();
         assert!(r.steps > 0);
         assert_eq!(r.missed_picks, 0);
-        assert_eq!((r.picked_goal, r.picked_nothing), (r.steps, 0));
+        assert_eq!((r.picked_goal, r.missed_picks), (r.steps, 0));
     }
 
     #[test]

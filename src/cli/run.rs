@@ -232,7 +232,7 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
     }
     println!(
         "picks: {} of a goal object, {} of another object, {} holding nothing",
-        result.picked_goal, result.picked_other, result.picked_nothing
+        result.picked_goal, result.picked_other, result.missed_picks
     );
     println!(
         "final score: {:.3} after {} step(s) — {}",

@@ -96,7 +96,7 @@ impl EpisodeSource for SimEpisodes {
             missed_picks: result.missed_picks,
             picked_goal: result.picked_goal,
             picked_other: result.picked_other,
-            picked_nothing: result.picked_nothing,
+            picked_nothing: result.missed_picks,
         })
     }
 }

@@ -180,7 +180,7 @@ mod tests {
                     );
                 }
                 assert_eq!(
-                    (r.picked_goal, r.picked_other, r.picked_nothing),
+                    (r.picked_goal, r.picked_other, r.missed_picks),
                     (r.steps, 0, 0),
                     "{name} seed {seed}"
                 );
@@ -235,13 +235,8 @@ mod tests {
                 (PickRole::Nothing, &None)
             );
             assert_eq!(
-                (
-                    r.picked_goal,
-                    r.picked_other,
-                    r.picked_nothing,
-                    r.missed_picks
-                ),
-                (0, 1, 1, 1),
+                (r.picked_goal, r.picked_other, r.missed_picks),
+                (0, 1, 1),
                 "{name}"
             );
         }
