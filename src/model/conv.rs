@@ -18,6 +18,8 @@ pub struct Conv2d {
     padding: usize,
     /// `weight` viewed as `[out, in·k·k]` for the matrix-product paths (no copy).
     w_mat: Tensor,
+    /// The bias the fused training op adds: `bias`, or zeros made once for a bias-less layer.
+    fused_bias: Tensor,
 }
 
 impl Conv2d {
@@ -30,12 +32,17 @@ impl Conv2d {
         let (o, i, kh, kw) = weight.dims4()?;
         // A view in the weight's own (ci, ky, kx) order: no copy of the parameters.
         let w_mat = weight.reshape((o, i * kh * kw))?;
+        let fused_bias = match &bias {
+            Some(b) => b.clone(),
+            None => Tensor::zeros(o, DType::F32, weight.device())?,
+        };
         Ok(Self {
             weight,
             bias,
             stride,
             padding,
             w_mat,
+            fused_bias,
         })
     }
 
@@ -93,11 +100,14 @@ impl Conv2d {
     }
 
     fn fused_forward(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
-        let bias = match &self.bias {
-            Some(b) => b.clone(),
-            None => Tensor::zeros(self.out_channels(), DType::F32, x.device())?,
-        };
-        conv_op::conv2d_fused(x, &self.weight, &bias, self.stride, self.padding, relu)
+        conv_op::conv2d_fused(
+            x,
+            &self.weight,
+            &self.fused_bias,
+            self.stride,
+            self.padding,
+            relu,
+        )
     }
 
     /// `relu(conv(x) + bias)`: one fused op (value and gradient) when training.

@@ -309,7 +309,12 @@ impl CustomOp3 for ConvOp {
         Ok((
             gx,
             Some(Tensor::from_vec(gw, w.shape(), w.device())?),
-            Some(Tensor::from_vec(gb, bias.shape(), bias.device())?),
+            // A constant bias (the zeros of a bias-less layer) needs no gradient.
+            if bias.track_op() {
+                Some(Tensor::from_vec(gb, bias.shape(), bias.device())?)
+            } else {
+                None
+            },
         ))
     }
 }
