@@ -156,6 +156,16 @@ fn secs(d: std::time::Duration) -> f64 {
     d.as_secs_f64()
 }
 
+/// Billions of multiply-adds.
+fn gmac(macs: u64) -> f64 {
+    macs as f64 * 1e-9
+}
+
+/// Floating-point operations per second (2 per multiply-add), in billions.
+fn gflops(macs: u64, d: std::time::Duration) -> f64 {
+    2.0 * gmac(macs) / d.as_secs_f64().max(1e-9)
+}
+
 fn bench_clip(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
     let t = cliport::clip::bench::clip_timings(3)?;
     let v = serde_json::json!({
@@ -229,6 +239,12 @@ fn bench_model(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
                 "key_s": secs(t.key),
                 "correlation_s": secs(t.correlation),
                 "place_softmax_s": secs(t.place_softmax),
+                "attention_gmac": gmac(t.macs.attention),
+                "query_gmac": gmac(t.macs.query),
+                "key_gmac": gmac(t.macs.key),
+                "attention_gflops": gflops(t.macs.attention, t.attention),
+                "query_gflops": gflops(t.macs.query, t.query),
+                "key_gflops": gflops(t.macs.key, t.key),
             })
         })
         .collect();
@@ -252,6 +268,15 @@ fn bench_model(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
                 secs(t.query),
                 secs(t.key),
                 secs(t.correlation)
+            );
+            println!(
+                "  convolutions: attention {:.1} GMAC at {:.1} GFLOP/s, query {:.1} GMAC at {:.1}, key {:.1} GMAC at {:.1} (the key stream runs beside the other two)",
+                gmac(t.macs.attention),
+                gflops(t.macs.attention, t.attention),
+                gmac(t.macs.query),
+                gflops(t.macs.query, t.query),
+                gmac(t.macs.key),
+                gflops(t.macs.key, t.key),
             );
         }
         println!("model: {weights}; load {load_s:.1} s; peak RSS {peak:.2} GiB");

@@ -12,6 +12,7 @@
 
 use super::config::ClipConfig;
 use crate::model::norm::{batch_statistics, BatchNorm2d};
+use crate::model::{im2col, work};
 use candle_core::{DType, Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use std::sync::{Arc, Mutex};
@@ -76,15 +77,15 @@ impl TrainBn {
 
 /// A bias-free convolution followed by an eval-mode BatchNorm, folded into one conv with bias.
 ///
-/// Stride-1 1×1 convolutions and 3×3 ones with ≥ 64 input channels run as one matrix product
-/// (`[O, k²·C] × [k²·C, H·W]`, the 3×3 case on an explicit im2col of 9 shifted views): measured
-/// on this CPU (2 threads) that costs 1.2-4× less CPU time than candle's `conv2d` for the RN50
-/// layers, with bit-identical results (same gemm). Other convolutions use `conv2d`.
+/// The frozen tower (no gradient tracked, f32 on the CPU) runs the model's inference
+/// convolutions ([`crate::model::im2col`]): 1×1 ones as matrix products, the others on a
+/// banded im2col, the folded bias added as the result is written. A tower being trained
+/// keeps differentiable candle ops: stride-1 1×1 convolutions and 3×3 ones with ≥ 64 input
+/// channels as one matrix product (`[O, k²·C] × [k²·C, H·W]`, the 3×3 case on an explicit
+/// im2col of 9 shifted views), the others through candle's `conv2d`.
 struct ConvBn {
     weight: Tensor,
-    /// The weight as [O, k·k·C] with (ky, kx, c) column order, for the matmul path.
-    matrix: Tensor,
-    /// The folded BatchNorm's bias (eval mode); `None` in training mode.
+    /// The folded BatchNorm's bias `[O]` (eval mode); `None` in training mode.
     bias: Option<Tensor>,
     /// Training mode: the BatchNorm applied after the (unfolded) convolution.
     train_bn: Option<TrainBn>,
@@ -128,20 +129,11 @@ impl ConvBn {
                 let weight = w
                     .broadcast_mul(&scale.reshape((cout, 1, 1, 1))?)?
                     .to_dtype(dtype)?;
-                (
-                    weight,
-                    Some(bias.reshape((1, cout, 1, 1))?.to_dtype(dtype)?),
-                    None,
-                )
+                (weight, Some(bias.to_dtype(dtype)?), None)
             }
         };
-        let matrix = weight
-            .permute((0, 2, 3, 1))?
-            .contiguous()?
-            .reshape((cout, k * k * cin))?;
         Ok(Self {
             weight,
-            matrix,
             bias,
             train_bn,
             k,
@@ -150,9 +142,32 @@ impl ConvBn {
         })
     }
 
+    /// Whether the inference convolutions serve this call (nothing to differentiate).
+    fn frozen_path(&self, x: &Tensor) -> bool {
+        self.train_bn.is_none()
+            && !x.track_op()
+            && !self.weight.track_op()
+            && x.device().is_cpu()
+            && x.dtype() == DType::F32
+            && self.weight.dtype() == DType::F32
+    }
+
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
-        // The stem's narrow 3×3 convs (C < 64 on large maps) are faster in candle's conv2d.
+        let o = self.weight.dim(0)?;
+        let (p, s, k) = (self.padding, self.stride, self.k);
+        if h + 2 * p >= k && w + 2 * p >= k {
+            work::count_conv(b, c, o, (h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1, k);
+        }
+        if self.frozen_path(x) {
+            let w_mat = self.weight.reshape((o, c * self.k * self.k))?;
+            let bias = self.bias.as_ref();
+            return if self.k == 1 && self.stride == 1 {
+                im2col::conv2d_pointwise(x, &w_mat, bias)
+            } else {
+                im2col::conv2d_im2col(x, &w_mat, bias, self.k, self.stride, self.padding)
+            };
+        }
         let matmul = self.stride == 1 && (self.k == 1 || (self.k == 3 && c >= 64));
         let out = if matmul {
             let cols = if self.k == 1 {
@@ -167,8 +182,13 @@ impl ConvBn {
                 }
                 Tensor::cat(&views, 1)?.reshape((b, 9 * c, h * w))?
             };
-            let o = self.matrix.dim(0)?;
-            self.matrix
+            // The weight as [O, k·k·C] in (ky, kx, c) column order, as the views are stacked.
+            let matrix = self
+                .weight
+                .permute((0, 2, 3, 1))?
+                .contiguous()?
+                .reshape((o, self.k * self.k * c))?;
+            matrix
                 .broadcast_left(b)?
                 .matmul(&cols)?
                 .reshape((b, o, h, w))?
@@ -177,7 +197,7 @@ impl ConvBn {
         };
         match (&self.bias, &self.train_bn) {
             (_, Some(bn)) => bn.forward(&out),
-            (Some(bias), None) => out.broadcast_add(bias),
+            (Some(bias), None) => out.broadcast_add(&bias.reshape((1, o, 1, 1))?),
             (None, None) => Ok(out),
         }
     }

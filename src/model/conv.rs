@@ -1,11 +1,12 @@
 //! 2-D convolution as used by every stream, with the fast paths that matter on a CPU.
 //!
 //! candle's CPU `conv2d` goes through a tiled im2col with small GEMMs. Here inference uses a
-//! banded im2col with one GEMM per band ([`super::im2col`]; a 1×1 convolution is simply a
-//! matrix product), and training one fused differentiable op ([`super::conv_op`]) that also
-//! takes the bias and, through [`Conv2d::forward_relu`], the ReLU.
+//! banded im2col with one GEMM per band, or for a 1×1 convolution plain matrix products, with
+//! the bias added as the result is written ([`super::im2col`]); training uses one fused
+//! differentiable op ([`super::conv_op`]) that also takes the bias and, through
+//! [`Conv2d::forward_relu`], the ReLU.
 
-use super::conv_op;
+use super::{conv_op, im2col, work};
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
 
@@ -79,16 +80,6 @@ impl Conv2d {
             None => Ok(y),
         }
     }
-
-    /// A plain 1×1 (stride 1, no padding): `[out, in] × [B, in, H·W]`.
-    fn forward_1x1(&self, x: &Tensor) -> Result<Tensor> {
-        let (b, c, h, w) = x.dims4()?;
-        let o = self.w_mat.dim(0)?;
-        let y = self
-            .w_mat
-            .broadcast_matmul(&x.contiguous()?.reshape((b, c, h * w))?)?;
-        y.reshape((b, o, h, w))
-    }
 }
 
 impl Conv2d {
@@ -99,7 +90,19 @@ impl Conv2d {
             && x.dtype() == DType::F32
     }
 
+    /// Counts the call's multiply-adds ([`super::work`]).
+    fn count(&self, x: &Tensor) -> Result<()> {
+        let (b, c, h, w) = x.dims4()?;
+        let (o, _, k, _) = self.weight.dims4()?;
+        let (p, s) = (self.padding, self.stride);
+        if s > 0 && h + 2 * p >= k && w + 2 * p >= k {
+            work::count_conv(b, c, o, (h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1, k);
+        }
+        Ok(())
+    }
+
     fn fused_forward(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
+        self.count(x)?;
         conv_op::conv2d_fused(
             x,
             &self.weight,
@@ -124,16 +127,17 @@ impl Module for Conv2d {
         if self.fused(x) {
             return self.fused_forward(x, false);
         }
+        self.count(x)?;
         let k = self.weight.dim(D::Minus1)?;
-        let plain_1x1 = k == 1 && self.stride == 1 && self.padding == 0;
-        let y = if !x.device().is_cpu() {
-            x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?
-        } else if plain_1x1 {
-            self.forward_1x1(x)?
+        if !x.device().is_cpu() {
+            return self.add_bias(x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?);
+        }
+        let bias = self.bias.as_ref();
+        if k == 1 && self.stride == 1 && self.padding == 0 {
+            im2col::conv2d_pointwise(x, &self.w_mat, bias)
         } else {
-            super::im2col::conv2d_im2col(x, &self.w_mat, k, self.stride, self.padding)?
-        };
-        self.add_bias(y)
+            im2col::conv2d_im2col(x, &self.w_mat, bias, k, self.stride, self.padding)
+        }
     }
 }
 
@@ -160,6 +164,9 @@ mod tests {
             (1, 2, 0, 1, 5, 3, 9, 7),
             (3, 2, 1, 1, 5, 3, 9, 8),
             (3, 1, 1, 40, 3, 2, 6, 5),
+            // 1×1: one image; small images folded into one product; large ones apart.
+            (1, 1, 0, 1, 5, 4, 9, 7),
+            (1, 1, 0, 3, 4, 3, 33, 32),
         ] {
             let x = rand(&[b, c, h, w], 1);
             let wt = rand(&[o, c, k, k], 2);

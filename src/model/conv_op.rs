@@ -10,8 +10,8 @@
 
 use super::cpu_data::{f32s, storage_f32s};
 use super::gemm::{sgemm, Mat};
+use super::scratch::with_scratch;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
-use std::cell::RefCell;
 
 /// `relu?(conv2d(x, w, stride, padding) + bias)`: `x [B, C, H, W]`, `w [O, C, k, k]`,
 /// `bias [O]` → `[B, O, Ho, Wo]`, differentiable in all three.
@@ -167,22 +167,6 @@ impl Geometry {
             }
         }
     }
-}
-
-thread_local! {
-    /// The column matrix of the current image, reused across calls (no fresh, zeroed buffer).
-    static COLS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
-}
-
-/// Runs `f` with a scratch buffer of at least `n` elements (contents unspecified).
-fn with_scratch<R>(n: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
-    COLS.with(|c| {
-        let mut buf = c.borrow_mut();
-        if buf.len() < n {
-            buf.resize(n, 0.0);
-        }
-        f(&mut buf[..n])
-    })
 }
 
 fn threads() -> usize {

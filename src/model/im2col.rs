@@ -1,16 +1,59 @@
-//! Inference-only convolution: a hand-written im2col (row copies, zero padding, any stride)
-//! into bands of at most a few million elements, each followed by one GEMM in which the batch
-//! is folded into the columns. Used when no gradient is tracked; training uses the fused op
-//! of [`super::conv_op`].
+//! Inference-only convolution on the CPU (no gradient tracked; training uses the fused op of
+//! [`super::conv_op`]), with the bias added as the result is written:
+//! - [`conv2d_im2col`]: a hand-written im2col (row copies, zero padding, any stride) into bands
+//!   of at most a few million elements, each followed by one GEMM in which the batch is folded
+//!   into the columns;
+//! - [`conv2d_pointwise`]: a plain 1×1 convolution as matrix products, the batch folded into
+//!   the columns when its images are small.
+//!
+//! Column matrices and partial products live in per-thread scratch memory
+//! ([`super::scratch`]), so a call allocates its output only.
 
 use super::cpu_data::with_f32s;
+use super::gemm::{sgemm, Mat};
+use super::scratch::with_scratch;
 use candle_core::{DType, Device, Result, Tensor};
+use rayon::prelude::*;
 
 /// Elements of one band of the column matrix.
 const BAND_ELEMS: usize = 6 << 20;
 
-/// `x [B, C, H, W]` ⋆ `w_mat [O, C·k·k]` (stride `s`, zero padding `p`) → `[B, O, Ho, Wo]`.
-pub fn conv2d_im2col(x: &Tensor, w_mat: &Tensor, k: usize, s: usize, p: usize) -> Result<Tensor> {
+/// Below this many pixels per image, a batched 1×1 convolution gathers its images into one
+/// matrix (one tall product instead of many thin ones).
+const FOLD_BELOW: usize = 1024;
+
+/// candle's thread count (`RAYON_NUM_THREADS`, `cliport --threads`), not every core.
+fn threads() -> usize {
+    candle_core::utils::get_num_threads().clamp(1, 8)
+}
+
+/// The f32 values of an optional `[O]` bias (checked against `o`).
+fn bias_values(bias: Option<&Tensor>, o: usize) -> Result<Option<Vec<f32>>> {
+    let Some(b) = bias else { return Ok(None) };
+    let v = b.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+    if v.len() != o {
+        candle_core::bail!("conv: bias has {} values for {o} channels", v.len());
+    }
+    Ok(Some(v))
+}
+
+/// Copies `src` into `dst`, adding `b`.
+fn write_biased(dst: &mut [f32], src: &[f32], b: f32) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = s + b;
+    }
+}
+
+/// `x [B, C, H, W]` ⋆ `w_mat [O, C·k·k]` (+ `bias [O]`), stride `s`, zero padding `p` →
+/// `[B, O, Ho, Wo]`.
+pub fn conv2d_im2col(
+    x: &Tensor,
+    w_mat: &Tensor,
+    bias: Option<&Tensor>,
+    k: usize,
+    s: usize,
+    p: usize,
+) -> Result<Tensor> {
     let x = x.to_dtype(DType::F32)?.contiguous()?;
     let w_mat = w_mat.to_dtype(DType::F32)?.contiguous()?;
     let (b, c, h, w) = x.dims4()?;
@@ -18,84 +61,145 @@ pub fn conv2d_im2col(x: &Tensor, w_mat: &Tensor, k: usize, s: usize, p: usize) -
     if kk != c * k * k {
         candle_core::bail!("conv: weight has {kk} columns, input needs {}", c * k * k);
     }
+    if s == 0 || h + 2 * p < k || w + 2 * p < k {
+        candle_core::bail!(
+            "conv: a {h}×{w} input does not fit a {k}×{k} kernel (stride {s}, padding {p})"
+        );
+    }
+    let bias = bias_values(bias, o)?;
     let ho = (h + 2 * p - k) / s + 1;
     let wo = (w + 2 * p - k) / s + 1;
     let vrows = b * ho; // virtual rows: (image, output row)
     let rows_per_band = (BAND_ELEMS / (kk * wo).max(1)).clamp(1, vrows);
     let mut out = vec![0f32; b * o * ho * wo];
-    // candle's thread count (`RAYON_NUM_THREADS`, `cliport --threads`), not every core.
-    let threads = candle_core::utils::get_num_threads().clamp(1, 8);
+    let threads = threads();
     with_f32s(&x, |xd| {
-        let mut vr0 = 0;
-        while vr0 < vrows {
-            let nr = rows_per_band.min(vrows - vr0);
-            let ncol = nr * wo;
-            let mut cols = vec![0f32; kk * ncol];
-            // Rows of the column matrix are independent: fill them on a few threads.
-            let fill = |r0: usize, rows: &mut [f32]| {
-                for (dr, dst_row) in rows.chunks_mut(ncol).enumerate() {
-                    let r = r0 + dr;
-                    let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
-                    for j in 0..nr {
-                        let vr = vr0 + j;
-                        let (bi, oy) = (vr / ho, vr % ho);
-                        let iy = (oy * s + ky) as isize - p as isize;
-                        if iy < 0 || iy >= h as isize {
-                            continue;
-                        }
-                        let src = &xd[((bi * c + ci) * h + iy as usize) * w..][..w];
-                        let dst = &mut dst_row[j * wo..(j + 1) * wo];
-                        if s == 1 {
-                            // ix = ox + kx − p; the valid ox range is one copy.
-                            let lo = p.saturating_sub(kx);
-                            let hi = (w + p - kx).min(wo);
-                            if lo < hi {
-                                let ix0 = lo + kx - p;
-                                dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
+        with_f32s(&w_mat, |wd| {
+            let max_cols = rows_per_band * wo;
+            with_scratch((kk + o) * max_cols, |buf| {
+                let mut vr0 = 0;
+                while vr0 < vrows {
+                    let nr = rows_per_band.min(vrows - vr0);
+                    let ncol = nr * wo;
+                    let (cols, rd) = buf.split_at_mut(kk * max_cols);
+                    let (cols, rd) = (&mut cols[..kk * ncol], &mut rd[..o * ncol]);
+                    // Every element of a column row is written: a copy or a zero.
+                    let fill = |r: usize, dst_row: &mut [f32]| {
+                        let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+                        for j in 0..nr {
+                            let vr = vr0 + j;
+                            let (bi, oy) = (vr / ho, vr % ho);
+                            let dst = &mut dst_row[j * wo..(j + 1) * wo];
+                            let iy = (oy * s + ky) as isize - p as isize;
+                            if iy < 0 || iy >= h as isize {
+                                dst.fill(0.0);
+                                continue;
                             }
-                        } else {
-                            for (ox, d) in dst.iter_mut().enumerate() {
-                                let ix = (ox * s + kx) as isize - p as isize;
-                                if ix >= 0 && (ix as usize) < w {
-                                    *d = src[ix as usize];
+                            let src = &xd[((bi * c + ci) * h + iy as usize) * w..][..w];
+                            if s == 1 {
+                                // ix = ox + kx − p; the valid ox range is one copy.
+                                let lo = p.saturating_sub(kx).min(wo);
+                                let hi = (w + p).saturating_sub(kx).min(wo).max(lo);
+                                dst[..lo].fill(0.0);
+                                dst[hi..].fill(0.0);
+                                if lo < hi {
+                                    let ix0 = lo + kx - p;
+                                    dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
+                                }
+                            } else {
+                                for (ox, d) in dst.iter_mut().enumerate() {
+                                    let ix = (ox * s + kx) as isize - p as isize;
+                                    *d = if ix >= 0 && (ix as usize) < w {
+                                        src[ix as usize]
+                                    } else {
+                                        0.0
+                                    };
                                 }
                             }
                         }
+                    };
+                    if threads > 1 && kk * ncol >= 1 << 16 {
+                        cols.par_chunks_mut(ncol)
+                            .enumerate()
+                            .for_each(|(r, row)| fill(r, row));
+                    } else {
+                        cols.chunks_mut(ncol)
+                            .enumerate()
+                            .for_each(|(r, row)| fill(r, row));
                     }
-                }
-            };
-            let threads = if kk * ncol < 1 << 16 { 1 } else { threads };
-            let rows_per_thread = kk.div_ceil(threads).max(1);
-            std::thread::scope(|sc| {
-                for (t, part) in cols.chunks_mut(rows_per_thread * ncol).enumerate() {
-                    let fill = &fill;
-                    sc.spawn(move || fill(t * rows_per_thread, part));
+                    sgemm(
+                        rd,
+                        Mat::rows(wd, o, kk),
+                        Mat::rows(cols, kk, ncol),
+                        false,
+                        threads,
+                    );
+                    for oc in 0..o {
+                        let bv = bias.as_ref().map_or(0.0, |v| v[oc]);
+                        for j in 0..nr {
+                            let vr = vr0 + j;
+                            let (bi, oy) = (vr / ho, vr % ho);
+                            let dst = &mut out[((bi * o + oc) * ho + oy) * wo..][..wo];
+                            write_biased(dst, &rd[oc * ncol + j * wo..][..wo], bv);
+                        }
+                    }
+                    vr0 += nr;
                 }
             });
-            let mut rd = vec![0f32; o * ncol];
-            with_f32s(&w_mat, |wd| {
-                super::gemm::sgemm(
-                    &mut rd,
-                    super::gemm::Mat::rows(wd, o, kk),
-                    super::gemm::Mat::rows(&cols, kk, ncol),
-                    false,
-                    threads,
-                );
-                Ok(())
-            })?;
-            for oc in 0..o {
-                for j in 0..nr {
-                    let vr = vr0 + j;
-                    let (bi, oy) = (vr / ho, vr % ho);
-                    let dst = &mut out[((bi * o + oc) * ho + oy) * wo..][..wo];
-                    dst.copy_from_slice(&rd[oc * ncol + j * wo..][..wo]);
-                }
-            }
-            vr0 += nr;
-        }
-        Ok(())
+            Ok(())
+        })
     })?;
     Tensor::from_vec(out, (b, o, ho, wo), &Device::Cpu)
+}
+
+/// A 1×1, stride-1, unpadded convolution: `w_mat [O, C]` × `x [B, C, H·W]` (+ `bias [O]`).
+pub fn conv2d_pointwise(x: &Tensor, w_mat: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
+    let x = x.to_dtype(DType::F32)?.contiguous()?;
+    let w_mat = w_mat.to_dtype(DType::F32)?.contiguous()?;
+    let (b, c, h, w) = x.dims4()?;
+    let (o, ci) = w_mat.dims2()?;
+    if ci != c {
+        candle_core::bail!("conv: a 1×1 weight for {ci} channels given {c}");
+    }
+    let bias = bias_values(bias, o)?;
+    let n = h * w;
+    let mut out = vec![0f32; b * o * n];
+    let threads = threads();
+    with_f32s(&x, |xd| {
+        with_f32s(&w_mat, |wd| {
+            let wm = Mat::rows(wd, o, c);
+            if b == 1 || n >= FOLD_BELOW {
+                for (img, y) in xd.chunks(c * n).zip(out.chunks_mut(o * n)) {
+                    sgemm(y, wm, Mat::rows(img, c, n), false, threads);
+                    if let Some(bv) = &bias {
+                        for (row, &bb) in y.chunks_mut(n).zip(bv) {
+                            row.iter_mut().for_each(|v| *v += bb);
+                        }
+                    }
+                }
+                return Ok(());
+            }
+            // Small images: [C, B·n] in, one product, [O, B·n] out.
+            let cols_n = b * n;
+            with_scratch((c + o) * cols_n, |buf| {
+                let (cols, rd) = buf.split_at_mut(c * cols_n);
+                for (bi, img) in xd.chunks(c * n).enumerate() {
+                    for (ch, plane) in img.chunks(n).enumerate() {
+                        cols[ch * cols_n + bi * n..][..n].copy_from_slice(plane);
+                    }
+                }
+                sgemm(rd, wm, Mat::rows(cols, c, cols_n), false, threads);
+                for (bi, y) in out.chunks_mut(o * n).enumerate() {
+                    for (oc, row) in y.chunks_mut(n).enumerate() {
+                        let bv = bias.as_ref().map_or(0.0, |v| v[oc]);
+                        write_biased(row, &rd[oc * cols_n + bi * n..][..n], bv);
+                    }
+                }
+            });
+            Ok(())
+        })
+    })?;
+    Tensor::from_vec(out, (b, o, h, w), &Device::Cpu)
 }
 
 #[cfg(test)]
@@ -112,7 +216,7 @@ mod tests {
         let mut w = vec![0f32; 9];
         w[4] = 1.0;
         let wm = Tensor::from_vec(w, (1, 9), &dev).unwrap();
-        let y = conv2d_im2col(&x, &wm, 3, 1, 1).unwrap();
+        let y = conv2d_im2col(&x, &wm, None, 3, 1, 1).unwrap();
         assert_eq!(
             y.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
             (0..12).map(|v| v as f32).collect::<Vec<_>>()

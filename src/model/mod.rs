@@ -21,15 +21,17 @@ pub mod norm;
 pub mod preprocess;
 pub mod profile;
 pub mod resample;
+pub mod scratch;
 pub mod semantic;
 pub mod spatial;
 pub mod transport;
 pub mod two_stream;
 pub mod warp;
+pub mod work;
 
 pub use attention::Attention;
 pub use config::ModelConfig;
 pub use load::{load_cliport, stated_config, LoadError, LoadReport};
 pub use norm::BnMode;
 pub use transport::{Transport, TransportFeatures};
-pub use two_stream::{Cliport, Decision, EncodedInstruction, StageTimes};
+pub use two_stream::{Cliport, Decision, EncodedInstruction, StageMacs, StageTimes};

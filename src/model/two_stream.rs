@@ -44,6 +44,16 @@ pub struct StageTimes {
     pub total: Duration,
     /// Process CPU time (all threads) of the whole act, where the OS reports it.
     pub cpu_total: Duration,
+    /// Multiply-adds of the convolutions of each stream ([`super::work`]).
+    pub macs: StageMacs,
+}
+
+/// Multiply-adds of one act()'s convolutions, per stage, counted from the layer shapes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct StageMacs {
+    pub attention: u64,
+    pub query: u64,
+    pub key: u64,
 }
 
 /// What act() decides, before pixels become poses.
@@ -172,12 +182,15 @@ impl Cliport {
         let (picked, kernel, key) = std::thread::scope(|scope| {
             let key_job = scope.spawn(|| {
                 let t = Instant::now();
-                tr.key(&padded, &l.key, bn).map(|k| (k, t.elapsed()))
+                let (key, macs) = super::work::counted(|| tr.key(&padded, &l.key, bn));
+                key.map(|k| (k, t.elapsed(), macs))
             });
             let picked = (|| {
                 let t = Instant::now();
-                let pick_logits = self.pick_logits(img, l)?;
+                let (pick_logits, macs) = super::work::counted(|| self.pick_logits(img, l));
+                let pick_logits = pick_logits?;
                 times.attention = t.elapsed();
+                times.macs.attention = macs;
                 let t = Instant::now();
                 let picked = pick_from_logits(&pick_logits)?;
                 times.pick_softmax = t.elapsed();
@@ -185,15 +198,18 @@ impl Cliport {
                 let crops = tr.crops(&padded, picked.0)?;
                 times.crops += t.elapsed();
                 let t = Instant::now();
-                let kernel = tr.kernel(&crops, &l.query, bn)?;
+                let (kernel, macs) = super::work::counted(|| tr.kernel(&crops, &l.query, bn));
+                let kernel = kernel?;
                 times.query = t.elapsed();
+                times.macs.query = macs;
                 Ok::<_, candle_core::Error>((picked, kernel))
             })();
             let keyed = key_job
                 .join()
                 .map_err(|_| candle_core::Error::Msg("the key stream thread panicked".into()))?;
-            let ((picked, kernel), (key, key_time)) = (picked?, keyed?);
+            let ((picked, kernel), (key, key_time, key_macs)) = (picked?, keyed?);
             times.key = key_time;
+            times.macs.key = key_macs;
             Ok::<_, candle_core::Error>((picked, kernel, key))
         })?;
         let (pick, pick_probs, pick_confidence) = picked;
