@@ -7,6 +7,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 
 fn updates(c: &mut Criterion) {
     cliport::allocator::keep_freed_memory();
+    cliport::threads::inline_elementwise_ops();
     cliport::threads::fix_op_threads(None);
     let mut group = c.benchmark_group("train_update");
     group.sample_size(10);

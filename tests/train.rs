@@ -529,6 +529,49 @@ fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
     }
 }
 
+/// A batch split across two threads (one shard each, gradients summed) has the gradient of
+/// one pass over the batch within 1e-5 relative, and its update counts every sample.
+#[test]
+fn a_sharded_batch_has_the_gradient_of_a_single_pass() {
+    use cliport::threads::with_kernel_threads;
+    let tmp = tempfile::tempdir().unwrap();
+    write_demos(tmp.path(), 2);
+    let pool = DemoPool::open(&[tmp.path().to_path_buf()], None).unwrap();
+    let s = settings(1e-4, 2);
+    let samples: Vec<_> = (0..4)
+        .map(|i| pool.draw(s.seed, i, s.model.n_rotations, true).unwrap())
+        .collect();
+    let mut t = Trainer::new(s.clone(), tmp.path()).unwrap();
+    let single = with_kernel_threads(1, || t.gradients(&samples).unwrap());
+    let sharded = with_kernel_threads(2, || t.gradients(&samples).unwrap());
+    let half = with_kernel_threads(1, || t.gradients(&samples[..2]).unwrap());
+    assert_eq!(single.len(), sharded.len());
+    let global = single
+        .values()
+        .map(|g| cliport::model::compare::max_abs(g).unwrap())
+        .fold(0f32, f32::max);
+    let worst = single
+        .iter()
+        .map(|(k, g)| cliport::model::compare::max_abs_diff(g, &sharded[k]).unwrap())
+        .fold(0f32, f32::max);
+    assert!(
+        global > 0.0 && worst <= 1e-5 * global,
+        "{worst} vs {global}"
+    );
+    // A shard alone is not the batch (the comparison can fail).
+    let off = single
+        .iter()
+        .map(|(k, g)| cliport::model::compare::max_abs_diff(g, &half[k]).unwrap())
+        .fold(0f32, f32::max);
+    assert!(
+        off > 1e-3 * global,
+        "half the batch gives the same gradient"
+    );
+    let a = with_kernel_threads(2, || t.train_batch(&samples).unwrap());
+    assert!(a.loss.is_finite());
+    assert_eq!((t.step(), t.samples(), a.batch), (1, 4, 4));
+}
+
 /// The CI smoke test of batched training: updates of two samples each lower the loss on them,
 /// with the one-hot and with the soft pick label (whose episode files store the pick masks).
 #[test]

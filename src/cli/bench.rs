@@ -48,6 +48,13 @@ pub struct BenchArgs {
 
 const STAGES: [&str; 5] = ["tabletop", "clip", "model", "eval", "train"];
 
+impl BenchArgs {
+    /// Whether only the `train` stage is timed.
+    pub fn trains_only(&self) -> bool {
+        !self.stages.is_empty() && self.stages.iter().all(|s| s.trim() == "train")
+    }
+}
+
 /// Mean wall-clock milliseconds of each stage for one task.
 #[derive(Serialize)]
 struct TaskTiming {
@@ -342,12 +349,13 @@ fn bench_train(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
     bar.finish_and_clear();
     if !args.json {
         println!(
-            "train: {} (width {}, {} trainable values), batch {}, {} thread(s) per op: {:.3} s/update, {:.2} samples/s; \
-             matrix products {:.0} % of the time ({:.1} GMAC/s); CPU {:.2}× wall",
+            "train: {} (width {}, {} trainable values), batch {} in {} shard(s), {} thread(s): {:.3} s/update, {:.2} samples/s; \
+             matrix products {:.0} % of the CPU time ({:.1} GMAC/s); CPU {:.2}× wall",
             t.preset,
             t.width_mult,
             t.trainable_values,
             t.batch,
+            t.shards,
             t.op_threads,
             t.seconds_per_step,
             t.samples_per_second,

@@ -69,6 +69,16 @@ pub fn main() -> std::process::ExitCode {
     if matches!(cli.command, Command::Train(_) | Command::PretrainClip(_)) {
         cliport::allocator::keep_freed_memory();
     }
+    // Training splits its batches across the threads itself (one shard per thread): candle's
+    // element-wise operations then run on the thread that asks for them.
+    let trains_only = match &cli.command {
+        Command::Train(_) => true,
+        Command::Bench(b) => b.trains_only(),
+        _ => false,
+    };
+    if trains_only {
+        cliport::threads::inline_elementwise_ops();
+    }
     if let Some(n) = cli.threads {
         // Read once, when candle builds its thread pools (no tensor work has happened yet, and
         // no other thread exists that could read the environment concurrently).

@@ -11,6 +11,7 @@
 use super::cpu_data::{f32s, storage_f32s};
 use super::gemm::{sgemm, Mat};
 use super::scratch::with_scratch;
+use crate::threads::kernel_threads;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 
 /// `relu?(conv2d(x, w, stride, padding) + bias)`: `x [B, C, H, W]`, `w [O, C, k, k]`,
@@ -169,10 +170,6 @@ impl Geometry {
     }
 }
 
-fn threads() -> usize {
-    candle_core::utils::get_num_threads().clamp(1, 8)
-}
-
 impl CustomOp3 for ConvOp {
     fn name(&self) -> &'static str {
         "cliport-conv2d"
@@ -197,11 +194,11 @@ impl CustomOp3 for ConvOp {
         let wm = Mat::rows(w, g.o, kk);
         for (img, y) in x.chunks(g.c * g.h * g.w).zip(out.chunks_mut(g.o * n)) {
             if g.plain() {
-                sgemm(y, wm, Mat::rows(img, kk, n), false, threads());
+                sgemm(y, wm, Mat::rows(img, kk, n), false, kernel_threads());
             } else {
                 with_scratch(kk * n, |cols| {
                     g.im2col(img, cols);
-                    sgemm(y, wm, Mat::rows(cols, kk, n), false, threads());
+                    sgemm(y, wm, Mat::rows(cols, kk, n), false, kernel_threads());
                 });
             }
             for (row, &b) in y.chunks_mut(n).zip(bias) {
@@ -268,19 +265,31 @@ impl CustomOp3 for ConvOp {
             }
             let gmat = Mat::rows(gyi, g.o, n);
             if g.plain() {
-                sgemm(&mut gw, gmat, Mat::rows(img, kk, n).t(), true, threads());
+                sgemm(
+                    &mut gw,
+                    gmat,
+                    Mat::rows(img, kk, n).t(),
+                    true,
+                    kernel_threads(),
+                );
                 if want_x {
                     let gxi = &mut gx[i * kk * n..][..kk * n];
-                    sgemm(gxi, wm.t(), gmat, false, threads());
+                    sgemm(gxi, wm.t(), gmat, false, kernel_threads());
                 }
                 continue;
             }
             with_scratch(kk * n, |cols| {
                 g.im2col(img, cols);
-                sgemm(&mut gw, gmat, Mat::rows(cols, kk, n).t(), true, threads());
+                sgemm(
+                    &mut gw,
+                    gmat,
+                    Mat::rows(cols, kk, n).t(),
+                    true,
+                    kernel_threads(),
+                );
                 if want_x {
                     // The column buffer is free again: it receives wᵀ·g.
-                    sgemm(cols, wm.t(), gmat, false, threads());
+                    sgemm(cols, wm.t(), gmat, false, kernel_threads());
                     g.col2im(cols, &mut gx[i * g.c * g.h * g.w..][..g.c * g.h * g.w]);
                 }
             });

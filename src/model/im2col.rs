@@ -12,6 +12,7 @@
 use super::cpu_data::with_f32s;
 use super::gemm::{sgemm, Mat};
 use super::scratch::with_scratch;
+use crate::threads::kernel_threads;
 use candle_core::{DType, Device, Result, Tensor};
 use rayon::prelude::*;
 
@@ -21,11 +22,6 @@ const BAND_ELEMS: usize = 6 << 20;
 /// Below this many pixels per image, a batched 1×1 convolution gathers its images into one
 /// matrix (one tall product instead of many thin ones).
 const FOLD_BELOW: usize = 1024;
-
-/// candle's thread count (`RAYON_NUM_THREADS`, `cliport --threads`), not every core.
-fn threads() -> usize {
-    candle_core::utils::get_num_threads().clamp(1, 8)
-}
 
 /// The f32 values of an optional `[O]` bias (checked against `o`).
 fn bias_values(bias: Option<&Tensor>, o: usize) -> Result<Option<Vec<f32>>> {
@@ -72,7 +68,7 @@ pub fn conv2d_im2col(
     let vrows = b * ho; // virtual rows: (image, output row)
     let rows_per_band = (BAND_ELEMS / (kk * wo).max(1)).clamp(1, vrows);
     let mut out = vec![0f32; b * o * ho * wo];
-    let threads = threads();
+    let threads = kernel_threads();
     with_f32s(&x, |xd| {
         with_f32s(&w_mat, |wd| {
             let max_cols = rows_per_band * wo;
@@ -164,7 +160,7 @@ pub fn conv2d_pointwise(x: &Tensor, w_mat: &Tensor, bias: Option<&Tensor>) -> Re
     let bias = bias_values(bias, o)?;
     let n = h * w;
     let mut out = vec![0f32; b * o * n];
-    let threads = threads();
+    let threads = kernel_threads();
     with_f32s(&x, |xd| {
         with_f32s(&w_mat, |wd| {
             let wm = Mat::rows(wd, o, c);

@@ -136,7 +136,7 @@ impl ResizeOp {
 fn for_planes(out: &mut [f32], plane_len: usize, plane: impl Fn(usize, &mut [f32]) + Sync) {
     let planes = out.len() / plane_len.max(1);
     // candle's thread count (`RAYON_NUM_THREADS`, `cliport --threads`), not every core.
-    let threads = candle_core::utils::get_num_threads().clamp(1, 8);
+    let threads = crate::threads::kernel_threads();
     let threads = if out.len() < 1 << 16 { 1 } else { threads };
     let per = planes.div_ceil(threads).max(1);
     if threads == 1 {

@@ -38,7 +38,7 @@ mod tests {
         let inner = with_scratch(8, |outer| {
             outer[0] = 1.0;
             with_scratch(8, |inner| {
-                inner.as_ptr() as usize != outer.as_ptr() as usize
+                !std::ptr::eq(inner.as_ptr(), outer.as_ptr())
             })
         });
         assert!(inner);

@@ -80,6 +80,12 @@ impl AdamW {
     /// One fused pass per variable over its values, moments and gradient (the same f32
     /// arithmetic, in the same order, as the tensor expression in the tests).
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+        self.step_sum(&[grads])
+    }
+
+    /// One update from the sum of several gradient stores (the shards of one batch, each
+    /// holding its part of the batch's mean loss), summed in the order given.
+    pub fn step_sum(&mut self, stores: &[&GradStore]) -> Result<()> {
         self.t += 1;
         let p = self.params;
         let bc1 = (1.0 - p.beta1.powi(self.t as i32)) as f32;
@@ -89,10 +95,18 @@ impl AdamW {
         let (lr, eps) = (p.lr as f32, p.eps as f32);
         let decay = (1.0 - p.lr * p.weight_decay) as f32;
         for s in &mut self.slots {
-            let Some(g) = grads.get(s.var.as_tensor()) else {
+            let mut parts = stores.iter().filter_map(|g| g.get(s.var.as_tensor()));
+            let Some(first) = parts.next() else {
                 continue;
             };
-            let g = g.flatten_all()?.to_vec1::<f32>()?;
+            let mut g = first.flatten_all()?.to_vec1::<f32>()?;
+            for part in parts {
+                let part = part.flatten_all()?.to_vec1::<f32>()?;
+                if part.len() != g.len() {
+                    candle_core::bail!("gradients of `{}` disagree in size", s.name);
+                }
+                g.iter_mut().zip(&part).for_each(|(a, b)| *a += b);
+            }
             let mut theta = s.var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
             if g.len() != theta.len() {
                 candle_core::bail!(

@@ -25,8 +25,9 @@ pub struct TrainTiming {
     pub trainable_values: usize,
     pub seconds_per_step: f64,
     pub samples_per_second: f64,
-    /// Share of the timed wall-clock time spent inside the matrix products of the
-    /// convolutions (forward and backward, CLIP's included).
+    /// Share of the process's CPU time (all threads; wall-clock time where the OS does not
+    /// report it) spent inside the matrix products of the convolutions (forward and backward,
+    /// CLIP's included).
     pub matmul_share: f64,
     /// Multiply-adds per second inside those products.
     pub matmul_gmacs: f64,
@@ -34,6 +35,8 @@ pub struct TrainTiming {
     pub cpu_per_wall: f64,
     /// Threads per tensor operation (candle's count).
     pub op_threads: usize,
+    /// Shards each batch is split into, one thread each ([`Trainer::train_batch`]).
+    pub shards: usize,
 }
 
 /// `n` augmented training samples of expert episodes (packing-boxes-pairs, train seeds).
@@ -115,9 +118,10 @@ pub fn measure(model: ModelConfig, batch: usize, steps: usize) -> Result<TrainTi
         trainable_values,
         seconds_per_step: wall / steps as f64,
         samples_per_second: (batch * steps) as f64 / wall,
-        matmul_share: mm_s / wall,
+        matmul_share: mm_s / cpu.filter(|&c| c > 0.0).unwrap_or(wall),
         matmul_gmacs: macs as f64 / mm_s.max(1e-12) * 1e-9,
         cpu_per_wall: cpu.map_or(f64::NAN, |c| c / wall),
         op_threads: candle_core::utils::get_num_threads(),
+        shards: crate::threads::kernel_threads().min(batch),
     })
 }

@@ -272,34 +272,53 @@ impl Trainer {
         })
     }
 
+    /// The sentence features of each sample's instruction (encoded once per instruction).
+    fn encode_batch(&mut self, batch: &[Sample]) -> Result<Vec<EncodedInstruction>, TrainError> {
+        batch.iter().map(|s| self.encoded(&s.instruction)).collect()
+    }
+
     /// The batch's loss (mean over its samples of pick + place loss) and mean NLLs. Every
     /// sample gets exactly the logits it would get alone: the network runs once on the whole
     /// batch, with one sentence feature per sample and per-sample BatchNorm statistics.
     fn losses(&mut self, batch: &[Sample]) -> Result<(Tensor, f32, f32), TrainError> {
-        if batch.is_empty() {
+        let enc = self.encode_batch(batch)?;
+        let n = batch.len();
+        let (sum, pick_nll, place_nll) = self.shard_losses(batch, &enc, n)?;
+        Ok((sum, pick_nll / n as f32, place_nll / n as f32))
+    }
+
+    /// How many shards a batch of `n` is split into: one per kernel thread, at most one per
+    /// sample.
+    fn shards(&self, n: usize) -> usize {
+        crate::threads::kernel_threads().min(n).max(1)
+    }
+
+    /// The part `shard` of a batch of `of` samples contributes to the batch's mean loss
+    /// (Σ over the shard's samples of pick + place loss, / `of`), and the shard's summed NLLs.
+    fn shard_losses(
+        &self,
+        shard: &[Sample],
+        enc: &[EncodedInstruction],
+        of: usize,
+    ) -> Result<(Tensor, f32, f32), TrainError> {
+        if shard.is_empty() || enc.len() != shard.len() {
             return Err(TrainError::Data("an empty batch".into()));
         }
         let stride = self.settings.model.obs_stride;
         let (h, w) = self.settings.model.in_shape;
-        let mut pixels = Vec::with_capacity(batch.len() * h * w * 6);
-        let (mut la, mut lk, mut lq) = (Vec::new(), Vec::new(), Vec::new());
-        for s in batch {
-            let e = self.encoded(&s.instruction)?;
-            la.push(e.attention);
-            lk.push(e.key);
-            lq.push(e.query);
+        let mut pixels = Vec::with_capacity(shard.len() * h * w * 6);
+        for s in shard {
             pixels.extend_from_slice(&input_grid::model_input(&s.image, stride)?);
         }
-        let b = batch.len();
+        let b = shard.len();
         let img = Tensor::from_vec(pixels, (b, h, w, 6), &Device::Cpu)?
             .permute((0, 3, 1, 2))?
             .contiguous()?;
-        let (la, lk, lq) = (
-            Tensor::cat(&la, 0)?,
-            Tensor::cat(&lk, 0)?,
-            Tensor::cat(&lq, 0)?,
-        );
-        let picks: Vec<_> = batch
+        let cat = |f: fn(&EncodedInstruction) -> &Tensor| {
+            Tensor::cat(&enc.iter().map(f).collect::<Vec<_>>(), 0)
+        };
+        let (la, lk, lq) = (cat(|e| &e.attention)?, cat(|e| &e.key)?, cat(|e| &e.query)?);
+        let picks: Vec<_> = shard
             .iter()
             .map(|s| input_grid::to_model(s.pick, stride))
             .collect();
@@ -313,7 +332,7 @@ impl Trainer {
         let pad = self.settings.model.pad_size();
         let mut total: Option<Tensor> = None;
         let (mut pick_nll, mut place_nll) = (0f32, 0f32);
-        for (i, s) in batch.iter().enumerate() {
+        for (i, s) in shard.iter().enumerate() {
             let pl = match &s.pick_cells {
                 Some(cells) if self.settings.pick_label == PickLabel::Soft => {
                     let cells = input_grid::cells_to_model(cells, stride, w);
@@ -343,19 +362,25 @@ impl Trainer {
                 Some(t) => (t + l)?,
             });
         }
-        let n = b as f64;
         let total = total.ok_or_else(|| TrainError::Data("an empty batch".into()))?;
-        Ok(((total / n)?, pick_nll / b as f32, place_nll / b as f32))
+        Ok(((total / of as f64)?, pick_nll, place_nll))
     }
 
-    /// The gradients of the batch's loss, by trainable variable name (tests, diagnostics).
+    /// The gradients of the batch's loss, by trainable variable name (tests, diagnostics),
+    /// computed as [`Self::train_batch`] computes them (sharded across the kernel threads).
     pub fn gradients(&mut self, batch: &[Sample]) -> Result<HashMap<String, Tensor>, TrainError> {
-        let (loss, _, _) = self.losses(batch)?;
-        let grads = loss.backward()?;
+        let parts = self.shard_gradients(batch)?;
         let mut out = HashMap::new();
         for (name, var) in self.store.vars() {
-            if let Some(g) = grads.get(var.as_tensor()) {
-                out.insert(name, g.detach());
+            let mut sum: Option<Tensor> = None;
+            for g in parts.iter().filter_map(|p| p.0.get(var.as_tensor())) {
+                sum = Some(match sum {
+                    None => g.detach(),
+                    Some(s) => (s + g)?,
+                });
+            }
+            if let Some(g) = sum {
+                out.insert(name, g);
             }
         }
         Ok(out)
@@ -367,21 +392,85 @@ impl Trainer {
     }
 
     /// One AdamW update on the mean loss of a batch of samples.
+    ///
+    /// With more than one kernel thread (`--threads`) and more than one sample, the batch is
+    /// split into consecutive shards, one per thread: each thread runs forward and backward on
+    /// its shard with single-threaded kernels, and the update sums the shards' gradients. The
+    /// samples share nothing inside the network (per-sample BatchNorm statistics), so this is
+    /// the same gradient as one pass over the batch, up to the order of float additions.
     pub fn train_batch(&mut self, batch: &[Sample]) -> Result<StepStats, TrainError> {
         let t = Instant::now();
-        let (loss, pick_nll, place_nll) = self.losses(batch)?;
-        let grads = loss.backward()?;
-        self.opt.step(&grads)?;
+        let parts = self.shard_gradients(batch)?;
+        let stores: Vec<&candle_core::backprop::GradStore> = parts.iter().map(|p| &p.0).collect();
+        self.opt.step_sum(&stores)?;
+        let (mut loss, mut pick_nll, mut place_nll) = (0f32, 0f32, 0f32);
+        for (_, l, p, q) in &parts {
+            loss += l;
+            pick_nll += p;
+            place_nll += q;
+        }
+        let n = batch.len();
         self.step += 1;
-        self.samples += batch.len() as u64;
+        self.samples += n as u64;
         Ok(StepStats {
             step: self.step,
-            loss: loss.to_scalar()?,
-            pick_nll,
-            place_nll,
+            loss,
+            pick_nll: pick_nll / n as f32,
+            place_nll: place_nll / n as f32,
             seconds: t.elapsed().as_secs_f64(),
-            batch: batch.len(),
+            batch: n,
         })
+    }
+
+    /// Forward and backward of a batch, split into [`Self::shards`] consecutive shards run on
+    /// as many threads: per shard its gradients, its part of the mean loss and its summed NLLs.
+    #[allow(clippy::type_complexity)]
+    fn shard_gradients(
+        &mut self,
+        batch: &[Sample],
+    ) -> Result<Vec<(candle_core::backprop::GradStore, f32, f32, f32)>, TrainError> {
+        let enc = self.encode_batch(batch)?;
+        let n = batch.len();
+        let shards = self.shards(n);
+        let per = n.div_ceil(shards).max(1);
+        let this = &*self;
+        if shards <= 1 {
+            return Ok(vec![this.shard_step(batch, &enc, n)?]);
+        }
+        let parts: Vec<Result<_, TrainError>> = std::thread::scope(|scope| {
+            let jobs: Vec<_> = batch
+                .chunks(per)
+                .zip(enc.chunks(per))
+                .map(|(shard, e)| {
+                    scope.spawn(move || {
+                        crate::threads::with_kernel_threads(1, || this.shard_step(shard, e, n))
+                    })
+                })
+                .collect();
+            jobs.into_iter()
+                .map(|j| {
+                    j.join().unwrap_or_else(|_| {
+                        Err(TrainError::Data(
+                            "a training shard's thread panicked".into(),
+                        ))
+                    })
+                })
+                .collect()
+        });
+        parts.into_iter().collect()
+    }
+
+    /// Forward and backward of one shard of a batch of `of`: its gradients, its part of the
+    /// mean loss, and its summed NLLs.
+    fn shard_step(
+        &self,
+        shard: &[Sample],
+        enc: &[EncodedInstruction],
+        of: usize,
+    ) -> Result<(candle_core::backprop::GradStore, f32, f32, f32), TrainError> {
+        let (loss, p, q) = self.shard_losses(shard, enc, of)?;
+        let grads = loss.backward()?;
+        Ok((grads, loss.to_scalar()?, p, q))
     }
 
     /// Writes the checkpoint folder `dir` atomically (an existing one is replaced).
