@@ -4,7 +4,8 @@
 //! for a busy machine), and our convolution fast paths against candle's `conv2d` on shapes of
 //! the model's streams. With `CLIPORT_BENCH_FULL=1` it first runs one full act() of the
 //! `cliport` preset on formula weights and prints the per-stage wall and CPU times and the
-//! peak RSS (the original: ≈35 s wall / 23 s CPU per act, 5.7 GiB peak).
+//! peak RSS, then criterion times that full-size act() (group `cliport_full`, 10 samples:
+//! a few minutes). The side-by-side comparison with the original is in the README.
 
 use candle_core::Module;
 use candle_core::{Device, Tensor};
@@ -65,11 +66,27 @@ fn full_act() {
     );
 }
 
+/// The full-size act() (formula weights, the parity scene's image), timed by criterion.
+fn full_act_group(c: &mut Criterion) {
+    let m = Cliport::formula(&ModelConfig::cliport()).expect("formula model");
+    let hwc = fixture_image();
+    let tokens = tokens();
+    let mut g = c.benchmark_group("cliport_full");
+    g.sample_size(10)
+        .measurement_time(std::time::Duration::from_secs(120));
+    g.bench_function("act", |b| b.iter(|| m.act(&hwc, &tokens).expect("act")));
+    g.finish();
+}
+
 fn main() {
-    if std::env::var_os("CLIPORT_BENCH_FULL").is_some() {
+    let full = std::env::var_os("CLIPORT_BENCH_FULL").is_some();
+    if full {
         full_act();
     }
     let mut c = Criterion::default().configure_from_args().sample_size(10);
+    if full {
+        full_act_group(&mut c);
+    }
     let m = Cliport::formula(&ModelConfig::tiny()).expect("tiny model");
     let hwc = fixture_image();
     let img = m.image_tensor(&hwc).unwrap();
