@@ -17,7 +17,7 @@ use candle_core::{DType, Device, Result, Tensor};
 use rayon::prelude::*;
 
 /// Elements of one band of the column matrix.
-const BAND_ELEMS: usize = 6 << 20;
+const BAND_ELEMS: usize = 2 << 20;
 
 /// Below this many pixels per image, a batched 1×1 convolution gathers its images into one
 /// matrix (one tall product instead of many thin ones).
