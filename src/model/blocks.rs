@@ -37,12 +37,8 @@ impl Module for ConvBlock {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let a = self.conv1.forward_relu(x)?;
         let a = self.conv2.forward_relu(&a)?;
-        let a = (self.conv3.forward(&a)? + self.shortcut.forward(x)?)?;
-        if self.final_relu {
-            a.relu()
-        } else {
-            Ok(a)
-        }
+        self.conv3
+            .forward_residual(&a, &self.shortcut.forward(x)?, self.final_relu)
     }
 }
 
@@ -70,12 +66,7 @@ impl Module for IdentityBlock {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let a = self.conv1.forward_relu(x)?;
         let a = self.conv2.forward_relu(&a)?;
-        let a = (self.conv3.forward(&a)? + x)?;
-        if self.final_relu {
-            a.relu()
-        } else {
-            Ok(a)
-        }
+        self.conv3.forward_residual(&a, x, self.final_relu)
     }
 }
 

@@ -120,6 +120,28 @@ impl Conv2d {
         }
         self.forward(x)?.relu()
     }
+
+    /// `relu?(conv(x) + bias + r)`, the end of a residual block with shortcut `r`: one fused op
+    /// (value and gradient) when training a bias-less layer.
+    pub fn forward_residual(&self, x: &Tensor, r: &Tensor, relu: bool) -> Result<Tensor> {
+        if self.bias.is_none() && (self.fused(x) || r.track_op()) && r.dtype() == DType::F32 {
+            self.count(x)?;
+            return conv_op::conv2d_fused_residual(
+                x,
+                &self.weight,
+                r,
+                self.stride,
+                self.padding,
+                relu,
+            );
+        }
+        let y = (self.forward(x)? + r)?;
+        if relu {
+            y.relu()
+        } else {
+            Ok(y)
+        }
+    }
 }
 
 impl Module for Conv2d {

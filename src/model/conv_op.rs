@@ -28,9 +28,31 @@ pub fn conv2d_fused(
         stride,
         padding,
         relu,
+        residual: false,
     };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
+}
+
+/// `relu?(conv2d(x, w, stride, padding) + r)` for a bias-less convolution closing a residual
+/// block: `r [B, O, Ho, Wo]` (the shortcut) is added before the ReLU, in the same pass.
+/// Differentiable in `x`, `w` and `r`.
+pub fn conv2d_fused_residual(
+    x: &Tensor,
+    w: &Tensor,
+    r: &Tensor,
+    stride: usize,
+    padding: usize,
+    relu: bool,
+) -> Result<Tensor> {
+    let op = ConvOp {
+        stride,
+        padding,
+        relu,
+        residual: true,
+    };
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &r.contiguous()?, op)
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -38,6 +60,8 @@ struct ConvOp {
     stride: usize,
     padding: usize,
     relu: bool,
+    /// The third input is a residual `[B, O, Ho, Wo]` added to the output, not a bias `[O]`.
+    residual: bool,
 }
 
 /// Sizes of one convolution.
@@ -185,14 +209,20 @@ impl CustomOp3 for ConvOp {
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let g = Geometry::new(l1.dims(), l2.dims(), self.stride, self.padding)?;
-        let (x, w, bias) = (f32s(s1, l1)?, f32s(s2, l2)?, f32s(s3, l3)?);
-        if bias.len() != g.o {
-            candle_core::bail!("conv: bias has {} values for {} channels", bias.len(), g.o);
-        }
+        let (x, w, third) = (f32s(s1, l1)?, f32s(s2, l2)?, f32s(s3, l3)?);
         let (n, kk) = (g.npix(), g.kk());
+        let want = if self.residual { g.b * g.o * n } else { g.o };
+        if third.len() != want {
+            let what = if self.residual { "residual" } else { "bias" };
+            candle_core::bail!("conv: the {what} has {} values, not {want}", third.len());
+        }
         let mut out = vec![0f32; g.b * g.o * n];
         let wm = Mat::rows(w, g.o, kk);
-        for (img, y) in x.chunks(g.c * g.h * g.w).zip(out.chunks_mut(g.o * n)) {
+        for (i, (img, y)) in x
+            .chunks(g.c * g.h * g.w)
+            .zip(out.chunks_mut(g.o * n))
+            .enumerate()
+        {
             if g.plain() {
                 sgemm(y, wm, Mat::rows(img, kk, n), false, kernel_threads());
             } else {
@@ -201,11 +231,13 @@ impl CustomOp3 for ConvOp {
                     sgemm(y, wm, Mat::rows(cols, kk, n), false, kernel_threads());
                 });
             }
-            for (row, &b) in y.chunks_mut(n).zip(bias) {
-                if self.relu {
-                    row.iter_mut().for_each(|v| *v = (*v + b).max(0.0));
-                } else {
-                    row.iter_mut().for_each(|v| *v += b);
+            let relu = |v: f32| if self.relu { v.max(0.0) } else { v };
+            if self.residual {
+                let r = &third[i * g.o * n..][..g.o * n];
+                y.iter_mut().zip(r).for_each(|(v, &r)| *v = relu(*v + r));
+            } else {
+                for (row, &b) in y.chunks_mut(n).zip(third) {
+                    row.iter_mut().for_each(|v| *v = relu(*v + b));
                 }
             }
         }
@@ -216,7 +248,7 @@ impl CustomOp3 for ConvOp {
         &self,
         x: &Tensor,
         w: &Tensor,
-        bias: &Tensor,
+        third: &Tensor,
         res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
@@ -260,8 +292,10 @@ impl CustomOp3 for ConvOp {
             .zip(gy.chunks(g.o * n))
             .enumerate()
         {
-            for (acc, row) in gb.iter_mut().zip(gyi.chunks(n)) {
-                *acc += row.iter().sum::<f32>();
+            if !self.residual {
+                for (acc, row) in gb.iter_mut().zip(gyi.chunks(n)) {
+                    *acc += row.iter().sum::<f32>();
+                }
             }
             let gmat = Mat::rows(gyi, g.o, n);
             if g.plain() {
@@ -302,11 +336,18 @@ impl CustomOp3 for ConvOp {
         Ok((
             gx,
             Some(Tensor::from_vec(gw, w.shape(), w.device())?),
-            // A constant bias (the zeros of a bias-less layer) needs no gradient.
-            if bias.track_op() {
-                Some(Tensor::from_vec(gb, bias.shape(), bias.device())?)
-            } else {
+            // A constant bias (the zeros of a bias-less layer) needs no gradient; a residual's
+            // is the (ReLU-masked) upstream gradient itself.
+            if !third.track_op() {
                 None
+            } else if self.residual {
+                Some(Tensor::from_vec(
+                    gy.to_vec(),
+                    third.shape(),
+                    third.device(),
+                )?)
+            } else {
+                Some(Tensor::from_vec(gb, third.shape(), third.device())?)
             },
         ))
     }
@@ -394,6 +435,57 @@ mod tests {
                 assert!(rel(a, r) < 1e-5, "{case}: ∂{name} {}", rel(a, r));
             }
         }
+    }
+
+    /// The residual form against candle's `conv2d` + add (+ ReLU), in value and in the
+    /// gradients of x, w and the residual.
+    #[test]
+    fn fused_residual_conv_equals_candle_in_value_and_gradient() {
+        let dev = Device::Cpu;
+        for &(k, p, b, c, o, h, w, relu) in &[
+            (1, 0, 2, 5, 4, 6, 7, true),
+            (3, 1, 2, 3, 4, 5, 6, false),
+            (1, 0, 1, 4, 4, 3, 3, false),
+        ] {
+            let x = Var::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
+            let wt = Var::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();
+            let r = Var::from_vec(values_of(&[b, o, h, w], 5), (b, o, h, w), &dev).unwrap();
+            let ours =
+                conv2d_fused_residual(x.as_tensor(), wt.as_tensor(), r.as_tensor(), 1, p, relu)
+                    .unwrap();
+            let theirs = (x.as_tensor().conv2d(wt.as_tensor(), p, 1, 1, 1).unwrap()
+                + r.as_tensor())
+            .unwrap();
+            let theirs = if relu { theirs.relu().unwrap() } else { theirs };
+            let case = format!("k{k} b{b} relu {relu}");
+            assert!(
+                rel(&ours, &theirs) < 1e-5,
+                "{case}: value {}",
+                rel(&ours, &theirs)
+            );
+            let weights = Tensor::from_vec(values_of(ours.dims(), 4), ours.dims(), &dev).unwrap();
+            let ga = (&ours * &weights)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let gb = (&theirs * &weights)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            for (name, v) in [("x", &x), ("w", &wt), ("r", &r)] {
+                let (a, t) = (ga.get(v).unwrap(), gb.get(v).unwrap());
+                assert!(rel(a, t) < 1e-5, "{case}: ∂{name} {}", rel(a, t));
+            }
+        }
+        // A residual of the wrong size is an error.
+        let x = Tensor::zeros((1, 2, 3, 3), candle_core::DType::F32, &dev).unwrap();
+        let wt = Var::from_vec(values_of(&[2, 2, 1, 1], 2), (2, 2, 1, 1), &dev).unwrap();
+        let bad = Tensor::zeros((1, 2, 3, 2), candle_core::DType::F32, &dev).unwrap();
+        assert!(conv2d_fused_residual(&x, wt.as_tensor(), &bad, 1, 0, true).is_err());
     }
 
     #[test]

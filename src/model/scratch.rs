@@ -37,9 +37,7 @@ mod tests {
         assert_eq!((p1, seen), (p2, 10));
         let inner = with_scratch(8, |outer| {
             outer[0] = 1.0;
-            with_scratch(8, |inner| {
-                !std::ptr::eq(inner.as_ptr(), outer.as_ptr())
-            })
+            with_scratch(8, |inner| !std::ptr::eq(inner.as_ptr(), outer.as_ptr()))
         });
         assert!(inner);
     }
