@@ -196,6 +196,138 @@ pub fn kit_shape(shape: usize, scale: [f64; 3], color: [u8; 3]) -> Option<AssetG
     })
 }
 
+/// Stand plate colours (spec §9): light brown, brown, dark brown.
+pub const STAND_COLORS: [[u8; 3]; 3] = [[234, 175, 143], [156, 117, 95], [78, 58, 47]];
+
+/// Pyramid stand: three 0.05 × 0.05 × 0.005 plates side by side at local y = −0.05 (light brown),
+/// 0 (brown), +0.05 (dark brown); origin at the middle plate's centre.
+pub const PYRAMID_PLATE: [f64; 3] = [0.05, 0.05, 0.005];
+
+/// Hanoi stand plates (0.12 × 0.12 × 0.01) and rod positions along the stand's local y.
+pub const HANOI_PLATE: [f64; 3] = [0.12, 0.12, 0.01];
+/// Local y of the three plates and rods of the hanoi stand.
+pub const HANOI_ROD_Y: [f64; 3] = [-0.12, 0.0, 0.12];
+/// Hanoi rod radius, length and centre height in the stand frame.
+pub const HANOI_ROD: (f64, f64, f64) = (0.005, 0.05, 0.03);
+/// Hanoi ring inner radius and thickness; outer radii by ring index.
+pub const RING_INNER: f64 = 0.015;
+pub const RING_THICKNESS: f64 = 0.01;
+pub const RING_OUTER: [f64; 3] = [0.030, 0.035, 0.040];
+
+/// Sides of the polygons that stand for circles (rods, rings).
+const CIRCLE_SIDES: usize = 24;
+
+fn circle(r: f64, n: usize) -> Vec<[f32; 2]> {
+    (0..n)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / n as f64;
+            [(r * a.cos()) as f32, (r * a.sin()) as f32]
+        })
+        .collect()
+}
+
+/// Plates of the given size at the given local y positions, one colour each, as one static
+/// compound (plus any extra pieces).
+fn plates(
+    size: [f64; 3],
+    ys: &[f64],
+    extra: Vec<(Pose, SharedShape, VisualPart)>,
+) -> AssetGeometry {
+    let half = v3(size) * 0.5;
+    let mut shapes = Vec::new();
+    let mut visuals = Vec::new();
+    for (k, &y) in ys.iter().enumerate() {
+        let local = Pose::from_translation(Vector::new(0.0, y as f32, 0.0));
+        shapes.push((local, SharedShape::cuboid(half.x, half.y, half.z)));
+        visuals.push(VisualPart::new(
+            local,
+            VisualShape::Cuboid { half: half.into() },
+            STAND_COLORS[k % 3],
+        ));
+    }
+    for (pose, shape, visual) in extra {
+        shapes.push((pose, shape));
+        visuals.push(visual);
+    }
+    AssetGeometry {
+        shape: SharedShape::compound(shapes),
+        center_of_mass: None,
+        friction: 0.5,
+        visuals,
+    }
+}
+
+/// The pyramid stand of stack-block-pyramid-seq (static).
+pub fn pyramid_stand() -> AssetGeometry {
+    plates(PYRAMID_PLATE, &[-0.05, 0.0, 0.05], Vec::new())
+}
+
+/// The hanoi stand: three plates and three upright rods (cylinders) on them (static).
+pub fn hanoi_stand() -> AssetGeometry {
+    let (r, len, zc) = HANOI_ROD;
+    let upright = Rotation::from_rotation_x(std::f32::consts::FRAC_PI_2);
+    let rods = HANOI_ROD_Y
+        .iter()
+        .map(|&y| {
+            let centre = Vector::new(0.0, y as f32, zc as f32);
+            (
+                Pose::from_parts(centre, upright),
+                SharedShape::cylinder((len / 2.0) as f32, r as f32),
+                VisualPart::new(
+                    Pose::from_translation(centre),
+                    VisualShape::Prism {
+                        outer: circle(r, 12),
+                        holes: vec![],
+                        z0: -(len / 2.0) as f32,
+                        z1: (len / 2.0) as f32,
+                    },
+                    STAND_COLORS[1],
+                ),
+            )
+        })
+        .collect();
+    plates(HANOI_PLATE, &HANOI_ROD_Y, rods)
+}
+
+/// Hanoi ring `i` (outer radius [`RING_OUTER`]`[i]`): an annulus 1 cm thick centred on its
+/// origin; collides as a ring of convex sectors, so it slides over a rod.
+pub fn hanoi_ring(i: usize, color: [u8; 3]) -> AssetGeometry {
+    let outer = RING_OUTER[i.min(RING_OUTER.len() - 1)];
+    let h = (RING_THICKNESS / 2.0) as f32;
+    let sectors = 16;
+    let mut shapes = Vec::new();
+    for k in 0..sectors {
+        let a0 = std::f64::consts::TAU * k as f64 / sectors as f64;
+        let a1 = std::f64::consts::TAU * (k + 1) as f64 / sectors as f64;
+        let mut pts = Vec::new();
+        for a in [a0, 0.5 * (a0 + a1), a1] {
+            for r in [RING_INNER, outer] {
+                for z in [-h, h] {
+                    pts.push(Vector::new((r * a.cos()) as f32, (r * a.sin()) as f32, z));
+                }
+            }
+        }
+        if let Some(sh) = SharedShape::convex_hull(&pts) {
+            shapes.push((Pose::IDENTITY, sh));
+        }
+    }
+    AssetGeometry {
+        shape: SharedShape::compound(shapes),
+        center_of_mass: Some(Vector::ZERO),
+        friction: 1.0,
+        visuals: vec![VisualPart::new(
+            Pose::IDENTITY,
+            VisualShape::Prism {
+                outer: circle(outer, CIRCLE_SIDES),
+                holes: vec![circle(RING_INNER, CIRCLE_SIDES)],
+                z0: -h,
+                z1: h,
+            },
+            color,
+        )],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

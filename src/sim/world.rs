@@ -49,6 +49,10 @@ pub enum ObjectKind {
     Bowl,
     /// A kitting piece of outline `shape` (Appendix B) at mesh `scale`.
     KitShape { shape: usize, scale: [f64; 3] },
+    /// A static stand of three coloured plates (pyramid or hanoi stand).
+    Stand,
+    /// A hanoi ring of outer radius `outer_radius`.
+    Ring { outer_radius: f64 },
 }
 
 #[derive(Debug, Clone)]
@@ -269,6 +273,26 @@ impl World {
             .unwrap_or_else(|| assets::cuboid([0.04, 0.04, 0.02], color, 1.0));
         let mass = if fixed { None } else { Some(0.1) };
         self.insert(ObjectKind::KitShape { shape, scale }, g, pose, color, mass)
+    }
+
+    /// The static pyramid stand (three plates along its local y; origin at the middle plate).
+    pub fn add_pyramid_stand(&mut self, pose: Pose) -> ObjectId {
+        let g = assets::pyramid_stand();
+        self.insert(ObjectKind::Stand, g, pose, assets::STAND_COLORS[1], None)
+    }
+
+    /// The static hanoi stand (three plates with rods along its local y).
+    pub fn add_hanoi_stand(&mut self, pose: Pose) -> ObjectId {
+        let g = assets::hanoi_stand();
+        self.insert(ObjectKind::Stand, g, pose, assets::STAND_COLORS[1], None)
+    }
+
+    /// Hanoi ring `index` (0 smallest … 2 largest), rigid, mass 0.1; origin at its centre.
+    pub fn add_ring(&mut self, index: usize, pose: Pose, color: [u8; 3]) -> ObjectId {
+        let index = index.min(assets::RING_OUTER.len() - 1);
+        let g = assets::hanoi_ring(index, color);
+        let outer_radius = assets::RING_OUTER[index];
+        self.insert(ObjectKind::Ring { outer_radius }, g, pose, color, Some(0.1))
     }
 
     /// Removes an object (no effect if already removed).

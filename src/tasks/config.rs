@@ -19,6 +19,30 @@ const VARIANT_FILES: &[(&str, &str)] = &[
         include_str!("../../tasks/packing-shapes.toml"),
     ),
     (
+        "assembling-kits-seq-seen-colors.toml",
+        include_str!("../../tasks/assembling-kits-seq-seen-colors.toml"),
+    ),
+    (
+        "assembling-kits-seq-unseen-colors.toml",
+        include_str!("../../tasks/assembling-kits-seq-unseen-colors.toml"),
+    ),
+    (
+        "stack-block-pyramid-seq-seen-colors.toml",
+        include_str!("../../tasks/stack-block-pyramid-seq-seen-colors.toml"),
+    ),
+    (
+        "stack-block-pyramid-seq-unseen-colors.toml",
+        include_str!("../../tasks/stack-block-pyramid-seq-unseen-colors.toml"),
+    ),
+    (
+        "towers-of-hanoi-seq-seen-colors.toml",
+        include_str!("../../tasks/towers-of-hanoi-seq-seen-colors.toml"),
+    ),
+    (
+        "towers-of-hanoi-seq-unseen-colors.toml",
+        include_str!("../../tasks/towers-of-hanoi-seq-unseen-colors.toml"),
+    ),
+    (
         "put-block-in-bowl-seen-colors.toml",
         include_str!("../../tasks/put-block-in-bowl-seen-colors.toml"),
     ),
@@ -35,6 +59,9 @@ pub enum Family {
     PutBlockInBowl,
     PackingBoxesPairs,
     PackingShapes,
+    StackBlockPyramidSeq,
+    TowersOfHanoiSeq,
+    AssemblingKitsSeq,
 }
 
 /// Step budget: `base + per_goal_object × goal objects`.
@@ -195,7 +222,13 @@ mod tests {
 
     #[test]
     fn unseen_variants_differ_from_seen_only_at_evaluation() {
-        for fam in ["packing-boxes-pairs", "put-block-in-bowl"] {
+        for fam in [
+            "packing-boxes-pairs",
+            "put-block-in-bowl",
+            "stack-block-pyramid-seq",
+            "towers-of-hanoi-seq",
+            "assembling-kits-seq",
+        ] {
             let seen = variant(&format!("{fam}-seen-colors")).unwrap();
             let unseen = variant(&format!("{fam}-unseen-colors")).unwrap();
             assert_eq!(seen.colors.train, unseen.colors.train);

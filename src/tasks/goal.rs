@@ -43,6 +43,9 @@ pub struct Goal {
     /// The reward this goal is worth.
     pub weight: f64,
     pub instruction: String,
+    /// Slot values of this goal's instruction, for step-by-step tasks whose goals name
+    /// different things (empty: the scene's slots serve every goal).
+    pub slots: super::Slots,
 }
 
 impl Goal {
@@ -222,6 +225,7 @@ mod tests {
             },
             weight,
             instruction: "goal".into(),
+            slots: Default::default(),
         }
     }
 
@@ -300,6 +304,7 @@ mod tests {
             },
             weight: 1.0,
             instruction: "pack".into(),
+            slots: Default::default(),
         };
         assert_eq!(goal.score(&w), 0.0);
         assert_eq!(goal.pending_objects(&w), [id]);

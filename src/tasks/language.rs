@@ -117,7 +117,6 @@ pub fn ground_instruction(instruction: &str, task: Option<&str>) -> Result<Groun
         Some(name) => vec![variant(name)?],
         None => variants().iter().collect(),
     };
-    let named = colour_words(instruction);
     let mut best: Option<(&VariantConfig, Slots, usize)> = None;
     for v in &candidates {
         let plausible = |s: &Slots| s.get("shape").is_none_or(|v| shape_in(v).is_some());
@@ -126,7 +125,13 @@ pub fn ground_instruction(instruction: &str, task: Option<&str>) -> Result<Groun
             .filter_map(|t| match_template(t, instruction))
             .find(plausible)
         {
-            // Prefer the variant whose evaluation colours include the colours named.
+            // Prefer the variant whose evaluation colours include the colours named (in the
+            // colour slots: "the darker brown side" names a place, not a colour).
+            let named: Vec<String> = slots
+                .iter()
+                .filter(|(k, _)| k.contains("color"))
+                .flat_map(|(_, v)| colour_words(v))
+                .collect();
             let fit = named.iter().filter(|c| v.colors.test.contains(c)).count();
             if best.as_ref().is_none_or(|b| fit > b.2) {
                 best = Some((v, slots, fit));

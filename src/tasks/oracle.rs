@@ -136,6 +136,7 @@ mod tests {
             },
             weight: 1.0,
             instruction: String::new(),
+            slots: Default::default(),
         }
     }
 

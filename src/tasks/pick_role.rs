@@ -63,6 +63,8 @@ impl ObjectLabel {
             ObjectKind::FixedCuboid { .. } => "cuboid".to_string(),
             ObjectKind::Container { .. } => "box".to_string(),
             ObjectKind::Bowl => "bowl".to_string(),
+            ObjectKind::Stand => "stand".to_string(),
+            ObjectKind::Ring { .. } => "ring".to_string(),
             ObjectKind::KitShape { shape, .. } => pal
                 .shapes
                 .get(*shape)
@@ -135,7 +137,11 @@ mod tests {
 
     /// Whether the label names what the task's goal names.
     fn names_the_goal(task: &dyn Task, label: &ObjectLabel) -> bool {
-        let slots = task.slots();
+        names_the_goal_of(&task.slots(), label)
+    }
+
+    /// Whether the label names what a goal with these slot values names.
+    fn names_the_goal_of(slots: &crate::tasks::Slots, label: &ObjectLabel) -> bool {
         let colour = label.colour.as_deref().unwrap_or("?");
         match (
             slots.get("colors"),
@@ -145,8 +151,13 @@ mod tests {
             (Some(colours), _, _) => {
                 label.kind == "block" && colours.split([' ', ',']).any(|w| w == colour)
             }
-            (_, Some(pick), _) => label.kind == "block" && pick == colour,
-            (_, _, Some(shape)) => &label.kind == shape,
+            (_, Some(pick), Some(shape)) => {
+                label.kind.eq_ignore_ascii_case(shape) && pick == colour
+            }
+            (_, Some(pick), _) => {
+                ["block", "ring"].contains(&label.kind.as_str()) && pick == colour
+            }
+            (_, _, Some(shape)) => label.kind.eq_ignore_ascii_case(shape),
             _ => false,
         }
     }
@@ -174,10 +185,13 @@ mod tests {
                         s.index
                     );
                     let label = s.picked_object.as_ref().unwrap();
-                    assert!(
-                        names_the_goal(task.as_ref(), label),
-                        "{name}: picked {label}"
-                    );
+                    // The slots of the step's own goal (step-by-step tasks change them).
+                    let slots = crate::tasks::language::match_template(
+                        &task.default_template(),
+                        &s.instruction,
+                    )
+                    .unwrap_or_else(|| task.slots());
+                    assert!(names_the_goal_of(&slots, label), "{name}: picked {label}");
                 }
                 assert_eq!(
                     (r.picked_goal, r.picked_other, r.missed_picks),

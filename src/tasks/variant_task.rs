@@ -93,7 +93,15 @@ impl Task for VariantTask {
     }
 
     fn slots(&self) -> Slots {
-        self.slots.clone()
+        // Step-by-step tasks: the current goal's values (the scene's once every goal is done).
+        match self.progress.current() {
+            Some(goal) if !goal.slots.is_empty() => {
+                let mut s = self.slots.clone();
+                s.extend(goal.slots.clone());
+                s
+            }
+            _ => self.slots.clone(),
+        }
     }
 
     fn default_template(&self) -> String {

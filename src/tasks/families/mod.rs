@@ -1,13 +1,19 @@
 //! Task families: the code that builds a family's scenes and goals. Variants (colour lists,
 //! counts, templates) come from `tasks/*.toml`.
 
+mod assembling_kits_seq;
 mod packing_boxes_pairs;
 mod packing_shapes;
 mod put_block_in_bowl;
+mod stack_block_pyramid_seq;
+mod towers_of_hanoi_seq;
 
+pub use assembling_kits_seq::{spatial_word, AssemblingKitsSeq};
 pub use packing_boxes_pairs::PackingBoxesPairs;
 pub use packing_shapes::PackingShapes;
 pub use put_block_in_bowl::PutBlockInBowl;
+pub use stack_block_pyramid_seq::StackBlockPyramidSeq;
+pub use towers_of_hanoi_seq::{hanoi_moves, TowersOfHanoiSeq};
 
 use super::config::{Family, VariantConfig};
 use super::goal::Goal;
@@ -50,6 +56,9 @@ pub fn builder_for(v: &VariantConfig) -> Result<Box<dyn SceneBuilder>, TaskError
         Family::PutBlockInBowl => Box::new(PutBlockInBowl::new(v.scene_params()?)),
         Family::PackingBoxesPairs => Box::new(PackingBoxesPairs::new(v.scene_params()?)),
         Family::PackingShapes => Box::new(PackingShapes::new(v, v.scene_params()?)?),
+        Family::StackBlockPyramidSeq => Box::new(StackBlockPyramidSeq::new(v, v.scene_params()?)?),
+        Family::TowersOfHanoiSeq => Box::new(TowersOfHanoiSeq::new(v, v.scene_params()?)?),
+        Family::AssemblingKitsSeq => Box::new(AssemblingKitsSeq::new(v, v.scene_params()?)?),
     })
 }
 

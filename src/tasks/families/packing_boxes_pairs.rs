@@ -129,6 +129,7 @@ impl SceneBuilder for PackingBoxesPairs {
             },
             weight: 1.0,
             instruction,
+            slots: Slots::new(),
         };
         Ok(Scene {
             goals: vec![goal],

@@ -150,6 +150,7 @@ impl SceneBuilder for PackingShapes {
             },
             weight: 1.0,
             instruction,
+            slots: Slots::new(),
         };
         Ok(Scene {
             goals: vec![goal],

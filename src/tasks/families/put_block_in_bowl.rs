@@ -141,6 +141,7 @@ impl SceneBuilder for PutBlockInBowl {
             },
             weight: 1.0,
             instruction,
+            slots: Slots::new(),
         };
         Ok(Scene {
             goals: vec![goal],
