@@ -177,7 +177,7 @@ pub fn run_prepared_episode(
         // What a grounded pick would hold, from the goal state before the action.
         let pending = task.pending_goal_objects(world);
         // The primitive settles the world afterwards (spec §5.4).
-        let outcome = world.pick_place(&action.pick, &action.place);
+        let outcome = world.act(task.primitive(), &action.pick, &action.place);
         let pick_role = PickRole::of(outcome.picked, &pending);
         match pick_role {
             PickRole::Goal => picked_goal += 1,

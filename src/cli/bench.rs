@@ -59,7 +59,7 @@ struct TaskTiming {
     render_ms: f64,
     /// The scripted expert choosing one action (segmentation + render + pose algebra).
     oracle_ms: f64,
-    /// `World::pick_place` of the expert's first action, settle included.
+    /// The primitive (`World::act`: pick-and-place or push) of the expert's first action, settle included.
     pick_place_ms: f64,
     /// A whole expert episode (`run_episode`, reset included).
     episode_ms: f64,
@@ -102,7 +102,7 @@ fn bench_tabletop(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
             oracle += ms(t);
             if let Some(a) = action {
                 let t = Instant::now();
-                world.pick_place(&a.pick, &a.place);
+                world.act(task.primitive(), &a.pick, &a.place);
                 pp += ms(t);
             }
             let t = Instant::now();

@@ -251,7 +251,7 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
 fn missed_pick(touched: cliport::sim::Touch) -> &'static str {
     use cliport::sim::Touch;
     match touched {
-        Touch::Table => "the suction cup came down on the table; the scene is unchanged",
+        Touch::Table => "the suction cup (or the push's start) came down on the table",
         Touch::Object(_) => "the suction cup touched a fixed object (a box, a bowl, a kit)",
         Touch::Nothing => "nothing below the suction cup (off the table)",
     }

@@ -328,6 +328,36 @@ pub fn hanoi_ring(i: usize, color: [u8; 3]) -> AssetGeometry {
     }
 }
 
+/// A zone outline: four bars of width `border` forming a square of outer side `size`, 1 mm
+/// tall (z from 0 to 0.001); the shape is a thin slab for the sensor.
+pub fn zone_square(size: f64, border: f64, color: [u8; 3]) -> AssetGeometry {
+    let (s, b, h) = (size as f32, border as f32, 0.001f32);
+    let bars = [
+        ([s / 2.0, b / 2.0], [0.0, (s - b) / 2.0]),
+        ([s / 2.0, b / 2.0], [0.0, -(s - b) / 2.0]),
+        ([b / 2.0, s / 2.0 - b], [(s - b) / 2.0, 0.0]),
+        ([b / 2.0, s / 2.0 - b], [-(s - b) / 2.0, 0.0]),
+    ];
+    let visuals = bars
+        .iter()
+        .map(|(half, at)| {
+            VisualPart::new(
+                Pose::from_translation(Vector::new(at[0], at[1], h / 2.0)),
+                VisualShape::Cuboid {
+                    half: [half[0], half[1], h / 2.0],
+                },
+                color,
+            )
+        })
+        .collect();
+    AssetGeometry {
+        shape: SharedShape::cuboid(s / 2.0, s / 2.0, h / 2.0),
+        center_of_mass: None,
+        friction: 0.0,
+        visuals,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

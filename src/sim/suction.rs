@@ -128,14 +128,17 @@ impl World {
     }
 
     /// Where the tip, descending from `pick` + [`LIFT_HEIGHT`], first touches: what and at which z.
-    fn tip_contact(&self, pick: &Pose) -> (Touch, f32) {
+    pub(super) fn tip_contact(&self, pick: &Pose) -> (Touch, f32) {
         let [x, y, z] = pick.position;
         let z0 = (z + LIFT_HEIGHT) as f32;
         let ray = Ray::new(
             Vector::new(x as f32, y as f32, z0),
             Vector::new(0.0, 0.0, -1.0),
         );
-        let qp = self.physics.query_pipeline();
+        // Markers (zone outlines) are visual only.
+        let qp = self
+            .physics
+            .query_pipeline_with_filter(QueryFilter::default().exclude_sensors());
         match qp.cast_ray(&ray, z0 + 1.0, true) {
             None => (Touch::Nothing, 0.0),
             Some((c, toi)) => {
@@ -156,7 +159,9 @@ impl World {
         let Some(collider) = self.physics.colliders.get(obj.collider) else {
             return 0.0;
         };
-        let filter = QueryFilter::default().exclude_rigid_body(obj.body);
+        let filter = QueryFilter::default()
+            .exclude_rigid_body(obj.body)
+            .exclude_sensors();
         let qp = self.physics.query_pipeline_with_filter(filter);
         let max = start.translation.z + 1.0;
         let opts = ShapeCastOptions::with_max_time_of_impact(max);

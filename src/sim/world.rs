@@ -53,6 +53,8 @@ pub enum ObjectKind {
     Stand,
     /// A hanoi ring of outer radius `outer_radius`.
     Ring { outer_radius: f64 },
+    /// A visual-only square outline of outer side `size` (a zone); nothing collides with it.
+    Zone { size: f64 },
 }
 
 #[derive(Debug, Clone)]
@@ -208,6 +210,19 @@ impl World {
         self.insert(ObjectKind::Block { size }, g, pose, color, Some(mass))
     }
 
+    /// [`Self::add_block`] with its own friction coefficient (the small pile blocks: 0.5).
+    pub fn add_block_with_friction(
+        &mut self,
+        size: [f64; 3],
+        pose: Pose,
+        color: [u8; 3],
+        mass: f64,
+        friction: f32,
+    ) -> ObjectId {
+        let g = assets::cuboid(size, color, friction);
+        self.insert(ObjectKind::Block { size }, g, pose, color, Some(mass))
+    }
+
     /// A static cuboid of full extents `size`.
     pub fn add_fixed_cuboid(&mut self, size: [f64; 3], pose: Pose, color: [u8; 3]) -> ObjectId {
         let g = assets::cuboid(size, color, 1.0);
@@ -293,6 +308,32 @@ impl World {
         let g = assets::hanoi_ring(index, color);
         let outer_radius = assets::RING_OUTER[index];
         self.insert(ObjectKind::Ring { outer_radius }, g, pose, color, Some(0.1))
+    }
+
+    /// A visual-only square outline (outer side `size`, border `border`, 1 mm tall) centred on
+    /// `pose`: rendered and segmented like any object, but a sensor for physics and the tools.
+    pub fn add_zone_marker(
+        &mut self,
+        size: f64,
+        border: f64,
+        pose: Pose,
+        color: [u8; 3],
+    ) -> ObjectId {
+        let g = assets::zone_square(size, border, color);
+        let body = RigidBodyBuilder::fixed().pose(to_rapier(&pose));
+        let collider = ColliderBuilder::new(g.shape.clone()).sensor(true);
+        let (body, collider) = self.physics.insert(body, collider);
+        let id = ObjectId(self.objects.len());
+        self.objects.push(Some(Object {
+            body,
+            collider,
+            kind: ObjectKind::Zone { size },
+            fixed: true,
+            color,
+            visuals: g.visuals,
+        }));
+        self.dirty = true;
+        id
     }
 
     /// Removes an object (no effect if already removed).

@@ -27,6 +27,14 @@ const VARIANT_FILES: &[(&str, &str)] = &[
         include_str!("../../tasks/assembling-kits-seq-unseen-colors.toml"),
     ),
     (
+        "separating-piles-seen-colors.toml",
+        include_str!("../../tasks/separating-piles-seen-colors.toml"),
+    ),
+    (
+        "separating-piles-unseen-colors.toml",
+        include_str!("../../tasks/separating-piles-unseen-colors.toml"),
+    ),
+    (
         "stack-block-pyramid-seq-seen-colors.toml",
         include_str!("../../tasks/stack-block-pyramid-seq-seen-colors.toml"),
     ),
@@ -62,6 +70,7 @@ pub enum Family {
     StackBlockPyramidSeq,
     TowersOfHanoiSeq,
     AssemblingKitsSeq,
+    SeparatingPiles,
 }
 
 /// Step budget: `base + per_goal_object × goal objects`.
@@ -112,6 +121,9 @@ pub struct VariantConfig {
     /// The instruction once every goal is done.
     pub completed: String,
     pub max_steps: MaxSteps,
+    /// The motion primitive (`suction`, the default, or `push`).
+    #[serde(default)]
+    pub primitive: crate::sim::Primitive,
     /// Colour names (from `palette.toml`) per split.
     pub colors: PerSplit<Vec<String>>,
     /// Kitting shape indices per split (shape tasks only).

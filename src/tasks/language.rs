@@ -237,6 +237,47 @@ fn by_keywords<'a>(
         }
         return Some((v, slots));
     }
+    // The step-by-step and push families by their own words; colour slots as named in order.
+    let families = [
+        (
+            has("hole") || has("kit"),
+            Family::AssemblingKitsSeq,
+            ["pick_color", ""],
+        ),
+        (
+            has("pile") || has("push"),
+            Family::SeparatingPiles,
+            ["block_color", "square_color"],
+        ),
+        (
+            has("ring") || has("hanoi"),
+            Family::TowersOfHanoiSeq,
+            ["pick_color", ""],
+        ),
+        (
+            has("pyramid"),
+            Family::StackBlockPyramidSeq,
+            ["pick_color", ""],
+        ),
+    ];
+    for (hit, family, keys) in families {
+        if !hit {
+            continue;
+        }
+        if let Some(v) = find(family) {
+            for (key, c) in keys.iter().zip(&colours) {
+                if !key.is_empty() {
+                    slots.insert(key.to_string(), c.clone());
+                }
+            }
+            if family == Family::AssemblingKitsSeq {
+                if let Some(sh) = shape_in(instruction) {
+                    slots.insert("shape".into(), palette().shapes[sh].clone());
+                }
+            }
+            return Some((v, slots));
+        }
+    }
     if let Some(s) = shape_in(instruction) {
         if let Some(v) = find(Family::PackingShapes) {
             slots.insert("shape".into(), palette().shapes[s].clone());
@@ -337,6 +378,31 @@ mod tests {
             slots(&[("pick_color", "blue"), ("bowl_color", "yellow")])
         );
         assert_eq!(g.warnings.len(), 1);
+        // The step-by-step and push families by their own words.
+        for (text, task) in [
+            (
+                "shove the red pile onto the green square",
+                "separating-piles-seen-colors",
+            ),
+            (
+                "hanoi: the red ring goes right",
+                "towers-of-hanoi-seq-seen-colors",
+            ),
+            (
+                "the red heart belongs in its hole",
+                "assembling-kits-seq-seen-colors",
+            ),
+            (
+                "build a pyramid starting with red",
+                "stack-block-pyramid-seq-seen-colors",
+            ),
+        ] {
+            let g = ground_instruction(text, None).unwrap();
+            assert_eq!(g.task, task, "{text}");
+            assert_eq!(g.warnings.len(), 1, "{text}");
+        }
+        let g = ground_instruction("the red heart belongs in its hole", None).unwrap();
+        assert_eq!(g.slots, slots(&[("pick_color", "red"), ("shape", "heart")]));
         let g = ground_instruction("sing a song", None).unwrap();
         assert!(
             g.slots.is_empty() && g.warnings[0].contains("no task template"),

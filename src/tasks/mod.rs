@@ -85,6 +85,10 @@ pub trait Task: Send {
     }
     /// Step budget of the current episode (some tasks set it at reset).
     fn max_steps(&self) -> usize;
+    /// The motion primitive an action drives (suction pick-and-place unless the task pushes).
+    fn primitive(&self) -> crate::sim::Primitive {
+        crate::sim::Primitive::Suction
+    }
     /// Fixes the split (train colours/shapes vs eval ones) for later resets. Without it the split
     /// follows the seed: even seeds are training seeds, odd seeds val/test (spec §13).
     fn set_split(&mut self, _split: Option<Split>) {}

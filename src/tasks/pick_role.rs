@@ -65,6 +65,7 @@ impl ObjectLabel {
             ObjectKind::Bowl => "bowl".to_string(),
             ObjectKind::Stand => "stand".to_string(),
             ObjectKind::Ring { .. } => "ring".to_string(),
+            ObjectKind::Zone { .. } => "square".to_string(),
             ObjectKind::KitShape { shape, .. } => pal
                 .shapes
                 .get(*shape)
@@ -143,6 +144,9 @@ mod tests {
     /// Whether the label names what a goal with these slot values names.
     fn names_the_goal_of(slots: &crate::tasks::Slots, label: &ObjectLabel) -> bool {
         let colour = label.colour.as_deref().unwrap_or("?");
+        if let Some(c) = slots.get("block_color") {
+            return label.kind == "block" && c == colour;
+        }
         match (
             slots.get("colors"),
             slots.get("pick_color"),

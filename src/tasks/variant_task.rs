@@ -136,6 +136,10 @@ impl Task for VariantTask {
         self.max_steps
     }
 
+    fn primitive(&self) -> crate::sim::Primitive {
+        self.config.primitive
+    }
+
     fn set_split(&mut self, split: Option<Split>) {
         self.split = split;
     }

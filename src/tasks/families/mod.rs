@@ -5,6 +5,7 @@ mod assembling_kits_seq;
 mod packing_boxes_pairs;
 mod packing_shapes;
 mod put_block_in_bowl;
+mod separating_piles;
 mod stack_block_pyramid_seq;
 mod towers_of_hanoi_seq;
 
@@ -12,6 +13,7 @@ pub use assembling_kits_seq::{spatial_word, AssemblingKitsSeq};
 pub use packing_boxes_pairs::PackingBoxesPairs;
 pub use packing_shapes::PackingShapes;
 pub use put_block_in_bowl::PutBlockInBowl;
+pub use separating_piles::SeparatingPiles;
 pub use stack_block_pyramid_seq::StackBlockPyramidSeq;
 pub use towers_of_hanoi_seq::{hanoi_moves, TowersOfHanoiSeq};
 
@@ -59,6 +61,7 @@ pub fn builder_for(v: &VariantConfig) -> Result<Box<dyn SceneBuilder>, TaskError
         Family::StackBlockPyramidSeq => Box::new(StackBlockPyramidSeq::new(v, v.scene_params()?)?),
         Family::TowersOfHanoiSeq => Box::new(TowersOfHanoiSeq::new(v, v.scene_params()?)?),
         Family::AssemblingKitsSeq => Box::new(AssemblingKitsSeq::new(v, v.scene_params()?)?),
+        Family::SeparatingPiles => Box::new(SeparatingPiles::new(v, v.scene_params()?)?),
     })
 }
 
