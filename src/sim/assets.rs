@@ -358,6 +358,46 @@ pub fn zone_square(size: f64, border: f64, color: [u8; 3]) -> AssetGeometry {
     }
 }
 
+/// Rope bead collider half extent (a 1 cm cube).
+pub const BEAD_HALF: f64 = 0.005;
+
+/// A rope bead: a 1 cm cube, rendered as its collider (the original draws a 1.5 cm sphere;
+/// beads tumble, and a cube's visible top always lies over the collider, so a pick there
+/// touches the bead).
+pub fn rope_bead(color: [u8; 3]) -> AssetGeometry {
+    cuboid([2.0 * BEAD_HALF; 3], color, 0.5)
+}
+
+/// The three-sided square of align-rope (side `side`, bars 1 cm wide, 1 mm tall): one bar along
+/// local x at y = −(side/2 − 0.005), two along y at x = ±(side/2 − 0.005); the +y side is open.
+pub fn rope_square(side: f64, color: [u8; 3]) -> AssetGeometry {
+    let (l, w, h) = (side as f32, 0.01f32, 0.001f32);
+    let off = l / 2.0 - 0.005;
+    let bars = [
+        ([l / 2.0, w / 2.0], [0.0, -off]),
+        ([w / 2.0, l / 2.0], [off, 0.0]),
+        ([w / 2.0, l / 2.0], [-off, 0.0]),
+    ];
+    let visuals = bars
+        .iter()
+        .map(|(half, at)| {
+            VisualPart::new(
+                Pose::from_translation(Vector::new(at[0], at[1], h / 2.0)),
+                VisualShape::Cuboid {
+                    half: [half[0], half[1], h / 2.0],
+                },
+                color,
+            )
+        })
+        .collect();
+    AssetGeometry {
+        shape: SharedShape::cuboid(l / 2.0, l / 2.0, h / 2.0),
+        center_of_mass: None,
+        friction: 0.0,
+        visuals,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

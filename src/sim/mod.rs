@@ -5,12 +5,14 @@ pub mod assets;
 mod kit_outlines;
 mod primitive;
 mod push;
+mod rope;
 mod suction;
 mod world;
 
 pub use kit_outlines::{kit_outline, KitOutline, Loop, KIT_OUTLINES, KIT_SHAPE_COUNT};
 pub use primitive::Primitive;
 pub use push::{BLADE_SIZE, PUSH_SPEED};
+pub use rope::{CARRY_SPEED, ROPE_LIFT};
 pub use suction::{PrimitiveOutcome, Touch, LIFT_HEIGHT};
 pub use world::{
     ObjectId, ObjectKind, SettleOutcome, SimError, World, OBS_Z_MAX, RELEASE_MIN_STEPS, REST_SPEED,

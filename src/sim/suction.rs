@@ -105,16 +105,22 @@ impl World {
         let start_z = (place.position[2] + LIFT_HEIGHT) as f32;
         tip.translation.z = start_z;
         let start = tip * grasp;
-        let drop = self.drop_distance(id, &start);
-        tip.translation.z = start_z - drop;
-        let release = tip * grasp;
-
-        self.wake_neighbours(id);
-        if let Some(b) = self.physics.bodies.get_mut(body) {
-            b.set_position(release, true);
-            b.set_linvel(Vector::ZERO, true);
-            b.set_angvel(Vector::ZERO, true);
-        }
+        let release = if self.is_linked(id) {
+            // A rope bead drags its neighbours: carried through physics (see `rope`).
+            self.wake_neighbours(id);
+            self.carry_linked(id, body, &start)
+        } else {
+            let drop = self.drop_distance(id, &start);
+            tip.translation.z = start_z - drop;
+            let release = tip * grasp;
+            self.wake_neighbours(id);
+            if let Some(b) = self.physics.bodies.get_mut(body) {
+                b.set_position(release, true);
+                b.set_linvel(Vector::ZERO, true);
+                b.set_angvel(Vector::ZERO, true);
+            }
+            release
+        };
         self.dirty = true;
         // Retreat to postplace and settle.
         self.tool = to_rapier(place) * RPose::translation(0.0, 0.0, LIFT_HEIGHT as f32);
@@ -152,7 +158,7 @@ impl World {
 
     /// How far the held object `id`, starting at `start`, can move straight down before it
     /// touches anything else.
-    fn drop_distance(&self, id: ObjectId, start: &RPose) -> f32 {
+    pub(super) fn drop_distance(&self, id: ObjectId, start: &RPose) -> f32 {
         let Some(obj) = self.object(id) else {
             return 0.0;
         };

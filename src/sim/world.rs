@@ -55,6 +55,10 @@ pub enum ObjectKind {
     Ring { outer_radius: f64 },
     /// A visual-only square outline of outer side `size` (a zone); nothing collides with it.
     Zone { size: f64 },
+    /// A visual-only marker (align-rope's three-sided square).
+    Marker,
+    /// A rope bead (a 1 cm cube joined to its neighbours).
+    Bead,
 }
 
 #[derive(Debug, Clone)]
@@ -320,6 +324,23 @@ impl World {
         color: [u8; 3],
     ) -> ObjectId {
         let g = assets::zone_square(size, border, color);
+        self.insert_marker(ObjectKind::Zone { size }, g, pose, color)
+    }
+
+    /// align-rope's visual-only three-sided square of side `side` centred on `pose`.
+    pub fn add_rope_square(&mut self, side: f64, pose: Pose, color: [u8; 3]) -> ObjectId {
+        let g = assets::rope_square(side, color);
+        self.insert_marker(ObjectKind::Marker, g, pose, color)
+    }
+
+    /// A static sensor with the geometry's visuals (seen by renders, ignored by physics).
+    fn insert_marker(
+        &mut self,
+        kind: ObjectKind,
+        g: AssetGeometry,
+        pose: Pose,
+        color: [u8; 3],
+    ) -> ObjectId {
         let body = RigidBodyBuilder::fixed().pose(to_rapier(&pose));
         let collider = ColliderBuilder::new(g.shape.clone()).sensor(true);
         let (body, collider) = self.physics.insert(body, collider);
@@ -327,13 +348,24 @@ impl World {
         self.objects.push(Some(Object {
             body,
             collider,
-            kind: ObjectKind::Zone { size },
+            kind,
             fixed: true,
             color,
             visuals: g.visuals,
         }));
         self.dirty = true;
         id
+    }
+
+    /// A rigid rope bead (mass `mass`) at `pose`.
+    pub(super) fn add_bead(&mut self, pose: Pose, color: [u8; 3], mass: f64) -> ObjectId {
+        let g = assets::rope_bead(color);
+        self.insert(ObjectKind::Bead, g, pose, color, Some(mass))
+    }
+
+    /// The rapier body of an object (for joints).
+    pub(super) fn body_of(&self, id: ObjectId) -> Option<RigidBodyHandle> {
+        self.object(id).map(|o| o.body)
     }
 
     /// Removes an object (no effect if already removed).

@@ -51,6 +51,10 @@ const VARIANT_FILES: &[(&str, &str)] = &[
         include_str!("../../tasks/towers-of-hanoi-seq-unseen-colors.toml"),
     ),
     (
+        "align-rope.toml",
+        include_str!("../../tasks/align-rope.toml"),
+    ),
+    (
         "put-block-in-bowl-seen-colors.toml",
         include_str!("../../tasks/put-block-in-bowl-seen-colors.toml"),
     ),
@@ -71,6 +75,7 @@ pub enum Family {
     TowersOfHanoiSeq,
     AssemblingKitsSeq,
     SeparatingPiles,
+    AlignRope,
 }
 
 /// Step budget: `base + per_goal_object × goal objects`.

@@ -65,7 +65,8 @@ impl ObjectLabel {
             ObjectKind::Bowl => "bowl".to_string(),
             ObjectKind::Stand => "stand".to_string(),
             ObjectKind::Ring { .. } => "ring".to_string(),
-            ObjectKind::Zone { .. } => "square".to_string(),
+            ObjectKind::Zone { .. } | ObjectKind::Marker => "square".to_string(),
+            ObjectKind::Bead => "rope".to_string(),
             ObjectKind::KitShape { shape, .. } => pal
                 .shapes
                 .get(*shape)
@@ -146,6 +147,9 @@ mod tests {
         let colour = label.colour.as_deref().unwrap_or("?");
         if let Some(c) = slots.get("block_color") {
             return label.kind == "block" && c == colour;
+        }
+        if slots.contains_key("direction") {
+            return label.kind == "rope";
         }
         match (
             slots.get("colors"),

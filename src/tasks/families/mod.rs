@@ -1,6 +1,7 @@
 //! Task families: the code that builds a family's scenes and goals. Variants (colour lists,
 //! counts, templates) come from `tasks/*.toml`.
 
+mod align_rope;
 mod assembling_kits_seq;
 mod packing_boxes_pairs;
 mod packing_shapes;
@@ -9,6 +10,7 @@ mod separating_piles;
 mod stack_block_pyramid_seq;
 mod towers_of_hanoi_seq;
 
+pub use align_rope::{AlignRope, ALIGNMENTS};
 pub use assembling_kits_seq::{spatial_word, AssemblingKitsSeq};
 pub use packing_boxes_pairs::PackingBoxesPairs;
 pub use packing_shapes::PackingShapes;
@@ -62,6 +64,7 @@ pub fn builder_for(v: &VariantConfig) -> Result<Box<dyn SceneBuilder>, TaskError
         Family::TowersOfHanoiSeq => Box::new(TowersOfHanoiSeq::new(v, v.scene_params()?)?),
         Family::AssemblingKitsSeq => Box::new(AssemblingKitsSeq::new(v, v.scene_params()?)?),
         Family::SeparatingPiles => Box::new(SeparatingPiles::new(v, v.scene_params()?)?),
+        Family::AlignRope => Box::new(AlignRope::new(v.scene_params()?)),
     })
 }
 
