@@ -98,7 +98,7 @@ fn run_warns_but_still_runs() {
     assert!(out.contains("bowl"), "{out}");
     let (ok, _, err) = cliport(&["run", "--task", "packing-boxes", "pack it"]);
     assert!(
-        !ok && err.contains("valid tasks are: packing-boxes-pairs-seen-colors"),
+        !ok && err.contains("valid tasks are: ") && err.contains("packing-boxes-pairs-seen-colors"),
         "{err}"
     );
 }

@@ -56,7 +56,7 @@ fn repository_prompt_sets_fit_every_task() {
     let names = task_names();
     let tasks: Vec<&str> = names.iter().map(String::as_str).collect();
     let def = plan_sweep(&request(&tasks, Some(prompts_dir()), 1)).unwrap();
-    assert_eq!(def.tasks.len(), 5);
+    assert_eq!(def.tasks.len(), names.len());
     for t in &def.tasks {
         assert!(t.from_prompts);
         assert!(
@@ -78,6 +78,23 @@ fn repository_prompt_sets_fit_every_task() {
         first("packing-boxes-pairs-seen-colors"),
         "pack all the {colors} blocks into the brown box"
     );
+    assert_eq!(
+        first("stack-block-pyramid-seq-unseen-colors"),
+        "put the {pick_color} block on {place}"
+    );
+    assert_eq!(
+        first("towers-of-hanoi-seq-seen-colors"),
+        "move the {pick_color} ring to the {place}"
+    );
+    assert_eq!(
+        first("assembling-kits-seq-seen-colors"),
+        "put the {pick_color} {shape} in the {hole} hole"
+    );
+    assert_eq!(
+        first("separating-piles-unseen-colors"),
+        "push the pile of {block_color} blocks into the {square_color} square"
+    );
+    assert_eq!(first("align-rope"), "align the rope from {direction}");
 }
 
 #[test]

@@ -97,6 +97,9 @@ fn match_pieces(pieces: &[Piece], text: &str, slots: &mut Slots) -> bool {
     }
 }
 
+/// The task an instruction that names no task runs (when it is a candidate).
+pub const DEFAULT_TASK: &str = "packing-boxes-pairs-seen-colors";
+
 /// What an instruction asks for.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Grounding {
@@ -156,8 +159,12 @@ pub fn ground_instruction(instruction: &str, task: Option<&str>) -> Result<Groun
             slots,
         });
     }
+    // The default scene: the benchmark's first task (the README's main example), else the
+    // first candidate.
     let v = candidates
-        .first()
+        .iter()
+        .find(|v| v.name == DEFAULT_TASK)
+        .or(candidates.first())
         .copied()
         .ok_or_else(|| TaskError::UnknownTask {
             name: String::new(),
@@ -408,6 +415,7 @@ mod tests {
             g.slots.is_empty() && g.warnings[0].contains("no task template"),
             "{g:?}"
         );
+        assert_eq!(g.task, DEFAULT_TASK);
         assert!(ground_instruction("x", Some("no-such-task")).is_err());
     }
 
