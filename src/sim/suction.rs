@@ -105,16 +105,22 @@ impl World {
         let start_z = (place.position[2] + LIFT_HEIGHT) as f32;
         tip.translation.z = start_z;
         let start = tip * grasp;
-        let drop = self.drop_distance(id, &start);
-        tip.translation.z = start_z - drop;
-        let release = tip * grasp;
-
-        self.wake_neighbours(id);
-        if let Some(b) = self.physics.bodies.get_mut(body) {
-            b.set_position(release, true);
-            b.set_linvel(Vector::ZERO, true);
-            b.set_angvel(Vector::ZERO, true);
-        }
+        let release = if self.is_linked(id) {
+            // A rope bead drags its neighbours: carried through physics (see `rope`).
+            self.wake_neighbours(id);
+            self.carry_linked(id, body, &start)
+        } else {
+            let drop = self.drop_distance(id, &start);
+            tip.translation.z = start_z - drop;
+            let release = tip * grasp;
+            self.wake_neighbours(id);
+            if let Some(b) = self.physics.bodies.get_mut(body) {
+                b.set_position(release, true);
+                b.set_linvel(Vector::ZERO, true);
+                b.set_angvel(Vector::ZERO, true);
+            }
+            release
+        };
         self.dirty = true;
         // Retreat to postplace and settle.
         self.tool = to_rapier(place) * RPose::translation(0.0, 0.0, LIFT_HEIGHT as f32);
@@ -128,14 +134,17 @@ impl World {
     }
 
     /// Where the tip, descending from `pick` + [`LIFT_HEIGHT`], first touches: what and at which z.
-    fn tip_contact(&self, pick: &Pose) -> (Touch, f32) {
+    pub(super) fn tip_contact(&self, pick: &Pose) -> (Touch, f32) {
         let [x, y, z] = pick.position;
         let z0 = (z + LIFT_HEIGHT) as f32;
         let ray = Ray::new(
             Vector::new(x as f32, y as f32, z0),
             Vector::new(0.0, 0.0, -1.0),
         );
-        let qp = self.physics.query_pipeline();
+        // Markers (zone outlines) are visual only.
+        let qp = self
+            .physics
+            .query_pipeline_with_filter(QueryFilter::default().exclude_sensors());
         match qp.cast_ray(&ray, z0 + 1.0, true) {
             None => (Touch::Nothing, 0.0),
             Some((c, toi)) => {
@@ -149,14 +158,16 @@ impl World {
 
     /// How far the held object `id`, starting at `start`, can move straight down before it
     /// touches anything else.
-    fn drop_distance(&self, id: ObjectId, start: &RPose) -> f32 {
+    pub(super) fn drop_distance(&self, id: ObjectId, start: &RPose) -> f32 {
         let Some(obj) = self.object(id) else {
             return 0.0;
         };
         let Some(collider) = self.physics.colliders.get(obj.collider) else {
             return 0.0;
         };
-        let filter = QueryFilter::default().exclude_rigid_body(obj.body);
+        let filter = QueryFilter::default()
+            .exclude_rigid_body(obj.body)
+            .exclude_sensors();
         let qp = self.physics.query_pipeline_with_filter(filter);
         let max = start.translation.z + 1.0;
         let opts = ShapeCastOptions::with_max_time_of_impact(max);

@@ -49,6 +49,16 @@ pub enum ObjectKind {
     Bowl,
     /// A kitting piece of outline `shape` (Appendix B) at mesh `scale`.
     KitShape { shape: usize, scale: [f64; 3] },
+    /// A static stand of three coloured plates (pyramid or hanoi stand).
+    Stand,
+    /// A hanoi ring of outer radius `outer_radius`.
+    Ring { outer_radius: f64 },
+    /// A visual-only square outline of outer side `size` (a zone); nothing collides with it.
+    Zone { size: f64 },
+    /// A visual-only marker (align-rope's three-sided square).
+    Marker,
+    /// A rope bead (a 1 cm cube joined to its neighbours).
+    Bead,
 }
 
 #[derive(Debug, Clone)]
@@ -204,6 +214,19 @@ impl World {
         self.insert(ObjectKind::Block { size }, g, pose, color, Some(mass))
     }
 
+    /// [`Self::add_block`] with its own friction coefficient (the small pile blocks: 0.5).
+    pub fn add_block_with_friction(
+        &mut self,
+        size: [f64; 3],
+        pose: Pose,
+        color: [u8; 3],
+        mass: f64,
+        friction: f32,
+    ) -> ObjectId {
+        let g = assets::cuboid(size, color, friction);
+        self.insert(ObjectKind::Block { size }, g, pose, color, Some(mass))
+    }
+
     /// A static cuboid of full extents `size`.
     pub fn add_fixed_cuboid(&mut self, size: [f64; 3], pose: Pose, color: [u8; 3]) -> ObjectId {
         let g = assets::cuboid(size, color, 1.0);
@@ -269,6 +292,80 @@ impl World {
             .unwrap_or_else(|| assets::cuboid([0.04, 0.04, 0.02], color, 1.0));
         let mass = if fixed { None } else { Some(0.1) };
         self.insert(ObjectKind::KitShape { shape, scale }, g, pose, color, mass)
+    }
+
+    /// The static pyramid stand (three plates along its local y; origin at the middle plate).
+    pub fn add_pyramid_stand(&mut self, pose: Pose) -> ObjectId {
+        let g = assets::pyramid_stand();
+        self.insert(ObjectKind::Stand, g, pose, assets::STAND_COLORS[1], None)
+    }
+
+    /// The static hanoi stand (three plates with rods along its local y).
+    pub fn add_hanoi_stand(&mut self, pose: Pose) -> ObjectId {
+        let g = assets::hanoi_stand();
+        self.insert(ObjectKind::Stand, g, pose, assets::STAND_COLORS[1], None)
+    }
+
+    /// Hanoi ring `index` (0 smallest … 2 largest), rigid, mass 0.1; origin at its centre.
+    pub fn add_ring(&mut self, index: usize, pose: Pose, color: [u8; 3]) -> ObjectId {
+        let index = index.min(assets::RING_OUTER.len() - 1);
+        let g = assets::hanoi_ring(index, color);
+        let outer_radius = assets::RING_OUTER[index];
+        self.insert(ObjectKind::Ring { outer_radius }, g, pose, color, Some(0.1))
+    }
+
+    /// A visual-only square outline (outer side `size`, border `border`, 1 mm tall) centred on
+    /// `pose`: rendered and segmented like any object, but a sensor for physics and the tools.
+    pub fn add_zone_marker(
+        &mut self,
+        size: f64,
+        border: f64,
+        pose: Pose,
+        color: [u8; 3],
+    ) -> ObjectId {
+        let g = assets::zone_square(size, border, color);
+        self.insert_marker(ObjectKind::Zone { size }, g, pose, color)
+    }
+
+    /// align-rope's visual-only three-sided square of side `side` centred on `pose`.
+    pub fn add_rope_square(&mut self, side: f64, pose: Pose, color: [u8; 3]) -> ObjectId {
+        let g = assets::rope_square(side, color);
+        self.insert_marker(ObjectKind::Marker, g, pose, color)
+    }
+
+    /// A static sensor with the geometry's visuals (seen by renders, ignored by physics).
+    fn insert_marker(
+        &mut self,
+        kind: ObjectKind,
+        g: AssetGeometry,
+        pose: Pose,
+        color: [u8; 3],
+    ) -> ObjectId {
+        let body = RigidBodyBuilder::fixed().pose(to_rapier(&pose));
+        let collider = ColliderBuilder::new(g.shape.clone()).sensor(true);
+        let (body, collider) = self.physics.insert(body, collider);
+        let id = ObjectId(self.objects.len());
+        self.objects.push(Some(Object {
+            body,
+            collider,
+            kind,
+            fixed: true,
+            color,
+            visuals: g.visuals,
+        }));
+        self.dirty = true;
+        id
+    }
+
+    /// A rigid rope bead (mass `mass`) at `pose`.
+    pub(super) fn add_bead(&mut self, pose: Pose, color: [u8; 3], mass: f64) -> ObjectId {
+        let g = assets::rope_bead(color);
+        self.insert(ObjectKind::Bead, g, pose, color, Some(mass))
+    }
+
+    /// The rapier body of an object (for joints).
+    pub(super) fn body_of(&self, id: ObjectId) -> Option<RigidBodyHandle> {
+        self.object(id).map(|o| o.body)
     }
 
     /// Removes an object (no effect if already removed).

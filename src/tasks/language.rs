@@ -97,6 +97,9 @@ fn match_pieces(pieces: &[Piece], text: &str, slots: &mut Slots) -> bool {
     }
 }
 
+/// The task an instruction that names no task runs (when it is a candidate).
+pub const DEFAULT_TASK: &str = "packing-boxes-pairs-seen-colors";
+
 /// What an instruction asks for.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Grounding {
@@ -117,7 +120,6 @@ pub fn ground_instruction(instruction: &str, task: Option<&str>) -> Result<Groun
         Some(name) => vec![variant(name)?],
         None => variants().iter().collect(),
     };
-    let named = colour_words(instruction);
     let mut best: Option<(&VariantConfig, Slots, usize)> = None;
     for v in &candidates {
         let plausible = |s: &Slots| s.get("shape").is_none_or(|v| shape_in(v).is_some());
@@ -126,7 +128,13 @@ pub fn ground_instruction(instruction: &str, task: Option<&str>) -> Result<Groun
             .filter_map(|t| match_template(t, instruction))
             .find(plausible)
         {
-            // Prefer the variant whose evaluation colours include the colours named.
+            // Prefer the variant whose evaluation colours include the colours named (in the
+            // colour slots: "the darker brown side" names a place, not a colour).
+            let named: Vec<String> = slots
+                .iter()
+                .filter(|(k, _)| k.contains("color"))
+                .flat_map(|(_, v)| colour_words(v))
+                .collect();
             let fit = named.iter().filter(|c| v.colors.test.contains(c)).count();
             if best.as_ref().is_none_or(|b| fit > b.2) {
                 best = Some((v, slots, fit));
@@ -151,8 +159,12 @@ pub fn ground_instruction(instruction: &str, task: Option<&str>) -> Result<Groun
             slots,
         });
     }
+    // The default scene: the benchmark's first task (the README's main example), else the
+    // first candidate.
     let v = candidates
-        .first()
+        .iter()
+        .find(|v| v.name == DEFAULT_TASK)
+        .or(candidates.first())
         .copied()
         .ok_or_else(|| TaskError::UnknownTask {
             name: String::new(),
@@ -231,6 +243,47 @@ fn by_keywords<'a>(
             slots.insert("pick_color".into(), p.clone());
         }
         return Some((v, slots));
+    }
+    // The step-by-step and push families by their own words; colour slots as named in order.
+    let families = [
+        (
+            has("hole") || has("kit"),
+            Family::AssemblingKitsSeq,
+            ["pick_color", ""],
+        ),
+        (
+            has("pile") || has("push"),
+            Family::SeparatingPiles,
+            ["block_color", "square_color"],
+        ),
+        (
+            has("ring") || has("hanoi"),
+            Family::TowersOfHanoiSeq,
+            ["pick_color", ""],
+        ),
+        (
+            has("pyramid"),
+            Family::StackBlockPyramidSeq,
+            ["pick_color", ""],
+        ),
+    ];
+    for (hit, family, keys) in families {
+        if !hit {
+            continue;
+        }
+        if let Some(v) = find(family) {
+            for (key, c) in keys.iter().zip(&colours) {
+                if !key.is_empty() {
+                    slots.insert(key.to_string(), c.clone());
+                }
+            }
+            if family == Family::AssemblingKitsSeq {
+                if let Some(sh) = shape_in(instruction) {
+                    slots.insert("shape".into(), palette().shapes[sh].clone());
+                }
+            }
+            return Some((v, slots));
+        }
     }
     if let Some(s) = shape_in(instruction) {
         if let Some(v) = find(Family::PackingShapes) {
@@ -332,11 +385,37 @@ mod tests {
             slots(&[("pick_color", "blue"), ("bowl_color", "yellow")])
         );
         assert_eq!(g.warnings.len(), 1);
+        // The step-by-step and push families by their own words.
+        for (text, task) in [
+            (
+                "shove the red pile onto the green square",
+                "separating-piles-seen-colors",
+            ),
+            (
+                "hanoi: the red ring goes right",
+                "towers-of-hanoi-seq-seen-colors",
+            ),
+            (
+                "the red heart belongs in its hole",
+                "assembling-kits-seq-seen-colors",
+            ),
+            (
+                "build a pyramid starting with red",
+                "stack-block-pyramid-seq-seen-colors",
+            ),
+        ] {
+            let g = ground_instruction(text, None).unwrap();
+            assert_eq!(g.task, task, "{text}");
+            assert_eq!(g.warnings.len(), 1, "{text}");
+        }
+        let g = ground_instruction("the red heart belongs in its hole", None).unwrap();
+        assert_eq!(g.slots, slots(&[("pick_color", "red"), ("shape", "heart")]));
         let g = ground_instruction("sing a song", None).unwrap();
         assert!(
             g.slots.is_empty() && g.warnings[0].contains("no task template"),
             "{g:?}"
         );
+        assert_eq!(g.task, DEFAULT_TASK);
         assert!(ground_instruction("x", Some("no-such-task")).is_err());
     }
 
