@@ -130,6 +130,7 @@ impl Agent for CliportAgent {
     }
 
     fn act(&mut self, obs: &Observation, instruction: &str) -> Result<Action, AgentError> {
+        super::check_observation(obs)?;
         let (l, encode_time) = self.encoded(instruction)?;
         let hwc = obs.to_input_hwc();
         let stride = self.model.config().obs_stride;

@@ -5,10 +5,12 @@ mod affordance;
 mod cliport;
 #[cfg(test)]
 pub(crate) mod fixed;
+mod observation_check;
 
 pub use action::{Action, Pose};
 pub use affordance::Affordances;
 pub use cliport::{decision_to_action, CliportAgent, BUNDLE_TOKENIZER, BUNDLE_WEIGHTS};
+pub use observation_check::{check_observation, MAX_ABS_HEIGHT};
 
 use crate::render::Observation;
 
@@ -34,4 +36,6 @@ pub enum AgentError {
     Model(String),
     #[error("bad instruction: {0}")]
     Instruction(String),
+    #[error("bad observation: {0}")]
+    Observation(String),
 }

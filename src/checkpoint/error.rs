@@ -26,6 +26,15 @@ pub enum CheckpointError {
         expected: &'static str,
         what: String,
     },
+    /// The file breaks one rule of its format (safetensors header, torch-zip pickle limits):
+    /// the message names the file, the rule and what broke it.
+    #[error("{path} is not a valid {format}: it breaks the rule \"{rule}\" ({detail})")]
+    Rule {
+        path: PathBuf,
+        format: &'static str,
+        rule: &'static str,
+        detail: String,
+    },
     /// The named entry (for example `state_dict`) or prefix is not in the file.
     #[error("{path}: {what}")]
     NotFound { path: PathBuf, what: String },

@@ -1,8 +1,9 @@
 //! safetensors files (a CLIP directory's `model.safetensors`, converted checkpoints, bundles).
 
 use super::error::CheckpointError;
+use super::safetensors_rules::{check_header, check_header_len, CheckedHeader};
 use super::state_dict::StateDict;
-use candle_core::{DType, Device, Tensor};
+use candle_core::{Device, Tensor};
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
@@ -25,14 +26,14 @@ fn format_error(path: &Path) -> impl Fn(String) -> CheckpointError + '_ {
     }
 }
 
-/// The header of an open safetensors file: its JSON object, its length `n` (the data start at
-/// byte 8 + n) and the file's length.
-fn read_header(
-    f: &mut std::fs::File,
+/// The checked header of a safetensors file of `len` bytes read from `f` (at its start), and
+/// the header's length `n` (the data start at byte 8 + n).
+fn read_header<R: Read>(
+    f: &mut R,
+    len: u64,
     path: &Path,
-) -> Result<(serde_json::Map<String, serde_json::Value>, u64, u64), CheckpointError> {
+) -> Result<(CheckedHeader, u64), CheckpointError> {
     let (io, bad) = (io_error(path), format_error(path));
-    let len = f.metadata().map_err(&io)?.len();
     let mut n8 = [0u8; 8];
     f.read_exact(&mut n8).map_err(|_| {
         bad(format!(
@@ -40,19 +41,11 @@ fn read_header(
         ))
     })?;
     let n = u64::from_le_bytes(n8);
-    if n > len.saturating_sub(8) || n > 100 << 20 {
-        return Err(bad(format!(
-            "header length {n} does not fit the {len}-byte file (truncated or not safetensors)"
-        )));
-    }
+    check_header_len(path, n, len)?;
     let mut header = vec![0u8; n as usize];
     f.read_exact(&mut header).map_err(&io)?;
-    let header: serde_json::Value =
-        serde_json::from_slice(&header).map_err(|e| bad(format!("header is not JSON ({e})")))?;
-    match header {
-        serde_json::Value::Object(obj) => Ok((obj, n, len)),
-        _ => Err(bad("header is not a JSON object".into())),
-    }
+    let checked = check_header(path, &header, len - 8 - n)?;
+    Ok((checked, n))
 }
 
 /// The `__metadata__` strings of a safetensors file (empty when it has none), read from its
@@ -61,16 +54,9 @@ pub fn read_safetensors_metadata(
     path: &Path,
 ) -> Result<std::collections::BTreeMap<String, String>, CheckpointError> {
     let mut f = std::fs::File::open(path).map_err(io_error(path))?;
-    let (header, _, _) = read_header(&mut f, path)?;
-    let mut out = std::collections::BTreeMap::new();
-    if let Some(serde_json::Value::Object(meta)) = header.get("__metadata__") {
-        for (k, v) in meta {
-            if let Some(v) = v.as_str() {
-                out.insert(k.clone(), v.to_string());
-            }
-        }
-    }
-    Ok(out)
+    let len = f.metadata().map_err(io_error(path))?.len();
+    let (header, _) = read_header(&mut f, len, path)?;
+    Ok(header.metadata)
 }
 
 /// Writes `tensors` with `metadata` strings in the header, atomically (a temporary file and a
@@ -83,79 +69,41 @@ pub fn write_safetensors(
 ) -> Result<(), CheckpointError> {
     let out = safetensors::serialize(tensors.iter(), Some(metadata))
         .map_err(|e| format_error(path)(e.to_string()))?;
+    // Sorted header keys: the same tensors and metadata give the same bytes in every run.
+    let out = super::canonical_safetensors(out);
     crate::atomic_file::atomic_write(path, &out).map_err(io_error(path))
 }
 
 /// Read every tensor of a safetensors file, one tensor at a time (the whole file is never in
-/// memory twice), checking the header and every tensor's extent first so that a truncated or
-/// corrupt file gets a clear message; keys in name order, stored dtypes kept.
+/// memory twice), checking the header against the format's rules first
+/// ([`super::safetensors_rules`]) so that a truncated or corrupt file gets a clear message;
+/// keys in name order, stored dtypes kept.
 pub fn read_safetensors(path: &Path) -> Result<StateDict, CheckpointError> {
-    let (io, bad) = (io_error(path), format_error(path));
+    let io = io_error(path);
     let mut f = std::fs::File::open(path).map_err(&io)?;
-    let (header, n, len) = read_header(&mut f, path)?;
-    let obj = &header;
-    let data_len = len - 8 - n;
-    let mut items = Vec::new();
-    for (name, info) in obj {
-        if name == "__metadata__" {
-            continue;
-        }
-        let dtype = match info["dtype"].as_str() {
-            Some("F32") => DType::F32,
-            Some("F16") => DType::F16,
-            Some("BF16") => DType::BF16,
-            Some("F64") => DType::F64,
-            Some("I64") => DType::I64,
-            Some("I32") => DType::I32,
-            Some("U32") => DType::U32,
-            Some("U8") => DType::U8,
-            other => return Err(bad(format!("{name}: unsupported dtype {other:?}"))),
-        };
-        let shape: Vec<usize> = info["shape"]
-            .as_array()
-            .ok_or_else(|| bad(format!("{name}: no shape")))?
-            .iter()
-            .map(|v| {
-                v.as_u64()
-                    .map(|x| x as usize)
-                    .ok_or_else(|| bad(format!("{name}: bad shape")))
-            })
-            .collect::<Result<_, _>>()?;
-        let off = info["data_offsets"]
-            .as_array()
-            .ok_or_else(|| bad(format!("{name}: no data_offsets")))?;
-        let (b, e) = match (
-            off.first().and_then(|v| v.as_u64()),
-            off.get(1).and_then(|v| v.as_u64()),
-        ) {
-            (Some(b), Some(e)) if b <= e => (b, e),
-            _ => return Err(bad(format!("{name}: bad data_offsets"))),
-        };
-        let numel: usize = shape.iter().product();
-        if (e - b) as usize != numel * dtype.size_in_bytes() {
-            return Err(bad(format!(
-                "{name}: {} data bytes for shape {shape:?} of {dtype:?}",
-                e - b
-            )));
-        }
-        if e > data_len {
-            return Err(bad(format!(
-                "{name}: data ends at byte {e} of a {data_len}-byte data section (the file is truncated)"
-            )));
-        }
-        items.push((b, name.clone(), dtype, shape));
-    }
-    items.sort_by_key(|i| i.0);
-    let mut entries = Vec::with_capacity(items.len());
+    let len = f.metadata().map_err(&io)?.len();
+    read_safetensors_from(&mut f, len, path)
+}
+
+/// [`read_safetensors`] on any seekable source of `len` bytes; `path` names it in errors.
+pub fn read_safetensors_from<R: Read + Seek>(
+    f: &mut R,
+    len: u64,
+    path: &Path,
+) -> Result<StateDict, CheckpointError> {
+    let io = io_error(path);
+    f.seek(SeekFrom::Start(0)).map_err(&io)?;
+    let (header, n) = read_header(f, len, path)?;
+    let mut entries = Vec::with_capacity(header.tensors.len());
     let mut buf = Vec::new();
-    for (b, name, dtype, shape) in items {
-        let numel: usize = shape.iter().product();
-        buf.resize(numel * dtype.size_in_bytes(), 0);
-        f.seek(SeekFrom::Start(8 + n + b)).map_err(&io)?;
+    for t in header.tensors {
+        // The rules guarantee end - begin bytes inside the file.
+        buf.resize((t.end - t.begin) as usize, 0);
+        f.seek(SeekFrom::Start(8 + n + t.begin)).map_err(&io)?;
         f.read_exact(&mut buf).map_err(&io)?;
-        let t = Tensor::from_raw_buffer(&buf, dtype, &shape, &Device::Cpu)
+        let tensor = Tensor::from_raw_buffer(&buf, t.dtype, &t.shape, &Device::Cpu)
             .map_err(CheckpointError::Candle)?;
-        entries.push((name, t));
+        entries.push((t.name, tensor));
     }
     entries.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(StateDict::new(entries, path.display().to_string()))
@@ -165,6 +113,8 @@ pub fn read_safetensors(path: &Path) -> Result<StateDict, CheckpointError> {
 mod tests {
     use super::*;
     use std::collections::{BTreeMap, HashMap};
+
+    use candle_core::DType;
 
     #[test]
     fn written_tensors_and_metadata_read_back() {

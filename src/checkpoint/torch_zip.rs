@@ -2,45 +2,76 @@
 //! (`archive/data.pkl`, `archive/data/N`) and the current one (entries under the file's stem,
 //! `.format_version`, `byteorder`).
 //!
-//! The pickle is parsed by `candle_core::pickle` (it finds `state_dict` inside a Lightning
-//! checkpoint and skips the non-tensor entries beside it). The tensor data is read here rather
+//! The pickle is parsed by [`super::pickle`], a bounded reader of the subset `torch.save`
+//! writes (it finds `state_dict` inside a Lightning checkpoint and skips the non-tensor entries
+//! beside it). Sizes are checked before anything is allocated: a pickle of at most
+//! [`MAX_PICKLE_BYTES`], storages whose declared size is their zip entry's size, views inside
+//! their storage and of at most [`MAX_VIEW_RATIO`] × its elements. The tensor data is read here rather
 //! than by candle's `PthTensors`, which refuses views that are neither C- nor Fortran-contiguous:
 //! each storage is read once from the zip, and every tensor is cut out of it by its offset and
 //! strides (views into a larger storage, reshaped views, shared storages).
 
 use super::error::CheckpointError;
+use super::pickle::{pickled_tensors, PickleError, PickledTensor as TensorInfo};
 use super::state_dict::StateDict;
-use candle_core::pickle::TensorInfo;
 use candle_core::{Device, Tensor};
 use std::collections::HashMap;
-use std::io::Read;
+use std::io::{Read, Seek};
 use std::path::Path;
 
 const EXPECTED: &str = "PyTorch zip checkpoint (.ckpt / .pth)";
+
+/// The largest `data.pkl` read (a CLIPort Lightning checkpoint's is well under 1 MB).
+pub const MAX_PICKLE_BYTES: u64 = 256 << 20;
+/// A view may hold at most this many times its storage's elements (stride-0 broadcasts).
+pub const MAX_VIEW_RATIO: usize = 64;
+
+pub const RULE_PICKLE_SIZE: &str = "data.pkl is at most 256 MiB";
+pub const RULE_STORAGE_SIZE: &str = "a storage's declared size is its data entry's size";
+pub const RULE_VIEW: &str =
+    "a tensor view lies inside its storage and holds at most 64× its elements";
 
 /// Read every tensor of a torch zip file: the `state_dict` entry of a Lightning checkpoint, or
 /// (when there is none) the top-level dict of a plain `torch.save(state_dict)`. Tensors keep their stored dtype
 /// (use [`StateDict::upcast_f32`] for float16 weights).
 pub fn read_torch_zip(path: &Path) -> Result<StateDict, CheckpointError> {
+    let file = std::fs::File::open(path).map_err(|e| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    read_torch_zip_from(std::io::BufReader::new(file), path)
+}
+
+/// [`read_torch_zip`] on any seekable source; `path` names it in errors.
+pub fn read_torch_zip_from<R: Read + Seek>(
+    reader: R,
+    path: &Path,
+) -> Result<StateDict, CheckpointError> {
     let format = |what: String| CheckpointError::Format {
         path: path.to_path_buf(),
         expected: EXPECTED,
         what,
     };
-    let io = |e: std::io::Error| CheckpointError::Io {
+    let rule = |(rule, detail): (&'static str, String)| CheckpointError::Rule {
         path: path.to_path_buf(),
-        source: e,
+        format: EXPECTED,
+        rule,
+        detail,
     };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let mut zip = zip::ZipArchive::new(std::io::BufReader::new(file))
+    let mut zip = zip::ZipArchive::new(reader)
         .map_err(|e| format(format!("not a zip archive ({e}); is the file complete?")))?;
     check_byte_order(&mut zip).map_err(format)?;
 
     // A Lightning checkpoint keeps the weights in `state_dict` (other top-level entries may be
     // tensors too, e.g. the best score); a plain `torch.save(model.state_dict())` has them at the top.
-    let infos = match tensor_infos(path, Some("state_dict")) {
+    let pickles = read_pickles(&mut zip).map_err(|e| match e {
+        StorageError::Rule(r) => rule(r),
+        StorageError::Format(f) => format(f),
+    })?;
+    let infos = match tensor_infos(&pickles, Some("state_dict")) {
         Ok(infos) => infos,
-        Err(_) => tensor_infos(path, None).map_err(format)?,
+        Err(_) => tensor_infos(&pickles, None)
+            .map_err(|e| rule((e.rule, format!("data.pkl: {}", e.detail))))?,
     };
     let infos = file_order(infos);
     if infos.is_empty() {
@@ -54,14 +85,47 @@ pub fn read_torch_zip(path: &Path) -> Result<StateDict, CheckpointError> {
     let mut entries = Vec::with_capacity(infos.len());
     for info in infos {
         if !storages.contains_key(&info.path) {
-            let storage = read_storage(&mut zip, &info).map_err(format)?;
+            let storage = read_storage(&mut zip, &info).map_err(|e| match e {
+                StorageError::Rule(r) => rule(r),
+                StorageError::Format(f) => format(f),
+            })?;
             storages.insert(info.path.clone(), storage);
         }
         let storage = &storages[&info.path];
-        let tensor = cut_view(storage, &info).map_err(format)?;
+        let tensor = cut_view(storage, &info).map_err(rule)?;
         entries.push((info.name, tensor));
     }
     Ok(StateDict::new(entries, path.display().to_string()))
+}
+
+/// Every `…data.pkl` entry: (the folder its storages are in, its bytes).
+fn read_pickles<R: Read + Seek>(
+    zip: &mut zip::ZipArchive<R>,
+) -> Result<Vec<(String, Vec<u8>)>, StorageError> {
+    let names: Vec<String> = zip
+        .file_names()
+        .filter_map(|n| n.ok().map(|n| n.into_owned()))
+        .filter(|n| n.ends_with("data.pkl"))
+        .collect();
+    let mut out = Vec::with_capacity(names.len());
+    for name in names {
+        let corrupt = |e: String| StorageError::Format(format!("reading {name}: {e}"));
+        let entry = zip.by_name(&name).map_err(|e| corrupt(e.to_string()))?;
+        let mut bytes = Vec::new();
+        entry
+            .take(MAX_PICKLE_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| corrupt(e.to_string()))?;
+        if bytes.len() as u64 > MAX_PICKLE_BYTES {
+            return Err(StorageError::Rule((
+                RULE_PICKLE_SIZE,
+                format!("{name} is larger"),
+            )));
+        }
+        let dir = name.strip_suffix(".pkl").unwrap_or(&name).to_string();
+        out.push((dir, bytes));
+    }
+    Ok(out)
 }
 
 /// candle's pickle reader returns each `SETITEMS` batch reversed; torch numbers storages in the
@@ -85,16 +149,16 @@ fn file_order(infos: Vec<TensorInfo>) -> Vec<TensorInfo> {
     keyed.into_iter().map(|(_, _, info)| info).collect()
 }
 
-/// candle's pickle reader, with a panic in it turned into an error.
-fn tensor_infos(path: &Path, key: Option<&str>) -> Result<Vec<TensorInfo>, String> {
-    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        candle_core::pickle::read_pth_tensor_info(path, false, key)
-    }));
-    match r {
-        Ok(Ok(v)) => Ok(v),
-        Ok(Err(e)) => Err(format!("cannot parse the pickle: {e}")),
-        Err(_) => Err("the pickle reader failed on malformed data".into()),
+/// The tensors of every pickle (the dict under `key` when given).
+fn tensor_infos(
+    pickles: &[(String, Vec<u8>)],
+    key: Option<&str>,
+) -> Result<Vec<TensorInfo>, PickleError> {
+    let mut out = Vec::new();
+    for (dir, data) in pickles {
+        out.extend(pickled_tensors(data, dir, key)?);
     }
+    Ok(out)
 }
 
 fn check_byte_order<R: Read + std::io::Seek>(zip: &mut zip::ZipArchive<R>) -> Result<(), String> {
@@ -118,63 +182,106 @@ fn check_byte_order<R: Read + std::io::Seek>(zip: &mut zip::ZipArchive<R>) -> Re
     Ok(())
 }
 
+enum StorageError {
+    Rule((&'static str, String)),
+    Format(String),
+}
+
 /// The whole storage `info.path` as a flat tensor of `info.dtype`.
-fn read_storage<R: Read + std::io::Seek>(
+fn read_storage<R: Read + Seek>(
     zip: &mut zip::ZipArchive<R>,
     info: &TensorInfo,
-) -> Result<Tensor, String> {
-    let mut entry = zip
-        .by_name(&info.path)
-        .map_err(|e| format!("tensor {} has no data entry {} ({e})", info.name, info.path))?;
-    let want = info.storage_size * info.dtype.size_in_bytes();
-    let mut bytes = Vec::with_capacity(want);
+) -> Result<Tensor, StorageError> {
+    let entry = zip.by_name(&info.path).map_err(|e| {
+        StorageError::Format(format!(
+            "tensor {} has no data entry {} ({e})",
+            info.name, info.path
+        ))
+    })?;
+    let declared = entry.size();
+    let want = info
+        .storage_size
+        .checked_mul(info.dtype.size_in_bytes())
+        .filter(|&w| w as u64 == declared);
+    let Some(want) = want else {
+        return Err(StorageError::Rule((
+            RULE_STORAGE_SIZE,
+            format!(
+                "storage {} of {} declares {} × {:?}, its entry holds {declared} bytes",
+                info.path, info.name, info.storage_size, info.dtype
+            ),
+        )));
+    };
+    let mut bytes = Vec::new();
     entry
+        .take(want as u64 + 1)
         .read_to_end(&mut bytes)
-        .map_err(|e| format!("reading {} for {}: {e}", info.path, info.name))?;
+        .map_err(|e| {
+            StorageError::Format(format!("reading {} for {}: {e}", info.path, info.name))
+        })?;
     if bytes.len() != want {
-        return Err(format!(
+        return Err(StorageError::Format(format!(
             "storage {} of {} holds {} bytes, expected {want} ({} × {:?}); the file is truncated or corrupt",
             info.path,
             info.name,
             bytes.len(),
             info.storage_size,
             info.dtype
-        ));
+        )));
     }
     Tensor::from_raw_buffer(&bytes, info.dtype, &[info.storage_size], &Device::Cpu)
-        .map_err(|e| format!("storage {}: {e}", info.path))
+        .map_err(|e| StorageError::Format(format!("storage {}: {e}", info.path)))
 }
 
 /// The tensor `info` describes: `storage[offset + Σ i_d·stride_d]` over its shape.
-fn cut_view(storage: &Tensor, info: &TensorInfo) -> Result<Tensor, String> {
-    let layout = &info.layout;
-    let dims = layout.dims().to_vec();
-    let strides = layout.stride().to_vec();
-    let offset = layout.start_offset() / info.dtype.size_in_bytes();
-    let numel: usize = dims.iter().product();
-    let bad = |why: &str| {
-        format!(
-            "tensor {} ({dims:?}, strides {strides:?}, offset {offset}): {why}",
-            info.name
+fn cut_view(storage: &Tensor, info: &TensorInfo) -> Result<Tensor, (&'static str, String)> {
+    let (dims, strides, offset) = (&info.dims, &info.strides, info.offset);
+    let bad = |why: String| {
+        (
+            RULE_VIEW,
+            format!(
+                "tensor {} ({dims:?}, strides {strides:?}, offset {offset}): {why}",
+                info.name
+            ),
         )
     };
+    let numel = dims
+        .iter()
+        .try_fold(1usize, |n, &d| n.checked_mul(d))
+        .filter(|&n| n <= info.storage_size.saturating_mul(MAX_VIEW_RATIO).max(1))
+        .ok_or_else(|| {
+            bad(format!(
+                "more elements than {MAX_VIEW_RATIO}× the storage's"
+            ))
+        })?;
     if numel == 0 {
         return Tensor::zeros(dims.as_slice(), info.dtype, &Device::Cpu)
-            .map_err(|e| bad(&e.to_string()));
+            .map_err(|e| bad(e.to_string()));
     }
-    let last = offset
-        + dims
-            .iter()
-            .zip(&strides)
-            .map(|(d, s)| (d - 1) * s)
-            .sum::<usize>();
-    if last >= info.storage_size {
-        return Err(bad(&format!(
-            "reaches element {last} of a storage of {}",
-            info.storage_size
-        )));
+    let last = dims.iter().zip(strides).try_fold(offset, |acc, (d, s)| {
+        (d - 1).checked_mul(*s).and_then(|x| acc.checked_add(x))
+    });
+    match last {
+        Some(last) if last < info.storage_size && info.storage_size <= u32::MAX as usize => {}
+        _ => {
+            return Err(bad(format!(
+                "reaches beyond a storage of {} elements",
+                info.storage_size
+            )))
+        }
     }
-    let r = if layout.is_contiguous() {
+    let contiguous = {
+        let mut want = 1usize;
+        let mut ok = true;
+        for (d, s) in dims.iter().zip(strides).rev() {
+            if *d > 1 && *s != want {
+                ok = false;
+            }
+            want *= d;
+        }
+        ok
+    };
+    let r = if contiguous {
         storage
             .narrow(0, offset, numel)
             .and_then(|t| t.reshape(dims.as_slice()))
@@ -182,7 +289,7 @@ fn cut_view(storage: &Tensor, info: &TensorInfo) -> Result<Tensor, String> {
         let mut idx = Vec::with_capacity(numel);
         let mut pos = vec![0usize; dims.len()];
         for _ in 0..numel {
-            idx.push((offset + pos.iter().zip(&strides).map(|(p, s)| p * s).sum::<usize>()) as u32);
+            idx.push((offset + pos.iter().zip(strides).map(|(p, s)| p * s).sum::<usize>()) as u32);
             for d in (0..dims.len()).rev() {
                 pos[d] += 1;
                 if pos[d] < dims[d] {
@@ -195,5 +302,5 @@ fn cut_view(storage: &Tensor, info: &TensorInfo) -> Result<Tensor, String> {
             .and_then(|i| storage.index_select(&i, 0))
             .and_then(|t| t.reshape(dims.as_slice()))
     };
-    r.map_err(|e| bad(&e.to_string()))
+    r.map_err(|e| bad(e.to_string()))
 }

@@ -248,12 +248,17 @@ fn decode_reference(s: &str, legacy: bool) -> Option<(String, usize)> {
         return Some((numeric_char(value), skip + n_digits + semi as usize));
     }
     // Named: the longest name accepted, as Python tries `name;` first, then legacy prefixes.
-    let name_len = s
+    // Names are ASCII and at most 32 bytes: the cut backs off to a character boundary (a
+    // cut inside a multi-byte character panicked; found by tests/parsers_prop.rs).
+    let mut name_len = s
         .char_indices()
         .find(|&(_, c)| matches!(c, '\t' | '\n' | '\x0c' | ' ' | '<' | '&' | '#' | ';'))
         .map(|(i, _)| i)
         .unwrap_or(s.len())
         .min(32);
+    while !s.is_char_boundary(name_len) {
+        name_len -= 1;
+    }
     let name = &s[..name_len];
     if s[name_len..].starts_with(';') {
         if let Ok(i) = ENTITIES.binary_search_by(|e| e.0.cmp(name)) {
@@ -307,6 +312,16 @@ fn numeric_char(value: u64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_long_reference_name_is_cut_on_a_character_boundary() {
+        // 31 ASCII bytes then a 2-byte character across byte 32 (the proptest's minimal case).
+        let text = format!("&{}Σ", "a".repeat(31));
+        assert_eq!(html_unescape(&text), text);
+        let found = "&0ⶠA𑊊ቘꢀᲐ꒐¡0𑼾฿Σ";
+        assert_eq!(html_unescape(found), found);
+        let _ = clean_prompt(found);
+    }
 
     #[test]
     fn html_references() {

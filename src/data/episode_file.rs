@@ -267,6 +267,8 @@ pub fn write_episode(path: &Path, ep: &EpisodeData) -> Result<(), DataError> {
     .collect();
     let bytes = safetensors::serialize(tensors, Some(meta))
         .map_err(|e| wr(std::io::Error::other(e.to_string())))?;
+    // Sorted header keys: one seed gives a byte-identical file in every run.
+    let bytes = crate::checkpoint::canonical_safetensors(bytes);
     crate::atomic_file::atomic_write(path, &bytes).map_err(wr)
 }
 
@@ -277,18 +279,26 @@ fn layout(path: &Path) -> impl Fn(safetensors::SafeTensorError) -> DataError + '
     }
 }
 
+/// The most actions an episode file may claim (the longest task budget is far below).
+pub const MAX_STEPS: usize = 10_000;
+
 /// Reads an episode file written by [`write_episode`].
 pub fn read_episode(path: &Path) -> Result<EpisodeData, DataError> {
     let buf = std::fs::read(path).map_err(|source| DataError::Read {
         path: path.to_path_buf(),
         source,
     })?;
+    parse_episode(path, &buf)
+}
+
+/// [`read_episode`] on the bytes of a file; `path` names it in errors.
+pub fn parse_episode(path: &Path, buf: &[u8]) -> Result<EpisodeData, DataError> {
     let bad = |reason: String| DataError::Format {
         path: path.to_path_buf(),
         reason,
     };
-    let (_, header) = SafeTensors::read_metadata(&buf).map_err(|e| bad(e.to_string()))?;
-    let st = SafeTensors::deserialize(&buf).map_err(|e| bad(e.to_string()))?;
+    let (_, header) = SafeTensors::read_metadata(buf).map_err(|e| bad(e.to_string()))?;
+    let st = SafeTensors::deserialize(buf).map_err(|e| bad(e.to_string()))?;
     let meta = header.metadata().clone().unwrap_or_default();
     let get = |k: &str| {
         meta.get(k)
@@ -316,7 +326,13 @@ pub fn read_episode(path: &Path) -> Result<EpisodeData, DataError> {
     };
     let steps: usize = get("steps")?
         .parse()
-        .map_err(|_| bad("metadata `steps` is not a number".into()))?;
+        .ok()
+        .filter(|&n| n <= MAX_STEPS)
+        .ok_or_else(|| {
+            bad(format!(
+                "metadata `steps` is not a number up to {MAX_STEPS}"
+            ))
+        })?;
     let f64s = |b: Vec<u8>| -> Vec<f64> {
         b.chunks_exact(8)
             .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))

@@ -7,5 +7,7 @@ mod episode_file;
 mod error;
 
 pub use dataset::Dataset;
-pub use episode_file::{episode_file_name, read_episode, write_episode, EpisodeData, FORMAT};
+pub use episode_file::{
+    episode_file_name, parse_episode, read_episode, write_episode, EpisodeData, FORMAT, MAX_STEPS,
+};
 pub use error::DataError;

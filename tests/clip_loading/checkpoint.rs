@@ -122,8 +122,9 @@ fn written_checkpoints_with_views() {
 
 fn expect_format_error(path: &Path, what: &str) {
     match read_weights(path) {
-        Err(CheckpointError::Format { .. }) => {}
-        other => panic!("{what}: expected a Format error, got {other:?}"),
+        // A broken format rule (truncated data, bad header) is a `Rule` error naming it.
+        Err(CheckpointError::Format { .. } | CheckpointError::Rule { .. }) => {}
+        other => panic!("{what}: expected a Format or Rule error, got {other:?}"),
     }
 }
 

@@ -257,7 +257,7 @@ fn broken_clip_dirs() {
     std::fs::write(d.join("model.safetensors"), &raw[..raw.len() / 3]).expect("write");
     assert!(matches!(
         load_err(&d),
-        ClipError::Checkpoint(CheckpointError::Format { .. })
+        ClipError::Checkpoint(CheckpointError::Format { .. } | CheckpointError::Rule { .. })
     ));
 
     let d = tmp.path().join("bad-config");

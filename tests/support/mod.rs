@@ -1,0 +1,88 @@
+//! Shared by the crash tests (kill, disk full): running the built `cliport` as a child process,
+//! killing it at seeded moments, and checking what it left on disk.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A `cliport` command with its output discarded (a killed child's output is of no use).
+pub fn cliport(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cliport"));
+    c.args(["--threads", "1"]).args(args);
+    c
+}
+
+/// Runs `cmd` to its end; panics with its stderr when it fails. Returns how long it took.
+pub fn run_ok(cmd: &mut Command) -> Duration {
+    let t = Instant::now();
+    let o = cmd.stdin(Stdio::null()).output().expect("spawn cliport");
+    assert!(
+        o.status.success(),
+        "{:?} failed: {}",
+        cmd,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    t.elapsed()
+}
+
+/// Starts `cmd` and sends it SIGKILL after `after`, unless it ends first. True if killed.
+pub fn kill_after(cmd: &mut Command, after: Duration) -> bool {
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn cliport");
+    let t = Instant::now();
+    loop {
+        if child.try_wait().expect("wait").is_some() {
+            return false;
+        }
+        if t.elapsed() >= after {
+            // std's kill is SIGKILL on Unix: no handler, no clean-up, as a scheduler's kill -9.
+            child.kill().expect("kill");
+            child.wait().expect("reap");
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Seeded kill moments: `n` uniform fractions in [lo, hi) of `span`.
+pub fn kill_moments(seed: u64, n: usize, span: Duration, lo: f64, hi: f64) -> Vec<Duration> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| span.mul_f64(rng.random_range(lo..hi)))
+        .collect()
+}
+
+/// Every file under `dir` (relative paths, sorted), folders recursed.
+pub fn files_under(dir: &Path) -> Vec<PathBuf> {
+    fn walk(root: &Path, d: &Path, out: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(d) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else if let Ok(rel) = p.strip_prefix(root) {
+                out.push(rel.to_path_buf());
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(dir, dir, &mut out);
+    out.sort();
+    out
+}
+
+/// The temporary files of the atomic writer (`.tmp-…`), which no reader looks at.
+pub fn is_writer_temp(p: &Path) -> bool {
+    p.file_name()
+        .and_then(|n| n.to_str())
+        .is_some_and(|n| n.starts_with(".tmp-") || n.starts_with(".cliport-write-test-"))
+}
