@@ -11,7 +11,7 @@ mod support;
 
 use cliport::data::read_episode;
 use std::path::Path;
-use support::{cliport, files_under, is_writer_temp, kill_after, kill_moments, run_ok};
+use support::{cliport, files_under, is_writer_temp, kill_repeatedly, run_ok};
 
 const KILLS: usize = 4;
 
@@ -87,14 +87,21 @@ fn killed_demos_leave_whole_episodes_and_the_rerun_is_byte_equal() {
     let reference = tmp.path().join("reference");
     let span = run_ok(&mut args(&reference)());
     let out = tmp.path().join("killed");
-    let mut killed = 0;
-    for at in kill_moments(19, KILLS, span, 0.1, 0.95) {
-        killed += kill_after(&mut args(&out)(), at) as usize;
-        for rel in readable_files(&out) {
-            read_episode(&out.join(&rel)).unwrap_or_else(|e| panic!("after a kill at {at:?}: {e}"));
-        }
-        assert_prefix_of_reference(&out, &reference, "demos after a kill");
-    }
+    let killed = kill_repeatedly(
+        19,
+        KILLS,
+        span,
+        (0.1, 0.95),
+        args(&out),
+        || drop(std::fs::remove_dir_all(&out)),
+        |at| {
+            for rel in readable_files(&out) {
+                read_episode(&out.join(&rel))
+                    .unwrap_or_else(|e| panic!("after a kill at {at:?}: {e}"));
+            }
+            assert_prefix_of_reference(&out, &reference, "demos after a kill");
+        },
+    );
     assert!(
         killed >= KILLS / 2,
         "only {killed} of {KILLS} runs were killed"
@@ -133,20 +140,26 @@ fn killed_eval_resumes_to_the_same_report() {
     let reference = tmp.path().join("reference");
     let span = run_ok(&mut args(&reference)());
     let dir = tmp.path().join("killed");
-    let mut killed = 0;
-    for at in kill_moments(1919, KILLS, span, 0.1, 0.95) {
-        killed += kill_after(&mut args(&dir)(), at) as usize;
-        for rel in readable_files(&dir) {
-            let text = std::fs::read_to_string(dir.join(&rel)).unwrap();
-            serde_json::from_str::<serde_json::Value>(&text).unwrap_or_else(|e| {
-                panic!(
-                    "after a kill at {at:?}, {} is not whole JSON: {e}",
-                    rel.display()
-                )
-            });
-        }
-        assert_prefix_of_reference(&dir.join("store"), &reference.join("store"), "eval store");
-    }
+    let killed = kill_repeatedly(
+        1919,
+        KILLS,
+        span,
+        (0.1, 0.95),
+        args(&dir),
+        || drop(std::fs::remove_dir_all(&dir)),
+        |at| {
+            for rel in readable_files(&dir) {
+                let text = std::fs::read_to_string(dir.join(&rel)).unwrap();
+                serde_json::from_str::<serde_json::Value>(&text).unwrap_or_else(|e| {
+                    panic!(
+                        "after a kill at {at:?}, {} is not whole JSON: {e}",
+                        rel.display()
+                    )
+                });
+            }
+            assert_prefix_of_reference(&dir.join("store"), &reference.join("store"), "eval store");
+        },
+    );
     assert!(
         killed >= KILLS / 2,
         "only {killed} of {KILLS} runs were killed"
@@ -260,12 +273,15 @@ fn killed_training_resumes_and_its_log_continues_at_the_right_step() {
     assert_eq!(want.iter().map(|s| s.0).collect::<Vec<_>>(), [1, 2, 3]);
 
     let run = tmp.path().join("killed");
-    let mut killed = 0;
-    for at in kill_moments(191919, KILLS, span, 0.1, 0.7) {
-        let resume = run.join("latest").exists();
-        killed += kill_after(&mut train(&demos, &run, resume), at) as usize;
-        assert_checkpoints_whole(&run, at);
-    }
+    let killed = kill_repeatedly(
+        191919,
+        KILLS,
+        span,
+        (0.1, 0.7),
+        || train(&demos, &run, run.join("latest").exists()),
+        || drop(std::fs::remove_dir_all(&run)),
+        |at| assert_checkpoints_whole(&run, at),
+    );
     assert!(
         killed >= KILLS / 2,
         "only {killed} of {KILLS} runs were killed"
@@ -300,16 +316,22 @@ fn killed_training_resumes_and_its_log_continues_at_the_right_step() {
     let ref_out = tmp.path().join("export-reference");
     let span = run_ok(&mut export(&ref_out));
     let out = tmp.path().join("export-killed");
-    let mut killed = 0;
-    for at in kill_moments(19191919, KILLS, span, 0.05, 0.95) {
-        killed += kill_after(&mut export(&out), at) as usize;
-        let model = out.join("model.safetensors");
-        if model.exists() {
-            cliport::checkpoint::read_safetensors(&model)
-                .unwrap_or_else(|err| panic!("export killed at {at:?}: {err}"));
-        }
-        assert_prefix_of_reference(&out, &ref_out, "export after a kill");
-    }
+    let killed = kill_repeatedly(
+        19191919,
+        KILLS,
+        span,
+        (0.05, 0.95),
+        || export(&out),
+        || drop(std::fs::remove_dir_all(&out)),
+        |at| {
+            let model = out.join("model.safetensors");
+            if model.exists() {
+                cliport::checkpoint::read_safetensors(&model)
+                    .unwrap_or_else(|err| panic!("export killed at {at:?}: {err}"));
+            }
+            assert_prefix_of_reference(&out, &ref_out, "export after a kill");
+        },
+    );
     eprintln!("export: {killed} of {KILLS} runs killed (uninterrupted: {span:?})");
     run_ok(&mut export(&out));
     assert_same_files(&out, &ref_out, "export rerun");

@@ -27,8 +27,9 @@ pub fn run_ok(cmd: &mut Command) -> Duration {
     t.elapsed()
 }
 
-/// Starts `cmd` and sends it SIGKILL after `after`, unless it ends first. True if killed.
-pub fn kill_after(cmd: &mut Command, after: Duration) -> bool {
+/// Starts `cmd` and sends it SIGKILL after `after`, unless it ends first. `None` if killed,
+/// else how long it ran.
+pub fn kill_after(cmd: &mut Command, after: Duration) -> Option<Duration> {
     let mut child = cmd
         .stdin(Stdio::null())
         .stdout(Stdio::null())
@@ -38,25 +39,51 @@ pub fn kill_after(cmd: &mut Command, after: Duration) -> bool {
     let t = Instant::now();
     loop {
         if child.try_wait().expect("wait").is_some() {
-            return false;
+            return Some(t.elapsed());
         }
         if t.elapsed() >= after {
             // std's kill is SIGKILL on Unix: no handler, no clean-up, as a scheduler's kill -9.
             child.kill().expect("kill");
             child.wait().expect("reap");
-            return true;
+            return None;
         }
         std::thread::sleep(Duration::from_millis(2));
     }
 }
 
-/// Seeded kill moments: `n` uniform fractions in [lo, hi) of `span`.
-pub fn kill_moments(seed: u64, n: usize, span: Duration, lo: f64, hi: f64) -> Vec<Duration> {
+/// Kills runs of `command` at seeded moments until `kills` runs were killed, calling `check`
+/// after each kill with its moment. A run that ends before its moment (the machine was faster
+/// than when `span` was measured) makes its own time the new span, and `reset` starts the
+/// work over, so that the kills land inside runs. Returns the kills (at most 4 × `kills` tries).
+pub fn kill_repeatedly(
+    seed: u64,
+    kills: usize,
+    mut span: Duration,
+    (lo, hi): (f64, f64),
+    mut command: impl FnMut() -> Command,
+    mut reset: impl FnMut(),
+    mut check: impl FnMut(Duration),
+) -> usize {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    (0..n)
-        .map(|_| span.mul_f64(rng.random_range(lo..hi)))
-        .collect()
+    let mut killed = 0;
+    for _ in 0..4 * kills {
+        if killed == kills {
+            break;
+        }
+        let at = span.mul_f64(rng.random_range(lo..hi));
+        match kill_after(&mut command(), at) {
+            None => {
+                killed += 1;
+                check(at);
+            }
+            Some(ran) => {
+                span = ran;
+                reset();
+            }
+        }
+    }
+    killed
 }
 
 /// Every file under `dir` (relative paths, sorted), folders recursed.
