@@ -15,8 +15,16 @@ fuzz_target!(|data: &[u8]| {
         .iter()
         .map(|s| s.to_string())
         .collect();
-    let _ = file.check("packing-shapes", &names, &BTreeSet::new(), "pack the {shape} in the brown box");
-    let slots: BTreeMap<String, String> = names.iter().map(|n| (n.clone(), "red".to_string())).collect();
+    let _ = file.check(
+        "packing-shapes",
+        &names,
+        &BTreeSet::new(),
+        "pack the {shape} in the brown box",
+    );
+    let slots: BTreeMap<String, String> = names
+        .iter()
+        .map(|n| (n.clone(), "red".to_string()))
+        .collect();
     for t in &file.templates {
         let _ = t.template.fill(&slots);
     }

@@ -8,9 +8,14 @@ use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {
     let mut cur = std::io::Cursor::new(data);
-    if let Ok(sd) = read_safetensors_from(&mut cur, data.len() as u64, Path::new("fuzz.safetensors")) {
+    if let Ok(sd) =
+        read_safetensors_from(&mut cur, data.len() as u64, Path::new("fuzz.safetensors"))
+    {
         // What was read fits in what was given.
-        let bytes: usize = sd.iter().map(|(_, t)| t.elem_count() * t.dtype().size_in_bytes()).sum();
+        let bytes: usize = sd
+            .iter()
+            .map(|(_, t)| t.elem_count() * t.dtype().size_in_bytes())
+            .sum();
         assert!(bytes <= data.len());
     }
 });

@@ -193,7 +193,7 @@ impl<'a> Machine<'a> {
         match (&mut top.obj, pairs) {
             (Obj::List(items), false) => items.extend(children),
             (Obj::Dict(items), true) => {
-                if children.len() % 2 != 0 {
+                if !children.len().is_multiple_of(2) {
                     return err(
                         RULE_SYNTAX,
                         format!("an odd number of dict items at byte {at}"),
