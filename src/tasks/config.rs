@@ -47,8 +47,10 @@ pub struct MaxSteps {
 }
 
 impl MaxSteps {
+    /// Saturating: a task file with absurd numbers gives a huge budget, not an overflow.
     pub fn for_objects(&self, n: usize) -> usize {
-        self.base + self.per_goal_object * n
+        self.base
+            .saturating_add(self.per_goal_object.saturating_mul(n))
     }
 }
 
@@ -183,6 +185,15 @@ pub fn variant(name: &str) -> Result<&'static VariantConfig, TaskError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn absurd_step_budgets_saturate() {
+        let m = MaxSteps {
+            base: usize::MAX - 1,
+            per_goal_object: usize::MAX / 2,
+        };
+        assert_eq!(m.for_objects(8), usize::MAX);
+    }
 
     #[test]
     fn every_variant_file_parses() {
