@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes the seed corpora of the fuzz targets from the repository's own fixtures.
+"""Writes the seeds of the fuzz targets (fuzz/seeds/<target>/) from the repository's own fixtures.
 
 Run from the repository root: python3 fuzz/make_seeds.py (standard library only). Seeds are
 kept small (libFuzzer's default -max_len is taken from the corpus): the real checkpoints keep
@@ -8,7 +8,7 @@ their pickles and small storages, their large storages become zeros stored defla
 import io, json, os, struct, zipfile, glob
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CORPUS = os.path.join(ROOT, "fuzz", "corpus")
+CORPUS = os.path.join(ROOT, "fuzz", "seeds")
 
 
 def put(target, name, data):

@@ -57,7 +57,7 @@ fn run_target(target: &str, data: &[u8], tok: &ClipTokenizer) {
 fn committed_fuzz_inputs_give_values_or_errors() {
     let tok = ClipTokenizer::bundled().unwrap();
     let mut seen = 0;
-    for root in ["fuzz/corpus", "fuzz/regressions"] {
+    for root in ["fuzz/seeds", "fuzz/corpus", "fuzz/regressions"] {
         let Ok(targets) = std::fs::read_dir(root) else {
             continue;
         };

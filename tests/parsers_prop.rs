@@ -158,7 +158,7 @@ proptest! {
     #[test]
     fn corrupted_checkpoints_never_panic_the_torch_reader(flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8)) {
         static CKPT: OnceLock<Vec<u8>> = OnceLock::new();
-        let ckpt = CKPT.get_or_init(|| std::fs::read("fuzz/corpus/torch_zip/sample-lightning.ckpt").unwrap());
+        let ckpt = CKPT.get_or_init(|| std::fs::read("fuzz/seeds/torch_zip/sample-lightning.ckpt").unwrap());
         let mut bytes = ckpt.clone();
         for (i, b) in flips {
             let i = i.index(bytes.len());
@@ -175,7 +175,7 @@ proptest! {
     #[test]
     fn truncated_episodes_are_refused_naming_the_file(cut in 1usize..2000) {
         static EP: OnceLock<Vec<u8>> = OnceLock::new();
-        let ep = EP.get_or_init(|| std::fs::read("fuzz/corpus/episode_file/small-grid-1").unwrap());
+        let ep = EP.get_or_init(|| std::fs::read("fuzz/seeds/episode_file/small-grid-1").unwrap());
         let short = &ep[..ep.len().saturating_sub(cut)];
         let e = parse_episode(Path::new("e.safetensors"), short).unwrap_err().to_string();
         prop_assert!(e.contains("e.safetensors"), "{}", e);
