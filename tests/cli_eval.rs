@@ -122,7 +122,7 @@ fn bad_input_gives_clear_errors() {
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (
             vec!["eval", "--task", "packing-boxes"],
-            "valid tasks: packing-boxes-pairs-seen-colors",
+            "packing-boxes-pairs-seen-colors, packing-boxes-pairs-unseen-colors",
         ),
         (
             vec!["eval", "--task", "packing-shapes", "--shard", "3/2"],
