@@ -161,6 +161,8 @@ pub fn top_down_with<'a>(
             // An upright part is only hit by rays whose local xy lies over its local bounds:
             // cells farther than half a cell diagonal (+ the rays' reach) are skipped.
             let upright = local_dir.z < -0.9999;
+            // An upright prism answers its many point-in-outline tests from a banded index.
+            let prism = if upright { part.prism_index() } else { None };
             let slack = ps * std::f32::consts::FRAC_1_SQRT_2 + reach;
             let z_base = pose.translation.z;
             for row in row_lo..=row_hi {
@@ -187,7 +189,11 @@ pub fn top_down_with<'a>(
                             let x = x0 + col as f32 * ps + dx;
                             let y = y0 + row as f32 * ps + dy;
                             let l = inv.transform_point(Vector::new(x, y, 0.0));
-                            if let Some(top) = part.upright_top(l.x, l.y) {
+                            let top = match &prism {
+                                Some((index, top)) => index.inside(l.x, l.y).then_some(*top),
+                                None => part.upright_top(l.x, l.y),
+                            };
+                            if let Some(top) = top {
                                 let z = (z_base + top).min(z_top);
                                 if z > best {
                                     best = z;
