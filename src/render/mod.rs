@@ -13,4 +13,4 @@ pub use topdown::{
     shade, top_down, top_down_with, Background, RaySampling, SceneItem, TopDown, SAMPLE_REACH,
     SHADING, SUBSAMPLES, TABLE_ALBEDO, TABLE_RENDERED,
 };
-pub use visual::{inside_loops, Outline, VisualPart, VisualShape};
+pub use visual::{inside_loops, Outline, OutlineIndex, VisualPart, VisualShape};
