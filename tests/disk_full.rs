@@ -1,6 +1,7 @@
-//! Disk full: `demos` and `export` run under a small file-size limit (RLIMIT_FSIZE, set in the
-//! child before exec, with SIGXFSZ ignored so that a write past the limit fails with EFBIG as
-//! on a full disk). Each must end with a clear error and leave nothing half-written.
+//! Disk full: `demos`, `export`, `eval --out` and a training checkpoint run under a small
+//! file-size limit (RLIMIT_FSIZE, set in the child before exec, with SIGXFSZ ignored so that a
+//! write past the limit fails with EFBIG as on a full disk). Each must end with a clear error
+//! and leave nothing half-written.
 
 mod support;
 
@@ -108,4 +109,78 @@ fn export_on_a_full_disk_fails_clearly_and_writes_nothing() {
         "not a clear error: {err}"
     );
     assert_nothing_half_written(&out, &err);
+}
+
+/// `eval --out` keeps one small record per episode: under a limit smaller than one record the
+/// first record cannot be written, and the run must say so and leave no partial record (a
+/// reader would take one for a finished episode).
+#[test]
+fn eval_records_on_a_full_disk_fail_clearly_and_write_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("records");
+    let (ok, err) = run_limited(
+        cliport(&[
+            "eval",
+            "--agent",
+            "oracle",
+            "--task",
+            "put-block-in-bowl-seen-colors",
+            "--episodes",
+            "2",
+        ])
+        .args(["--out", out.to_str().unwrap()]),
+        64,
+    );
+    assert!(!ok, "eval succeeded under a 64-byte file limit");
+    assert!(err.contains("File too large"), "not a clear error: {err}");
+    assert_nothing_half_written(&out, &err);
+}
+
+/// A training checkpoint that cannot be written fails the run clearly and leaves no
+/// checkpoint folder, whole or partial, where `--resume` or `export` would look.
+#[test]
+fn a_training_checkpoint_on_a_full_disk_fails_clearly_and_leaves_none() {
+    let tmp = tempfile::tempdir().unwrap();
+    let demos = tmp.path().join("demos");
+    run_ok(
+        cliport(&[
+            "demos",
+            "--task",
+            "put-block-in-bowl-seen-colors",
+            "--split",
+            "train",
+        ])
+        .args(["--n", "1", "--out", demos.to_str().unwrap()]),
+    );
+    let run = tmp.path().join("run");
+    let (ok, err) = run_limited(
+        cliport(&[
+            "train",
+            "--preset",
+            "tiny",
+            "--rotations",
+            "2",
+            "--val-episodes",
+            "0",
+            "--save-every",
+            "1",
+        ])
+        .args(["--steps", "1", "--data", demos.to_str().unwrap()])
+        .args(["--out", run.to_str().unwrap()]),
+        256 * 1024,
+    );
+    assert!(!ok, "train succeeded under a 256 KiB file limit");
+    assert!(
+        err.contains("cannot write") && err.contains("File too large"),
+        "not a clear error: {err}"
+    );
+    let ckpts: Vec<_> = std::fs::read_dir(&run)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with("ckpt-") || n == "latest" || n == "best")
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(ckpts.is_empty(), "left behind after `{err}`: {ckpts:?}");
 }

@@ -477,10 +477,26 @@ impl Trainer {
     pub fn save(&self, dir: &Path) -> Result<(), TrainError> {
         let tmp = sibling(dir, "tmp");
         let _ = std::fs::remove_dir_all(&tmp);
-        std::fs::create_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
+        let written = self.write_checkpoint_files(&tmp);
+        // A failed write (a full disk, …) leaves nothing behind, not even the temporary folder.
+        if written.is_err() {
+            let _ = std::fs::remove_dir_all(&tmp);
+        }
+        written?;
+        replace_dir(&tmp, dir)
+    }
+
+    /// The checkpoint's files, written into the (new) folder `tmp`.
+    fn write_checkpoint_files(&self, tmp: &Path) -> Result<(), TrainError> {
+        std::fs::create_dir_all(tmp).map_err(|e| TrainError::io(tmp, e))?;
         let model: HashMap<String, Tensor> = self.store.trained_state()?.into_iter().collect();
-        candle_core::safetensors::save(&model, tmp.join(CHECKPOINT_MODEL))?;
-        candle_core::safetensors::save(&self.opt.state(), tmp.join(CHECKPOINT_OPTIMIZER))?;
+        let save = |map: &HashMap<String, Tensor>, name: &str| {
+            let path = tmp.join(name);
+            candle_core::safetensors::save(map, &path)
+                .map_err(|e| TrainError::Data(format!("cannot write {}: {e}", path.display())))
+        };
+        save(&model, CHECKPOINT_MODEL)?;
+        save(&self.opt.state(), CHECKPOINT_OPTIMIZER)?;
         let state = StateFile {
             format: STATE_FORMAT.into(),
             step: self.step,
@@ -489,8 +505,8 @@ impl Trainer {
         };
         let json =
             serde_json::to_string_pretty(&state).map_err(|e| TrainError::Data(e.to_string()))?;
-        std::fs::write(tmp.join(CHECKPOINT_STATE), json).map_err(|e| TrainError::io(&tmp, e))?;
-        replace_dir(&tmp, dir)
+        let state_path = tmp.join(CHECKPOINT_STATE);
+        std::fs::write(&state_path, json).map_err(|e| TrainError::io(&state_path, e))
     }
 
     /// A fresh run (step 0, fresh optimiser) whose initial trainable weights are those of
