@@ -8,7 +8,7 @@ mod support;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use support::{cliport, files_under, run_ok};
+use support::{cliport, demos_for_training, files_under, run_ok, tiny_train};
 
 /// Runs `cmd` with files limited to `bytes`; returns (success, stderr).
 fn run_limited(cmd: &mut Command, bytes: u64) -> (bool, String) {
@@ -69,30 +69,9 @@ fn demos_on_a_full_disk_fail_clearly_and_write_nothing() {
 fn export_on_a_full_disk_fails_clearly_and_writes_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let demos = tmp.path().join("demos");
-    run_ok(
-        cliport(&[
-            "demos",
-            "--task",
-            "put-block-in-bowl-seen-colors",
-            "--split",
-            "train",
-        ])
-        .args(["--n", "1", "--out", demos.to_str().unwrap()]),
-    );
+    demos_for_training(&demos);
     let run = tmp.path().join("run");
-    run_ok(
-        cliport(&[
-            "train",
-            "--preset",
-            "tiny",
-            "--rotations",
-            "2",
-            "--val-episodes",
-            "0",
-        ])
-        .args(["--steps", "1", "--data", demos.to_str().unwrap()])
-        .args(["--out", run.to_str().unwrap()]),
-    );
+    run_ok(&mut tiny_train(&demos, &run, 1));
     let out = tmp.path().join("weights");
     let (ok, err) = run_limited(
         cliport(&[
@@ -142,33 +121,9 @@ fn eval_records_on_a_full_disk_fail_clearly_and_write_nothing() {
 fn a_training_checkpoint_on_a_full_disk_fails_clearly_and_leaves_none() {
     let tmp = tempfile::tempdir().unwrap();
     let demos = tmp.path().join("demos");
-    run_ok(
-        cliport(&[
-            "demos",
-            "--task",
-            "put-block-in-bowl-seen-colors",
-            "--split",
-            "train",
-        ])
-        .args(["--n", "1", "--out", demos.to_str().unwrap()]),
-    );
+    demos_for_training(&demos);
     let run = tmp.path().join("run");
-    let (ok, err) = run_limited(
-        cliport(&[
-            "train",
-            "--preset",
-            "tiny",
-            "--rotations",
-            "2",
-            "--val-episodes",
-            "0",
-            "--save-every",
-            "1",
-        ])
-        .args(["--steps", "1", "--data", demos.to_str().unwrap()])
-        .args(["--out", run.to_str().unwrap()]),
-        256 * 1024,
-    );
+    let (ok, err) = run_limited(&mut tiny_train(&demos, &run, 1), 256 * 1024);
     assert!(!ok, "train succeeded under a 256 KiB file limit");
     assert!(
         err.contains("cannot write") && err.contains("File too large"),

@@ -11,7 +11,9 @@ mod support;
 
 use cliport::data::read_episode;
 use std::path::Path;
-use support::{cliport, files_under, is_writer_temp, kill_repeatedly, run_ok};
+use support::{
+    cliport, demos_for_training, files_under, is_writer_temp, kill_repeatedly, run_ok, tiny_train,
+};
 
 const KILLS: usize = 4;
 
@@ -175,40 +177,8 @@ fn killed_eval_resumes_to_the_same_report() {
     assert_same_files(&dir.join("store"), &reference.join("store"), "eval store");
 }
 
-/// One solved oracle episode for training, written by `demos`.
-fn demos_for_training(dir: &Path) {
-    run_ok(
-        cliport(&[
-            "demos",
-            "--task",
-            "put-block-in-bowl-seen-colors",
-            "--split",
-            "train",
-        ])
-        .args(["--n", "1", "--out", dir.to_str().unwrap()]),
-    );
-}
-
 fn train(demos: &Path, out: &Path, resume: bool) -> std::process::Command {
-    let mut c = cliport(&[
-        "train",
-        "--preset",
-        "tiny",
-        "--rotations",
-        "2",
-        "--val-episodes",
-        "0",
-        "--save-every",
-        "1",
-        "--steps",
-        "3",
-    ]);
-    c.args([
-        "--data",
-        demos.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let mut c = tiny_train(demos, out, 3);
     if resume {
         c.arg("--resume");
     }

@@ -155,10 +155,7 @@ impl ConvBn {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
         let o = self.weight.dim(0)?;
-        let (p, s, k) = (self.padding, self.stride, self.k);
-        if h + 2 * p >= k && w + 2 * p >= k {
-            work::count_conv(b, c, o, (h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1, k);
-        }
+        work::count_conv_on((b, c, h, w), o, self.k, self.stride, self.padding);
         if self.frozen_path(x) {
             let w_mat = self.weight.reshape((o, c * self.k * self.k))?;
             let bias = self.bias.as_ref();

@@ -92,12 +92,8 @@ impl Conv2d {
 
     /// Counts the call's multiply-adds ([`super::work`]).
     fn count(&self, x: &Tensor) -> Result<()> {
-        let (b, c, h, w) = x.dims4()?;
         let (o, _, k, _) = self.weight.dims4()?;
-        let (p, s) = (self.padding, self.stride);
-        if s > 0 && h + 2 * p >= k && w + 2 * p >= k {
-            work::count_conv(b, c, o, (h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1, k);
-        }
+        work::count_conv_on(x.dims4()?, o, k, self.stride, self.padding);
         Ok(())
     }
 

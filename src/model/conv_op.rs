@@ -370,6 +370,34 @@ mod tests {
         crate::model::compare::max_rel_diff(a, b).unwrap()
     }
 
+    /// `ours` equals `theirs` within 1e-5 relative in value, and in the gradient of each of
+    /// `vars` for a loss that weights every output differently.
+    fn assert_same_value_and_gradients(
+        case: &str,
+        ours: &Tensor,
+        theirs: &Tensor,
+        vars: &[(&str, &Var)],
+    ) {
+        assert_eq!(ours.dims(), theirs.dims(), "{case}");
+        let d = rel(ours, theirs);
+        assert!(d < 1e-5, "{case}: value {d}");
+        let weights =
+            Tensor::from_vec(values_of(ours.dims(), 4), ours.dims(), ours.device()).unwrap();
+        let grads = |y: &Tensor| {
+            (y * &weights)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap()
+        };
+        let (ga, gb) = (grads(ours), grads(theirs));
+        for (name, v) in vars {
+            let (a, r) = (ga.get(v).unwrap(), gb.get(v).unwrap());
+            assert!(rel(a, r) < 1e-5, "{case}: ∂{name} {}", rel(a, r));
+        }
+    }
+
     /// Result and gradients (x, w, b) of the fused op against candle's op-by-op graph
     /// (`conv2d` + broadcast bias + ReLU), for a loss that weights every output differently.
     #[test]
@@ -410,30 +438,13 @@ mod tests {
                 .broadcast_add(&bias.as_tensor().reshape((1, o, 1, 1)).unwrap())
                 .unwrap();
             let theirs = if relu { theirs.relu().unwrap() } else { theirs };
-            assert_eq!(ours.dims(), theirs.dims());
             let case = format!("k{k} s{s} p{p} b{b} relu {relu}");
-            assert!(
-                rel(&ours, &theirs) < 1e-5,
-                "{case}: value {}",
-                rel(&ours, &theirs)
+            assert_same_value_and_gradients(
+                &case,
+                &ours,
+                &theirs,
+                &[("x", &x), ("w", &wt), ("b", &bias)],
             );
-            let weights = Tensor::from_vec(values_of(ours.dims(), 4), ours.dims(), &dev).unwrap();
-            let ga = (&ours * &weights)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            let gb = (&theirs * &weights)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            for (name, v) in [("x", &x), ("w", &wt), ("b", &bias)] {
-                let (a, r) = (ga.get(v).unwrap(), gb.get(v).unwrap());
-                assert!(rel(a, r) < 1e-5, "{case}: ∂{name} {}", rel(a, r));
-            }
         }
     }
 
@@ -458,28 +469,12 @@ mod tests {
             .unwrap();
             let theirs = if relu { theirs.relu().unwrap() } else { theirs };
             let case = format!("k{k} b{b} relu {relu}");
-            assert!(
-                rel(&ours, &theirs) < 1e-5,
-                "{case}: value {}",
-                rel(&ours, &theirs)
+            assert_same_value_and_gradients(
+                &case,
+                &ours,
+                &theirs,
+                &[("x", &x), ("w", &wt), ("r", &r)],
             );
-            let weights = Tensor::from_vec(values_of(ours.dims(), 4), ours.dims(), &dev).unwrap();
-            let ga = (&ours * &weights)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            let gb = (&theirs * &weights)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            for (name, v) in [("x", &x), ("w", &wt), ("r", &r)] {
-                let (a, t) = (ga.get(v).unwrap(), gb.get(v).unwrap());
-                assert!(rel(a, t) < 1e-5, "{case}: ∂{name} {}", rel(a, t));
-            }
         }
         // A residual of the wrong size is an error.
         let x = Tensor::zeros((1, 2, 3, 3), candle_core::DType::F32, &dev).unwrap();

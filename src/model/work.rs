@@ -17,6 +17,15 @@ pub fn count_conv(b: usize, c: usize, o: usize, ho: usize, wo: usize, k: usize) 
     MACS.with(|m| m.set(m.get().wrapping_add(n)));
 }
 
+/// As [`count_conv`] for input `[b, c, h, w]` at stride `s` and zero padding `p` (nothing for a
+/// kernel that does not fit).
+pub fn count_conv_on(input: (usize, usize, usize, usize), o: usize, k: usize, s: usize, p: usize) {
+    let (b, c, h, w) = input;
+    if s > 0 && h + 2 * p >= k && w + 2 * p >= k {
+        count_conv(b, c, o, (h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1, k);
+    }
+}
+
 /// Multiply-adds counted on this thread so far (a running total: take differences).
 pub fn macs_on_this_thread() -> u64 {
     MACS.with(|m| m.get())

@@ -14,6 +14,44 @@ pub fn cliport(args: &[&str]) -> Command {
     c
 }
 
+/// One solved oracle episode for training, written by `demos` into `dir`.
+pub fn demos_for_training(dir: &Path) {
+    run_ok(
+        cliport(&[
+            "demos",
+            "--task",
+            "put-block-in-bowl-seen-colors",
+            "--split",
+            "train",
+        ])
+        .args(["--n", "1", "--out", dir.to_str().unwrap()]),
+    );
+}
+
+/// `train` of the tiny preset (2 rotations, no validation, a checkpoint every step) on
+/// `demos` into `out`, up to `steps`.
+pub fn tiny_train(demos: &Path, out: &Path, steps: u32) -> Command {
+    let mut c = cliport(&[
+        "train",
+        "--preset",
+        "tiny",
+        "--rotations",
+        "2",
+        "--val-episodes",
+        "0",
+        "--save-every",
+        "1",
+    ]);
+    c.args(["--steps", &steps.to_string()]);
+    c.args([
+        "--data",
+        demos.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    c
+}
+
 /// Runs `cmd` to its end; panics with its stderr when it fails. Returns how long it took.
 pub fn run_ok(cmd: &mut Command) -> Duration {
     let t = Instant::now();
