@@ -338,6 +338,12 @@ pub fn zone_square(size: f64, border: f64, color: [u8; 3]) -> AssetGeometry {
         ([b / 2.0, s / 2.0 - b], [(s - b) / 2.0, 0.0]),
         ([b / 2.0, s / 2.0 - b], [-(s - b) / 2.0, 0.0]),
     ];
+    flat_bars(&bars, s, h, color)
+}
+
+/// A flat marker of `h`-tall bars (half extents in x, y and centre of each), colliding as the
+/// `side × side` slab it spans.
+fn flat_bars(bars: &[([f32; 2], [f32; 2])], side: f32, h: f32, color: [u8; 3]) -> AssetGeometry {
     let visuals = bars
         .iter()
         .map(|(half, at)| {
@@ -351,7 +357,7 @@ pub fn zone_square(size: f64, border: f64, color: [u8; 3]) -> AssetGeometry {
         })
         .collect();
     AssetGeometry {
-        shape: SharedShape::cuboid(s / 2.0, s / 2.0, h / 2.0),
+        shape: SharedShape::cuboid(side / 2.0, side / 2.0, h / 2.0),
         center_of_mass: None,
         friction: 0.0,
         visuals,
@@ -378,24 +384,7 @@ pub fn rope_square(side: f64, color: [u8; 3]) -> AssetGeometry {
         ([w / 2.0, l / 2.0], [off, 0.0]),
         ([w / 2.0, l / 2.0], [-off, 0.0]),
     ];
-    let visuals = bars
-        .iter()
-        .map(|(half, at)| {
-            VisualPart::new(
-                Pose::from_translation(Vector::new(at[0], at[1], h / 2.0)),
-                VisualShape::Cuboid {
-                    half: [half[0], half[1], h / 2.0],
-                },
-                color,
-            )
-        })
-        .collect();
-    AssetGeometry {
-        shape: SharedShape::cuboid(l / 2.0, l / 2.0, h / 2.0),
-        center_of_mass: None,
-        friction: 0.0,
-        visuals,
-    }
+    flat_bars(&bars, l, h, color)
 }
 
 #[cfg(test)]
