@@ -1,13 +1,12 @@
 //! assembling-kits-seq (spec `tasks.md` §11.8, notes in `docs/tasks-seq.md`): five coloured
 //! kitting pieces into their own holes of a kit, one piece per instruction.
 
-use super::{requested_colour, rgb, Scene, SceneBuilder, SceneContext};
+use super::{requested_colour, requested_shape, rgb, Scene, SceneBuilder, SceneContext};
 use crate::agent::Pose;
 use crate::sim::World;
 use crate::tasks::config::VariantConfig;
 use crate::tasks::frames::apply;
 use crate::tasks::goal::{Goal, GoalObject, Metric, DEFAULT_POS_EPS, DEFAULT_ROT_EPS};
-use crate::tasks::language::shape_in;
 use crate::tasks::{fill_template, palette, random_pose, Slots, Split, TaskError};
 use rand::seq::SliceRandom;
 use rand::Rng;
@@ -118,27 +117,10 @@ impl SceneBuilder for AssemblingKitsSeq {
 
         // Requests concern the first goal's piece, which is decided below; remember them.
         let mut warnings = Vec::new();
-        let want_shape = match ctx.request.get("shape") {
-            Some(name) => match shape_in(name) {
-                Some(s) => {
-                    if !set.contains(&s) {
-                        warnings.push(format!(
-                            "the {} is not one of this task's {} shapes; using it anyway",
-                            pal.shapes[s], ctx.split
-                        ));
-                    }
-                    Some(s)
-                }
-                None => {
-                    warnings.push(format!(
-                        "`{name}` is not a shape this benchmark knows ({}); using a random one",
-                        pal.shapes.join(", ")
-                    ));
-                    None
-                }
-            },
-            None => None,
-        };
+        let want_shape = ctx
+            .request
+            .get("shape")
+            .and_then(|name| requested_shape(name, set, ctx.split, &mut warnings));
         let want_colour = ctx
             .request
             .get("pick_color")

@@ -97,6 +97,35 @@ pub(crate) fn requested_colour(
     }
 }
 
+/// A requested shape: its index, with a warning when it is not one of the task's shapes for
+/// this split, or `None` (with a warning) when the benchmark knows no such shape.
+pub(crate) fn requested_shape(
+    name: &str,
+    set: &[usize],
+    split: Split,
+    warnings: &mut Vec<String>,
+) -> Option<usize> {
+    let pal = palette();
+    match super::language::shape_in(name) {
+        Some(s) => {
+            if !set.contains(&s) {
+                warnings.push(format!(
+                    "the {} is not one of this task's {split} shapes; using it anyway",
+                    pal.shapes[s]
+                ));
+            }
+            Some(s)
+        }
+        None => {
+            warnings.push(format!(
+                "`{name}` is not a shape this benchmark knows ({}); using a random one",
+                pal.shapes.join(", ")
+            ));
+            None
+        }
+    }
+}
+
 /// Colours named in a `{colors}`-style value ("blue and yellow", "gray", "red, green"),
 /// with a warning per unknown word.
 pub(crate) fn requested_colours(

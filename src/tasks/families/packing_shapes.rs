@@ -1,10 +1,9 @@
 //! packing-shapes (spec `tasks.md` §11.3): put the named kitting shape into the brown box.
 
-use super::{rgb, Scene, SceneBuilder, SceneContext};
+use super::{requested_shape, rgb, Scene, SceneBuilder, SceneContext};
 use crate::sim::World;
 use crate::tasks::config::VariantConfig;
 use crate::tasks::goal::{Goal, GoalObject, Metric};
-use crate::tasks::language::shape_in;
 use crate::tasks::{palette, random_pose, random_size, zone_points, Slots, Split, TaskError};
 use rand::seq::{index::sample, SliceRandom};
 use rand_chacha::ChaCha8Rng;
@@ -65,27 +64,10 @@ impl SceneBuilder for PackingShapes {
             .ok_or("no shape lists")?
             .get(ctx.split);
         let mut warnings = Vec::new();
-        let wanted = match ctx.request.get("shape") {
-            Some(name) => match shape_in(name) {
-                Some(s) => {
-                    if !set.contains(&s) {
-                        warnings.push(format!(
-                            "the {} is not one of this task's {} shapes; using it anyway",
-                            pal.shapes[s], ctx.split
-                        ));
-                    }
-                    Some(s)
-                }
-                None => {
-                    warnings.push(format!(
-                        "`{name}` is not a shape this benchmark knows ({}); using a random one",
-                        pal.shapes.join(", ")
-                    ));
-                    None
-                }
-            },
-            None => None,
-        };
+        let wanted = ctx
+            .request
+            .get("shape")
+            .and_then(|name| requested_shape(name, set, ctx.split, &mut warnings));
         let mut shapes: Vec<usize> = match wanted {
             Some(w) => {
                 let rest: Vec<usize> = set.iter().copied().filter(|s| *s != w).collect();
