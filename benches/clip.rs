@@ -2,8 +2,8 @@
 //! `cargo bench --bench clip` (2 threads unless RAYON_NUM_THREADS is set).
 
 use candle_core::{Device, Tensor};
-use cliport::clip::bench::{bench_image, formula_rn50, BENCH_PROMPT};
 use cliport::clip::ClipTokenizer;
+use cliport::diagnostics::clip_bench::{bench_image, formula_rn50, BENCH_PROMPT};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn clip_benches(c: &mut Criterion) {

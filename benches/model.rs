@@ -9,10 +9,11 @@
 
 use candle_core::Module;
 use candle_core::{Device, Tensor};
+use cliport::diagnostics::process::{peak_rss_bytes, process_cpu_time, rss_bytes};
+use cliport::diagnostics::profile_decide;
 use cliport::model::conv::Conv2d;
-use cliport::model::profile::{peak_rss_bytes, process_cpu_time, rss_bytes};
 use cliport::model::{Cliport, ModelConfig};
-use cliport::render::Pixel;
+use cliport::vocab::Pixel;
 use criterion::Criterion;
 
 fn fixture_image() -> Vec<f32> {
@@ -44,15 +45,18 @@ fn full_act() {
     );
     let hwc = fixture_image();
     let cpu0 = process_cpu_time();
-    let d = m.act(&hwc, &tokens()).expect("act");
+    let t = std::time::Instant::now();
+    let l = m.encode(&tokens()).expect("encode");
+    let encode_text = t.elapsed();
+    let img = m.image_tensor(&hwc).expect("image");
+    let (d, s) = profile_decide(&m, &img, &l, encode_text).expect("act");
     let cpu = process_cpu_time()
         .zip(cpu0)
         .map(|(b, a)| b - a)
         .unwrap_or_default();
-    let s = &d.times;
     println!(
         "act(): pick {:?} place {:?} rot {}",
-        d.pick, d.place, d.rot_index
+        d.pick, d.place, d.rot.k
     );
     println!(
         "stages (wall): encode_text {:.2?}, attention {:.2?}, pick_softmax {:.2?}, crops {:.2?}, query {:.2?}, key {:.2?}, correlation {:.2?}, place_softmax {:.2?}",
@@ -74,7 +78,13 @@ fn full_act_group(c: &mut Criterion) {
     let mut g = c.benchmark_group("cliport_full");
     g.sample_size(10)
         .measurement_time(std::time::Duration::from_secs(120));
-    g.bench_function("act", |b| b.iter(|| m.act(&hwc, &tokens).expect("act")));
+    g.bench_function("act", |b| {
+        b.iter(|| {
+            let l = m.encode(&tokens).expect("encode");
+            m.decide(&m.image_tensor(&hwc).expect("image"), &l)
+                .expect("act")
+        })
+    });
     g.finish();
 }
 

@@ -1,8 +1,8 @@
 //! Speed of the tabletop stages: building and settling a scene, one observation render, one
 //! suction pick-and-place (with its settle). `cargo bench --bench tabletop`.
 
-use cliport::agent::Pose;
 use cliport::sim::{ObjectId, World};
+use cliport::vocab::Pose;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 const BROWN: [u8; 3] = [156, 117, 95];

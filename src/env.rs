@@ -2,10 +2,10 @@
 //! their own loop (`reset` → `observe` → `step(action)` → reward / done). The commands use the
 //! whole-episode loop of [`crate::episode`]; both rest on the same `Task` and `World` calls.
 
-use crate::agent::Action;
-use crate::render::Observation;
 use crate::sim::World;
 use crate::tasks::{make_task_in, Split, Task, TaskError};
+use crate::vocab::Action;
+use crate::vocab::Observation;
 
 /// What one [`Env::step`] did.
 #[derive(Debug, Clone)]

@@ -2,10 +2,11 @@
 //! `World::pick_place` → reward / done. `run`, `eval`, `demos` and the tests all use it; they
 //! differ only in the policy they plug in and in what they do with each step.
 
-use crate::agent::{Action, Affordances, Agent, AgentError};
-use crate::render::Observation;
+use crate::agent::{Affordances, Agent, AgentError};
 use crate::sim::{PrimitiveOutcome, World};
 use crate::tasks::{fill_template, ObjectLabel, PickRole, Task, TaskError};
+use crate::vocab::Action;
+use crate::vocab::Observation;
 
 /// Who chooses the actions.
 pub enum Policy<'a> {
@@ -229,8 +230,8 @@ pub fn run_prepared_episode(
 mod tests {
     use super::*;
     use crate::agent::fixed::Fixed;
-    use crate::render::Pixel;
     use crate::tasks::{make_task_in, Split};
+    use crate::vocab::Pixel;
 
     #[test]
     fn picks_that_hold_nothing_are_counted() {
@@ -245,7 +246,7 @@ mod tests {
             10001,
             Policy::Agent(&mut Fixed {
                 pick: Pixel::new(3, 3),
-                rot: 0,
+                rot: crate::vocab::Rotations::EXPERT.index(0),
             }),
             &opts,
             &mut |s, _| {
@@ -284,7 +285,7 @@ mod tests {
         let corner = Pixel::new(3, 3);
         let mut agent = Fixed {
             pick: corner,
-            rot: 0,
+            rot: crate::vocab::Rotations::EXPERT.index(0),
         };
         let mut steps = Vec::new();
         let r = run_episode(

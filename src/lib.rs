@@ -25,18 +25,24 @@ pub mod atomic_file;
 pub mod checkpoint;
 pub mod clip;
 pub mod data;
+#[cfg(feature = "diagnostics")]
+pub mod diagnostics;
 pub mod env;
 pub mod episode;
+#[cfg(feature = "eval")]
 pub mod eval;
 pub mod model;
 pub mod render;
 pub mod sim;
 pub mod tasks;
 pub mod threads;
+#[cfg(feature = "train")]
 pub mod train;
+#[cfg(feature = "pictures")]
 pub mod viz;
+pub mod vocab;
 
-pub use agent::{Action, Agent, CliportAgent, Pose};
+pub use agent::{Agent, CliportAgent};
 pub use env::{Env, StepOutcome};
-pub use render::{Observation, Pixel};
 pub use tasks::{Split, Task};
+pub use vocab::{Action, Observation, Pixel, Pose, RotIndex, Rotations};

@@ -2,7 +2,7 @@
 //! are errors that say what is wrong, never an action.
 
 use cliport::agent::AgentError;
-use cliport::render::{Observation, OBS_H, OBS_W};
+use cliport::vocab::{Observation, OBS_H, OBS_W};
 use cliport::{Agent, CliportAgent};
 
 const INSTRUCTION: &str = "pack all the red blocks into the brown box";

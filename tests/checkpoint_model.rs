@@ -8,7 +8,7 @@ use cliport::clip::ClipTokenizer;
 use cliport::model::keys::formula_state_dict;
 use cliport::model::load::{convert_weights, load_cliport};
 use cliport::model::{BnMode, Cliport, LoadError, ModelConfig};
-use cliport::render::{Observation, Pixel};
+use cliport::vocab::{Observation, Pixel};
 use std::path::PathBuf;
 
 fn tmp() -> tempfile::TempDir {
@@ -252,15 +252,15 @@ fn agent_acts_with_consistent_pixels_poses_and_affordances() {
     assert!(
         a.pick_px.row < 320 && a.pick_px.col < 160 && a.place_px.row < 320 && a.place_px.col < 160
     );
-    assert!(a.rot_index < 36);
-    let (x, y) = cliport::render::pixel_to_world(a.place_px);
+    assert!(a.rot.k < 36);
+    let (x, y) = cliport::vocab::pixel_to_world(a.place_px);
     assert_eq!(&a.place.position[..2], &[x, y]);
     assert_eq!(
         a.place.position[2],
         obs.height_at(a.place_px.row, a.place_px.col) as f64
     );
-    let theta = a.rot_index as f64 * std::f64::consts::TAU / 36.0;
-    let want = cliport::agent::Pose::from_yaw(a.place.position, -theta);
+    let theta = a.rot.k as f64 * std::f64::consts::TAU / 36.0;
+    let want = cliport::vocab::Pose::from_yaw(a.place.position, -theta);
     assert!(
         (a.place.rotation[2] - want.rotation[2]).abs() < 1e-12
             && (a.place.rotation[3] - want.rotation[3]).abs() < 1e-12
@@ -268,7 +268,7 @@ fn agent_acts_with_consistent_pixels_poses_and_affordances() {
     assert_eq!(a.pick.rotation, [0.0, 0.0, -0.0, 1.0]);
     let aff = agent.affordances().expect("affordances after act");
     assert_eq!(aff.pick.len(), 320 * 160);
-    assert_eq!(aff.place_rot, a.rot_index);
+    assert_eq!(aff.place_rot, a.rot.k);
     let s: f32 = aff.pick.iter().sum();
     assert!((s - 1.0).abs() < 1e-3, "pick probabilities sum to {s}");
     assert_eq!(
@@ -276,13 +276,10 @@ fn agent_acts_with_consistent_pixels_poses_and_affordances() {
         a.pick_confidence
     );
     // The instruction is encoded once: a second act with it reports no encoding time.
-    agent
-        .act(&obs, "put the blue block in the green bowl")
+    let (_, times) = agent
+        .act_profiled(&obs, "put the blue block in the green bowl")
         .unwrap();
-    assert_eq!(
-        agent.last_times().unwrap().encode_text,
-        std::time::Duration::ZERO
-    );
+    assert_eq!(times.encode_text, std::time::Duration::ZERO);
     let long = "pick ".repeat(100);
     assert!(
         agent.act(&obs, &long).is_err(),

@@ -278,7 +278,7 @@ fn demos_relabel_the_shipped_agents_rollouts_with_the_expert() {
         // probabilities), with the pick on an object (a raised cell).
         for (obs, a) in ep.observations.iter().zip(&ep.actions) {
             assert_eq!((a.pick_confidence, a.place_confidence), (1.0, 1.0));
-            let h = obs.height[a.pick_px.row * cliport::render::OBS_W + a.pick_px.col];
+            let h = obs.height[a.pick_px.row * cliport::vocab::OBS_W + a.pick_px.col];
             assert!(
                 h > 0.005,
                 "the label's pick at {:?} is {h} m high",

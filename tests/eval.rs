@@ -6,7 +6,6 @@ use cliport::eval::{
     PromptError, RunOptions, Shard, SimEpisodes, SweepDef, SweepReport, SweepRequest,
 };
 use cliport::tasks::{task_names, Split};
-use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 
 const TASKS: [&str; 2] = ["packing-shapes", "put-block-in-bowl-seen-colors"];
@@ -43,7 +42,7 @@ fn small_def(dir: &Path) -> SweepDef {
 
 fn run(def: &SweepDef, opts: &RunOptions) -> SweepReport {
     let mut source = SimEpisodes::new(Split::Test, None, None);
-    run_sweep(def, &mut source, opts, &ProgressBar::hidden()).unwrap()
+    run_sweep(def, &mut source, opts, &cliport::eval::Silent).unwrap()
 }
 
 /// The parts of a report that must not depend on how the sweep was run.
@@ -501,19 +500,19 @@ impl cliport::agent::Agent for Listener {
     }
     fn act(
         &mut self,
-        _obs: &cliport::render::Observation,
+        _obs: &cliport::vocab::Observation,
         instruction: &str,
-    ) -> Result<cliport::agent::Action, cliport::agent::AgentError> {
+    ) -> Result<cliport::vocab::Action, cliport::agent::AgentError> {
         self.heard.lock().unwrap().push(instruction.to_string());
-        let px = cliport::render::Pixel::new(160, 80);
-        let (x, y) = cliport::render::pixel_to_world(px);
-        let pose = cliport::agent::Pose::from_yaw([x, y, 0.0], 0.0);
-        Ok(cliport::agent::Action {
+        let px = cliport::vocab::Pixel::new(160, 80);
+        let (x, y) = cliport::vocab::pixel_to_world(px);
+        let pose = cliport::vocab::Pose::from_yaw([x, y, 0.0], 0.0);
+        Ok(cliport::vocab::Action {
             pick: pose,
             place: pose,
             pick_px: px,
             place_px: px,
-            rot_index: 0,
+            rot: cliport::Rotations::EXPERT.index(0),
             pick_confidence: 1.0,
             place_confidence: 1.0,
         })
@@ -526,7 +525,7 @@ impl cliport::agent::Agent for Listener {
 #[test]
 fn agent_hears_only_the_filled_template_and_pictures_show_its_maps() {
     use cliport::eval::{EpisodeSource, Job};
-    use cliport::render::{OBS_H, OBS_W};
+    use cliport::vocab::{OBS_H, OBS_W};
     let heard = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
     let cells = OBS_H * OBS_W;
     let mut pick = vec![0.0f32; cells];
@@ -600,7 +599,7 @@ fn cliport_agent_from_a_weights_folder_runs_a_sweep() {
         &def,
         &mut source,
         &RunOptions::default(),
-        &ProgressBar::hidden(),
+        &cliport::eval::Silent,
     )
     .unwrap();
     assert_eq!(report.summary[0].agent, "cliport");

@@ -9,11 +9,12 @@
 //! stayed solvable like this, the bundle's scores are limited by what it learned, not by the
 //! grid it acts on. A much coarser grid shows that the test can tell: it loses packing.
 
-use cliport::agent::{decision_to_action, Action};
+use cliport::agent::decision_to_action;
 use cliport::model::input_grid::{to_model, to_observation};
 use cliport::model::Decision;
-use cliport::render::{world_to_pixel, Observation};
-use cliport::train::sample::rotation_label;
+use cliport::vocab::Action;
+use cliport::vocab::{world_to_pixel, Observation};
+use cliport::Rotations;
 use cliport::{Env, Split};
 use std::path::PathBuf;
 
@@ -28,14 +29,13 @@ fn snapped(a: &Action, obs: &Observation, stride: usize, n_rot: usize) -> Action
     let d = Decision {
         pick: cell(&a.pick),
         place: cell(&a.place),
-        rot_index: rotation_label(&a.pick, &a.place, n_rot),
+        rot: Rotations::new(n_rot).of_pair(&a.pick, &a.place),
         pick_confidence: 1.0,
         place_confidence: 1.0,
         pick_probs: Vec::new(),
         place_probs: Vec::new(),
-        times: Default::default(),
     };
-    decision_to_action(&d, &obs.to_input_hwc(), n_rot)
+    decision_to_action(&d, obs)
 }
 
 /// Mean total reward of the snapped expert over `n` val episodes (seeds 1, 3, …).

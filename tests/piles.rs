@@ -1,10 +1,10 @@
 //! separating-piles and the spatula push: the push moves a pile, a pile stays put and in one
 //! piece over 1000 physics steps, reward 0 at reset and 1 once the expert is done.
 
-use cliport::agent::Pose;
 use cliport::episode::{run_episode, EpisodeOptions, Policy};
 use cliport::sim::{ObjectKind, Primitive, World};
 use cliport::tasks::{make_task, make_task_in, Slots, Split};
+use cliport::vocab::Pose;
 
 const PILES: [&str; 2] = [
     "separating-piles-seen-colors",

@@ -1,10 +1,9 @@
 //! Renderer conventions (spec §3.2–§3.4) and fidelity against the original's observations.
 
-use cliport::agent::Pose;
-use cliport::render::{
-    shade, Background, RaySampling, BOUNDS, OBS_H, OBS_W, PIXEL_SIZE, TABLE_RENDERED,
-};
+use cliport::render::{shade, Background, RaySampling, TABLE_RENDERED};
 use cliport::sim::{World, OBS_Z_MAX};
+use cliport::vocab::Pose;
+use cliport::vocab::{BOUNDS, OBS_H, OBS_W, PIXEL_SIZE};
 use std::path::{Path, PathBuf};
 
 const RED: [u8; 3] = [255, 87, 89];

@@ -1,7 +1,7 @@
 //! Simulator behaviour: settling, the suction primitive, determinism.
 
-use cliport::agent::Pose;
 use cliport::sim::{ObjectKind, Touch, World, KIT_SHAPE_COUNT};
+use cliport::vocab::Pose;
 
 const RED: [u8; 3] = [255, 87, 89];
 const BROWN: [u8; 3] = [156, 117, 95];
@@ -230,8 +230,8 @@ fn same_calls_give_identical_worlds() {
 
 mod episodes {
     use super::*;
-    use cliport::render::{pixel_to_world, Pixel, OBS_W};
     use cliport::sim::ObjectId;
+    use cliport::vocab::{pixel_to_world, Pixel, OBS_W};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

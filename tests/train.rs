@@ -122,7 +122,7 @@ fn assert_same_weights(a: &Trainer, b: &Trainer, tol: f32) {
     );
     assert_eq!(wa.len(), wb.len());
     for (k, ta) in &wa {
-        let d = cliport::model::compare::max_abs_diff(ta, &wb[k]).unwrap();
+        let d = cliport::diagnostics::compare::max_abs_diff(ta, &wb[k]).unwrap();
         assert!(d <= tol, "{k} differs by {d}");
     }
 }
@@ -213,7 +213,7 @@ fn a_run_can_start_from_another_runs_weights() {
     let wf = fresh.store().trained_state().unwrap();
     assert!(wa
         .iter()
-        .any(|(k, t)| cliport::model::compare::max_abs_diff(t, &wf[k]).unwrap() > 0.0));
+        .any(|(k, t)| cliport::diagnostics::compare::max_abs_diff(t, &wf[k]).unwrap() > 0.0));
     let mut wider = s.clone();
     wider.model.n_rotations = 4;
     let err = Trainer::init_from(wider, tmp.path(), &ckpt).err().unwrap();
@@ -268,7 +268,7 @@ fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
     use cliport::agent::{Agent, CliportAgent};
     use cliport::eval::{build_agent, AgentSpec};
     use cliport::model::stated_config;
-    use cliport::render::{OBS_H, OBS_W};
+    use cliport::vocab::{OBS_H, OBS_W};
     let tmp = tempfile::tempdir().unwrap();
     let pool = DemoPool::open(&[demo_dir(tmp.path(), 1)], None).unwrap();
     let mut s = settings(1e-4, 2);
@@ -308,7 +308,7 @@ fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
             "centre of a 2×2 block: {p:?}"
         );
     }
-    assert!(a.rot_index < 2);
+    assert!(a.rot.k < 2);
     let aff = agent.affordances().unwrap();
     assert_eq!(
         (aff.pick.len(), aff.place.len()),
@@ -322,8 +322,8 @@ fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
     let mut built = build_agent(&spec).unwrap().expect("a learned agent");
     let b = built.act(&obs, &task.instruction()).unwrap();
     assert_eq!(
-        (b.pick_px, b.place_px, b.rot_index),
-        (a.pick_px, a.place_px, a.rot_index)
+        (b.pick_px, b.place_px, b.rot),
+        (a.pick_px, a.place_px, a.rot)
     );
     // The file alone, renamed and away from its config.json, states the same network.
     let alone = tmp.path().join("elsewhere");
@@ -341,8 +341,8 @@ fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
         .act(&obs, &task.instruction())
         .unwrap();
     assert_eq!(
-        (c.pick_px, c.place_px, c.rot_index),
-        (a.pick_px, a.place_px, a.rot_index)
+        (c.pick_px, c.place_px, c.rot),
+        (a.pick_px, a.place_px, a.rot)
     );
     // A broken config.json is an error naming it, not a silent fallback.
     std::fs::write(bundle.join("config.json"), "{").unwrap();
@@ -375,13 +375,13 @@ fn export_averages_checkpoints_of_one_network_and_refuses_others() {
     let mut moved = 0;
     for (k, t) in &ma {
         let mean = ((&m1[k] + &m2[k]).unwrap() / 2.0).unwrap();
-        let d = cliport::model::compare::max_abs_diff(t, &mean).unwrap();
+        let d = cliport::diagnostics::compare::max_abs_diff(t, &mean).unwrap();
         assert!(d <= 1e-6, "{k}: {d}");
-        let step = cliport::model::compare::max_abs_diff(&m1[k], &m2[k]).unwrap();
+        let step = cliport::diagnostics::compare::max_abs_diff(&m1[k], &m2[k]).unwrap();
         if step > 1e-4 {
             // The mean sits half a step from either checkpoint.
             moved += 1;
-            let to_first = cliport::model::compare::max_abs_diff(t, &m1[k]).unwrap();
+            let to_first = cliport::diagnostics::compare::max_abs_diff(t, &m1[k]).unwrap();
             assert!(
                 to_first >= step / 4.0,
                 "{k}: not the mean ({to_first} of {step})"
@@ -488,8 +488,8 @@ fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
                 mean = (mean + &one[name]).unwrap();
             }
             let mean = (mean / 4.0).unwrap();
-            let scale = cliport::model::compare::max_abs(&mean).unwrap();
-            let d = cliport::model::compare::max_abs_diff(g, &mean).unwrap();
+            let scale = cliport::diagnostics::compare::max_abs(&mean).unwrap();
+            let d = cliport::diagnostics::compare::max_abs_diff(g, &mean).unwrap();
             rows.push((name.clone(), d, scale));
         }
         // The whole gradient within 1e-5 relative; and every tensor whose gradient is not
@@ -521,7 +521,7 @@ fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
         // The samples differ, so the single gradients differ (the comparison can fail).
         // (The tensor with the largest gradient: some tensors get none from some samples.)
         let name = &rows.iter().max_by(|a, b| a.2.total_cmp(&b.2)).unwrap().0;
-        let d = cliport::model::compare::max_abs_diff(&singles[0][name], &singles[1][name]);
+        let d = cliport::diagnostics::compare::max_abs_diff(&singles[0][name], &singles[1][name]);
         assert!(
             d.unwrap() > 0.0,
             "{name}: samples 0 and 1 give the same gradient"
@@ -548,11 +548,11 @@ fn a_sharded_batch_has_the_gradient_of_a_single_pass() {
     assert_eq!(single.len(), sharded.len());
     let global = single
         .values()
-        .map(|g| cliport::model::compare::max_abs(g).unwrap())
+        .map(|g| cliport::diagnostics::compare::max_abs(g).unwrap())
         .fold(0f32, f32::max);
     let worst = single
         .iter()
-        .map(|(k, g)| cliport::model::compare::max_abs_diff(g, &sharded[k]).unwrap())
+        .map(|(k, g)| cliport::diagnostics::compare::max_abs_diff(g, &sharded[k]).unwrap())
         .fold(0f32, f32::max);
     assert!(
         global > 0.0 && worst <= 1e-5 * global,
@@ -561,7 +561,7 @@ fn a_sharded_batch_has_the_gradient_of_a_single_pass() {
     // A shard alone is not the batch (the comparison can fail).
     let off = single
         .iter()
-        .map(|(k, g)| cliport::model::compare::max_abs_diff(g, &half[k]).unwrap())
+        .map(|(k, g)| cliport::diagnostics::compare::max_abs_diff(g, &half[k]).unwrap())
         .fold(0f32, f32::max);
     assert!(
         off > 1e-3 * global,
@@ -590,7 +590,7 @@ fn batches_of_two_lower_the_loss_with_either_pick_label() {
             .collect();
         for b in &batch {
             let cells = b.pick_cells.as_ref().expect("pick cells in fresh demos");
-            let k = (b.pick.row * cliport::render::OBS_W + b.pick.col) as u32;
+            let k = (b.pick.row * cliport::vocab::OBS_W + b.pick.col) as u32;
             assert!(
                 cells.len() > 1 && cells.contains(&k),
                 "{label:?}: {} cells",

@@ -1,15 +1,13 @@
 //! `CliportAgent`: the CLIPort network behind the [`Agent`] trait (spec `model.md` §10,
 //! `tasks.md` §4): argmax pixels → world positions with the observed height, place yaw −θ.
 
-use super::{Action, Affordances, Agent, AgentError, Pose};
+use super::{Affordances, Agent, AgentError};
 use crate::clip::ClipTokenizer;
-use crate::model::input_grid;
 use crate::model::{
     load_cliport, Cliport, Decision, EncodedInstruction, LoadError, LoadReport, ModelConfig,
-    StageTimes,
 };
-use crate::render::{pixel_to_world, Observation, Pixel, OBS_W};
-use candle_core::{Device, Tensor};
+use crate::vocab::{pixel_to_world, Action, Observation, Pixel, Pose, OBS_W};
+use candle_core::Tensor;
 use std::path::Path;
 
 pub use crate::model::load::BUNDLE_WEIGHTS;
@@ -23,7 +21,6 @@ pub struct CliportAgent {
     /// The last instruction and its encoding (instructions repeat across an episode).
     cached: Option<(String, EncodedInstruction)>,
     affordances: Option<Affordances>,
-    last_times: Option<StageTimes>,
 }
 
 impl CliportAgent {
@@ -33,7 +30,6 @@ impl CliportAgent {
             tokenizer,
             cached: None,
             affordances: None,
-            last_times: None,
         }
     }
 
@@ -70,57 +66,88 @@ impl CliportAgent {
     }
 
     /// Per-stage wall-clock times of the last act().
-    pub fn last_times(&self) -> Option<&StageTimes> {
-        self.last_times.as_ref()
-    }
-
     /// The instruction's encoding, computed once per distinct instruction.
-    fn encoded(
-        &mut self,
-        instruction: &str,
-    ) -> Result<(EncodedInstruction, std::time::Duration), AgentError> {
+    fn encoded(&mut self, instruction: &str) -> Result<EncodedInstruction, AgentError> {
         if let Some((s, e)) = &self.cached {
             if s == instruction {
-                return Ok((e.clone(), std::time::Duration::ZERO));
+                return Ok(e.clone());
             }
         }
-        let t = std::time::Instant::now();
         let ids = self
             .tokenizer
             .encode(instruction)
-            .map_err(|e| AgentError::Instruction(e.to_string()))?;
+            .map_err(AgentError::Instruction)?;
         let n = ids.len();
-        let tokens = Tensor::from_vec(ids, (1, n), &Device::Cpu).map_err(model_err)?;
-        let e = self.model.encode(&tokens).map_err(model_err)?;
+        let tokens = Tensor::from_vec(ids, (1, n), self.model.device())?;
+        let e = self.model.encode(&tokens)?;
         self.cached = Some((instruction.to_string(), e.clone()));
-        Ok((e, t.elapsed()))
+        Ok(e)
+    }
+
+    /// The action and the affordance maps of a decision.
+    fn answer(&mut self, d: Decision, obs: &Observation) -> Action {
+        let action = decision_to_action(&d, obs);
+        let hw = d.pick_probs.len();
+        let k = d.rot.k;
+        let place = d
+            .place_probs
+            .get(k * hw..(k + 1) * hw)
+            .unwrap_or(&[])
+            .to_vec();
+        self.affordances = Some(Affordances {
+            pick: d.pick_probs,
+            place,
+            place_rot: k,
+        });
+        action
     }
 }
 
-fn model_err(e: candle_core::Error) -> AgentError {
-    AgentError::Model(e.to_string())
-}
-
-/// The action of a decision: positions by the pixel → world rule with z = the observed height
-/// (channel 3 of the HWC input), pick yaw 0, place yaw −k·2π/R.
-pub fn decision_to_action(d: &Decision, hwc: &[f32], n_rotations: usize) -> Action {
+/// A decision (observation pixels) as an action: pixels → world positions at the observed
+/// height, place yaw −θ.
+pub fn decision_to_action(d: &Decision, obs: &Observation) -> Action {
     let world = |p: Pixel| {
         let (x, y) = pixel_to_world(p);
-        let z = hwc
-            .get((p.row * OBS_W + p.col) * 6 + 3)
+        let z = obs
+            .height
+            .get(p.row * OBS_W + p.col)
             .copied()
             .unwrap_or(0.0) as f64;
         [x, y, z]
     };
-    let theta = d.rot_index as f64 * std::f64::consts::TAU / n_rotations as f64;
+    let theta = d.rot.angle();
     Action {
         pick: Pose::from_yaw(world(d.pick), -0.0),
         place: Pose::from_yaw(world(d.place), -theta),
         pick_px: d.pick,
         place_px: d.place,
-        rot_index: d.rot_index,
+        rot: d.rot,
         pick_confidence: d.pick_confidence,
         place_confidence: d.place_confidence,
+    }
+}
+
+#[cfg(feature = "diagnostics")]
+impl CliportAgent {
+    /// [`Agent::act`] with every stage timed (`cliport bench --stages model`): the same
+    /// decision, plus where its time went.
+    pub fn act_profiled(
+        &mut self,
+        obs: &Observation,
+        instruction: &str,
+    ) -> Result<(Action, crate::diagnostics::StageTimes), AgentError> {
+        super::check_observation(obs)?;
+        let cached = self.cached.as_ref().is_some_and(|(s, _)| s == instruction);
+        let t = std::time::Instant::now();
+        let l = self.encoded(instruction)?;
+        let encode_text = if cached {
+            std::time::Duration::ZERO
+        } else {
+            t.elapsed()
+        };
+        let img = self.model.input(obs)?;
+        let (d, times) = crate::diagnostics::profile_decide(&self.model, &img, &l, encode_text)?;
+        Ok((self.answer(d, obs), times))
     }
 }
 
@@ -131,31 +158,9 @@ impl Agent for CliportAgent {
 
     fn act(&mut self, obs: &Observation, instruction: &str) -> Result<Action, AgentError> {
         super::check_observation(obs)?;
-        let (l, encode_time) = self.encoded(instruction)?;
-        let hwc = obs.to_input_hwc();
-        let stride = self.model.config().obs_stride;
-        let input = input_grid::model_input(&hwc, stride).map_err(model_err)?;
-        let img = self.model.image_tensor(&input).map_err(model_err)?;
-        let times = StageTimes {
-            encode_text: encode_time,
-            total: encode_time,
-            ..Default::default()
-        };
-        let mut d = self.model.decide(&img, &l, times).map_err(model_err)?;
-        // Pixels of the model's grid → pixels of the observation.
-        d.pick = input_grid::to_observation(d.pick, stride);
-        d.place = input_grid::to_observation(d.place, stride);
-        let r = self.model.config().n_rotations;
-        let action = decision_to_action(&d, &hwc, r);
-        let hw = d.pick_probs.len();
-        let place = d.place_probs[d.rot_index * hw..(d.rot_index + 1) * hw].to_vec();
-        self.last_times = Some(d.times.clone());
-        self.affordances = Some(Affordances {
-            pick: input_grid::to_observation_map(&d.pick_probs, stride),
-            place: input_grid::to_observation_map(&place, stride),
-            place_rot: d.rot_index,
-        });
-        Ok(action)
+        let l = self.encoded(instruction)?;
+        let d = self.model.act(obs, &l)?;
+        Ok(self.answer(d, obs))
     }
 
     fn affordances(&self) -> Option<&Affordances> {

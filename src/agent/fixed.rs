@@ -1,12 +1,13 @@
 //! A test agent: always the same action, a pick on the empty table corner (it holds nothing)
 //! with the pick pixel and rotation a test chooses, so tests can tell actions apart.
 
-use super::{Action, Agent, AgentError, Pose};
-use crate::render::{Observation, Pixel};
+use super::{Agent, AgentError};
+use crate::vocab::{Action, Pose};
+use crate::vocab::{Observation, Pixel, RotIndex};
 
 pub(crate) struct Fixed {
     pub pick: Pixel,
-    pub rot: usize,
+    pub rot: RotIndex,
 }
 
 impl Agent for Fixed {
@@ -20,7 +21,7 @@ impl Agent for Fixed {
             place: pose,
             pick_px: self.pick,
             place_px: Pixel::new(5, 5),
-            rot_index: self.rot,
+            rot: self.rot,
             pick_confidence: 1.0,
             place_confidence: 1.0,
         })

@@ -1,18 +1,16 @@
 //! Agents: whatever turns an observation and an instruction into a pick-and-place action.
 
-mod action;
 mod affordance;
 mod cliport;
 #[cfg(test)]
 pub(crate) mod fixed;
 mod observation_check;
 
-pub use action::{Action, Pose};
 pub use affordance::Affordances;
 pub use cliport::{decision_to_action, CliportAgent, BUNDLE_TOKENIZER, BUNDLE_WEIGHTS};
 pub use observation_check::{check_observation, MAX_ABS_HEIGHT};
 
-use crate::render::Observation;
+use crate::vocab::{Action, Observation};
 
 /// A policy acting from what it sees and what it is told.
 ///
@@ -32,10 +30,12 @@ pub trait Agent {
 /// Why an agent could not act.
 #[derive(Debug, thiserror::Error)]
 pub enum AgentError {
+    /// The network failed (a tensor operation); candle's error is kept as the source.
     #[error("model error: {0}")]
-    Model(String),
+    Model(#[from] candle_core::Error),
+    /// The instruction cannot be tokenized (empty after cleaning, or over CLIP's 77 tokens).
     #[error("bad instruction: {0}")]
-    Instruction(String),
+    Instruction(#[source] crate::clip::ClipError),
     #[error("bad observation: {0}")]
     Observation(String),
 }

@@ -2,7 +2,7 @@
 //! that are numbers. Colours are `u8`, so always inside 0..=255.
 
 use super::AgentError;
-use crate::render::{Observation, OBS_H, OBS_W};
+use crate::vocab::{Observation, OBS_H, OBS_W};
 
 /// Heights beyond this many metres above or below the table are no tabletop scene.
 pub const MAX_ABS_HEIGHT: f32 = 10.0;

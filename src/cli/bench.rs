@@ -174,7 +174,7 @@ fn gflops(macs: u64, d: std::time::Duration) -> f64 {
 }
 
 fn bench_clip(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
-    let t = cliport::clip::bench::clip_timings(3)?;
+    let t = cliport::diagnostics::clip_bench::clip_timings(3)?;
     let v = serde_json::json!({
         "unit": "ms (wall clock, median of 3)",
         "model": "RN50 (formula weights)",
@@ -196,8 +196,9 @@ fn bench_clip(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
 }
 
 fn bench_model(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
-    use cliport::agent::{Agent, CliportAgent};
-    use cliport::model::{profile, ModelConfig};
+    use cliport::agent::CliportAgent;
+    use cliport::diagnostics::process as profile;
+    use cliport::model::ModelConfig;
     let built = Instant::now();
     let (mut agent, weights) = match &args.checkpoint {
         Some(p) => (
@@ -226,10 +227,8 @@ fn bench_model(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
     let instruction = task.instruction();
     let mut runs = Vec::new();
     for _ in 0..2 {
-        agent.act(&obs, &instruction)?;
-        if let Some(t) = agent.last_times() {
-            runs.push(t.clone());
-        }
+        let (_, t) = agent.act_profiled(&obs, &instruction)?;
+        runs.push(t);
     }
     let peak = profile::peak_rss_bytes().unwrap_or(0) as f64 / (1u64 << 30) as f64;
     let acts: Vec<serde_json::Value> = runs

@@ -3,8 +3,8 @@
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use cliport::eval::{
-    build_agent, plan_sweep, progress_bar, run_sweep, AgentSpec, EpisodeStore, RunOptions, Shard,
-    SimEpisodes, SweepReport, SweepRequest,
+    build_agent, plan_sweep, run_sweep, AgentSpec, EpisodeStore, RunOptions, Shard, SimEpisodes,
+    SweepReport, SweepRequest,
 };
 use cliport::tasks::Split;
 use cliport::viz::{write_reward_chart, Bar};
@@ -221,7 +221,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         store: store.as_ref(),
         max_new_episodes: args.max_episodes,
     };
-    let bar = progress_bar(def.len());
+    let bar = super::progress::SweepBar::new(def.len());
     let report = run_sweep(&def, &mut source, &opts, &bar)?;
     emit(
         &report,

@@ -8,6 +8,7 @@ mod export;
 mod inspect;
 mod merge;
 mod pretrain_clip;
+mod progress;
 mod run;
 mod tokenize;
 mod tokenizer;

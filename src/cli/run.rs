@@ -3,12 +3,13 @@
 
 use anyhow::Context;
 use clap::Args;
-use cliport::agent::{Action, Agent};
+use cliport::agent::Agent;
 use cliport::episode::{run_prepared_episode, EpisodeOptions, Policy, StepRecord};
 use cliport::eval::{build_agent, default_bundle, AgentSpec, DEFAULT_BUNDLE};
 use cliport::sim::World;
 use cliport::tasks::{ground_instruction, make_task, FIRST_TEST_SEED};
 use cliport::viz::EpisodeRecorder;
+use cliport::vocab::Action;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -96,7 +97,7 @@ fn agent_from_args(args: &RunArgs) -> anyhow::Result<(Option<Box<dyn Agent>>, St
 }
 
 fn describe(a: &Action) -> String {
-    let p = |pose: &cliport::agent::Pose| {
+    let p = |pose: &cliport::vocab::Pose| {
         format!(
             "({:.3}, {:.3}, {:.3}) m",
             pose.position[0], pose.position[1], pose.position[2]
@@ -112,7 +113,7 @@ fn describe(a: &Action) -> String {
         a.place_px.col,
         p(&a.place),
         a.place.yaw().to_degrees(),
-        a.rot_index,
+        a.rot.k,
         a.place_confidence
     )
 }

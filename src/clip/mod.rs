@@ -1,7 +1,6 @@
 //! The frozen CLIP of CLIPort's "what" pathway: tokenizer, RN50 image tower, text tower,
 //! a ViT backbone adapter, text-feature cache and the ways of loading weights.
 
-pub mod bench;
 mod cache;
 mod clean;
 mod config;

@@ -11,8 +11,8 @@
 //! frozen tower uses afterwards.
 
 use super::config::ClipConfig;
+use crate::model::im2col;
 use crate::model::norm::{batch_statistics, BatchNorm2d};
-use crate::model::{im2col, work};
 use candle_core::{DType, Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use std::sync::{Arc, Mutex};
@@ -155,7 +155,8 @@ impl ConvBn {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
         let o = self.weight.dim(0)?;
-        work::count_conv_on((b, c, h, w), o, self.k, self.stride, self.padding);
+        #[cfg(feature = "diagnostics")]
+        crate::diagnostics::work::count_conv_on((b, c, h, w), o, self.k, self.stride, self.padding);
         if self.frozen_path(x) {
             let w_mat = self.weight.reshape((o, c * self.k * self.k))?;
             let bias = self.bias.as_ref();

@@ -2,7 +2,7 @@
 //! transform of the whole input about the image centre, applied to the image (bilinear, zero
 //! fill) and to the pick and place pixels; rotation labels are left alone.
 
-use crate::render::Pixel;
+use crate::vocab::Pixel;
 use rand::Rng;
 
 /// A planar rigid transform on (column, row) coordinates: rotation `theta` (radians) about

@@ -15,9 +15,9 @@
 //! rewards what the executed actions gained.
 
 use super::DataError;
-use crate::agent::{Action, Pose};
 use crate::episode::{EpisodeResult, StepRecord};
-use crate::render::{Observation, Pixel, OBS_H, OBS_W};
+use crate::vocab::{Action, Pose, Rotations};
+use crate::vocab::{Observation, Pixel, OBS_H, OBS_W};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::HashMap;
 use std::path::Path;
@@ -177,7 +177,11 @@ pub fn write_episode(path: &Path, ep: &EpisodeData) -> Result<(), DataError> {
             .iter()
             .flat_map(|a| [a.place_px.row as i64, a.place_px.col as i64]),
     );
-    let rot = bytes_i64(ep.actions.iter().map(|a| a.rot_index as i64));
+    let rot = bytes_i64(
+        ep.actions
+            .iter()
+            .map(|a| a.rot.to_set(Rotations::EXPERT).k as i64),
+    );
     let conf = bytes_f32(
         ep.actions
             .iter()
@@ -376,7 +380,7 @@ pub fn parse_episode(path: &Path, buf: &[u8]) -> Result<EpisodeData, DataError> 
             place: pose(&place[7 * i..7 * i + 7]),
             pick_px: px(&pick_px[2 * i..2 * i + 2]),
             place_px: px(&place_px[2 * i..2 * i + 2]),
-            rot_index: rot[i].max(0) as usize,
+            rot: Rotations::EXPERT.index(rot[i].max(0) as usize),
             pick_confidence: conf[2 * i],
             place_confidence: conf[2 * i + 1],
         })
@@ -434,7 +438,7 @@ mod tests {
             place: Pose::from_yaw([0.4, -0.2, 0.02], -0.5),
             pick_px: Pixel::new(192, 80),
             place_px: Pixel::new(96, 48),
-            rot_index: 3,
+            rot: Rotations::EXPERT.index(3),
             pick_confidence: 1.0,
             place_confidence: 0.5,
         };

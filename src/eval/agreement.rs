@@ -68,7 +68,7 @@ pub fn action_agreement(
                         Ok(b) => {
                             let a = &rec.action;
                             let pick = a.pick_px == b.pick_px;
-                            let place = (a.place_px, a.rot_index) == (b.place_px, b.rot_index);
+                            let place = a.place_px == b.place_px && a.rot.same_rotation(&b.rot);
                             out.actions += 1;
                             out.pick += pick as usize;
                             out.place += place as usize;
@@ -91,18 +91,18 @@ pub fn action_agreement(
 mod tests {
     use super::*;
     use crate::agent::fixed::Fixed;
-    use crate::render::Pixel;
+    use crate::vocab::{Pixel, Rotations};
 
     #[test]
     fn agreement_counts_pick_and_place_separately() {
         let tasks = vec!["put-block-in-bowl-seen-colors".to_string()];
         let mut a = Fixed {
             pick: Pixel::new(1, 1),
-            rot: 0,
+            rot: Rotations::EXPERT.index(0),
         };
         let mut same = Fixed {
             pick: Pixel::new(1, 1),
-            rot: 0,
+            rot: Rotations::EXPERT.index(0),
         };
         let r = action_agreement(&mut a, &mut same, &tasks, Split::Val, 1).unwrap();
         assert!(r.actions > 0);
@@ -110,16 +110,34 @@ mod tests {
         assert_eq!(r.rate(), 1.0);
         let mut other_pick = Fixed {
             pick: Pixel::new(2, 1),
-            rot: 0,
+            rot: Rotations::EXPERT.index(0),
         };
         let r = action_agreement(&mut a, &mut other_pick, &tasks, Split::Val, 1).unwrap();
         assert_eq!((r.pick, r.place, r.both), (0, r.actions, 0));
         assert_eq!(r.rate(), 0.0);
         let mut other_rot = Fixed {
             pick: Pixel::new(1, 1),
-            rot: 1,
+            rot: Rotations::EXPERT.index(1),
         };
         let r = action_agreement(&mut a, &mut other_rot, &tasks, Split::Val, 1).unwrap();
+        assert_eq!((r.pick, r.place, r.both), (r.actions, 0, 0));
+        // An expert label among 36 and a `fast` decision among 12, both 30°: the same place.
+        // Comparing their raw indices (3 against 1) would call them different.
+        let mut expert_30 = Fixed {
+            pick: Pixel::new(1, 1),
+            rot: Rotations::EXPERT.index(3),
+        };
+        let mut fast_30 = Fixed {
+            pick: Pixel::new(1, 1),
+            rot: Rotations::new(12).index(1),
+        };
+        let r = action_agreement(&mut expert_30, &mut fast_30, &tasks, Split::Val, 1).unwrap();
+        assert_eq!((r.pick, r.place, r.both), (r.actions, r.actions, r.actions));
+        let mut fast_60 = Fixed {
+            pick: Pixel::new(1, 1),
+            rot: Rotations::new(12).index(2),
+        };
+        let r = action_agreement(&mut expert_30, &mut fast_60, &tasks, Split::Val, 1).unwrap();
         assert_eq!((r.pick, r.place, r.both), (r.actions, 0, 0));
         let bad = vec!["no-such-task".to_string()];
         assert!(action_agreement(&mut a, &mut same, &bad, Split::Val, 1).is_err());

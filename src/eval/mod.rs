@@ -35,7 +35,7 @@ pub use plan::{plan_sweep, SweepRequest};
 pub use prompts::{PromptError, PromptFile, PromptLine, PromptSet};
 pub use record::{quantize, EpisodeOutcome, EpisodeRecord};
 pub use report::{ReportError, SweepReport};
-pub use runner::{progress_bar, run_sweep, EpisodeSource, RunOptions};
+pub use runner::{run_sweep, EpisodeSource, Progress, RunOptions, Silent};
 pub use shard::{Shard, ShardError};
 pub use sim_source::SimEpisodes;
 pub use store::{EpisodeStore, StoreError};

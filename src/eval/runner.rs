@@ -1,4 +1,4 @@
-//! Runs the episodes of a sweep (or of one shard), resuming from `--out`, with a progress bar.
+//! Runs the episodes of a sweep (or of one shard), resuming from `--out`, reporting progress.
 
 use super::error::EvalError;
 use super::meta::{self, Meta};
@@ -7,7 +7,6 @@ use super::report::SweepReport;
 use super::shard::Shard;
 use super::store::EpisodeStore;
 use super::sweep::{Job, SweepDef};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::time::Instant;
 
 /// Whatever plays one episode of a job: the simulator with a task and an agent in the
@@ -27,17 +26,23 @@ pub struct RunOptions<'a> {
     pub max_new_episodes: Option<usize>,
 }
 
-/// A progress bar for `len` episodes: done/total, mean reward so far, ETA.
-pub fn progress_bar(len: usize) -> ProgressBar {
-    let bar = ProgressBar::new(len as u64);
-    let style = ProgressStyle::with_template(
-        "{elapsed_precise} [{bar:30.cyan/blue}] {pos}/{len} episodes · {msg} · ETA {eta}",
-    )
-    .unwrap_or_else(|_| ProgressStyle::default_bar())
-    .progress_chars("=> ");
-    bar.set_style(style);
-    bar
+/// What a sweep reports as it goes (the command line draws a progress bar with it).
+pub trait Progress {
+    /// The sweep will run `total` episodes.
+    fn start(&self, _total: usize) {}
+    /// A line about the episode running now, or the mean so far.
+    fn message(&self, _text: String) {}
+    /// Episodes read back from `--out` took no time: estimates should restart from new ones.
+    fn restart_estimate(&self) {}
+    /// One more episode finished.
+    fn advance(&self) {}
+    fn finish(&self) {}
 }
+
+/// Reports nothing.
+pub struct Silent;
+
+impl Progress for Silent {}
 
 /// Runs the jobs of `def` that `opts.shard` owns (all without a shard), skipping those already
 /// in `opts.store`, and returns the report of every finished one.
@@ -45,14 +50,14 @@ pub fn run_sweep(
     def: &SweepDef,
     source: &mut dyn EpisodeSource,
     opts: &RunOptions,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<SweepReport, EvalError> {
     let jobs: Vec<Job> = def
         .jobs()
         .into_iter()
         .filter(|j| opts.shard.is_none_or(|s| s.owns(j.index)))
         .collect();
-    progress.set_length(jobs.len() as u64);
+    progress.start(jobs.len());
     let started = Instant::now();
     let mut records = Vec::with_capacity(jobs.len());
     let mut reward_sum = 0.0;
@@ -74,10 +79,10 @@ pub fn run_sweep(
                 }
                 if resumed_since_new {
                     // Episodes read back from --out took no time: estimate from new ones only.
-                    progress.reset_eta();
+                    progress.restart_estimate();
                     resumed_since_new = false;
                 }
-                progress.set_message(format!(
+                progress.message(format!(
                     "mean reward {} · {} seed {}",
                     mean_text(reward_sum, records.len()),
                     job.task,
@@ -93,11 +98,11 @@ pub fn run_sweep(
         };
         reward_sum += rec.total_reward;
         records.push(rec);
-        progress.set_message(format!(
+        progress.message(format!(
             "mean reward {}",
             mean_text(reward_sum, records.len())
         ));
-        progress.inc(1);
+        progress.advance();
     }
     progress.finish();
     let meta = Meta {
@@ -158,7 +163,7 @@ mod tests {
     fn resumed_run_plays_only_missing_episodes() {
         let dir = tempfile::tempdir().unwrap();
         let store = EpisodeStore::open(dir.path(), &def()).unwrap();
-        let bar = ProgressBar::hidden();
+        let bar = Silent;
         let mut fake = Fake { played: vec![] };
         let opts = RunOptions {
             store: Some(&store),
@@ -193,7 +198,7 @@ mod tests {
     fn shards_sharing_one_folder_complete_the_sweep() {
         let dir = tempfile::tempdir().unwrap();
         let store = EpisodeStore::open(dir.path(), &def()).unwrap();
-        let bar = ProgressBar::hidden();
+        let bar = Silent;
         for index in 1..=2 {
             let opts = RunOptions {
                 shard: Some(Shard { index, count: 2 }),
@@ -214,7 +219,7 @@ mod tests {
 
     #[test]
     fn shard_plays_its_slice() {
-        let bar = ProgressBar::hidden();
+        let bar = Silent;
         let mut fake = Fake { played: vec![] };
         let opts = RunOptions {
             shard: Some(Shard { index: 2, count: 3 }),
@@ -239,13 +244,7 @@ mod tests {
                 })
             }
         }
-        let err = run_sweep(
-            &def(),
-            &mut Broken,
-            &RunOptions::default(),
-            &ProgressBar::hidden(),
-        )
-        .unwrap_err();
+        let err = run_sweep(&def(), &mut Broken, &RunOptions::default(), &Silent).unwrap_err();
         assert_eq!(err.to_string(), "task a, seed 10001: boom");
     }
 }

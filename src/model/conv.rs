@@ -6,7 +6,7 @@
 //! differentiable op ([`super::conv_op`]) that also takes the bias and, through
 //! [`Conv2d::forward_relu`], the ReLU.
 
-use super::{conv_op, im2col, work};
+use super::{conv_op, im2col};
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
 
@@ -90,10 +90,17 @@ impl Conv2d {
             && x.dtype() == DType::F32
     }
 
-    /// Counts the call's multiply-adds ([`super::work`]).
+    /// Counts the call's multiply-adds ([`crate::diagnostics::work`]); nothing without the
+    /// `diagnostics` feature.
+    #[cfg(feature = "diagnostics")]
     fn count(&self, x: &Tensor) -> Result<()> {
         let (o, _, k, _) = self.weight.dims4()?;
-        work::count_conv_on(x.dims4()?, o, k, self.stride, self.padding);
+        crate::diagnostics::work::count_conv_on(x.dims4()?, o, k, self.stride, self.padding);
+        Ok(())
+    }
+
+    #[cfg(not(feature = "diagnostics"))]
+    fn count(&self, _: &Tensor) -> Result<()> {
         Ok(())
     }
 
@@ -201,9 +208,9 @@ mod tests {
                 .broadcast_add(&bias.reshape((1, o, 1, 1)).unwrap())
                 .unwrap();
             assert_eq!(ours.dims(), reference.dims(), "k{k} s{s}");
-            let d = crate::model::compare::max_abs_diff(&ours, &reference).unwrap();
+            let d = crate::diagnostics::compare::max_abs_diff(&ours, &reference).unwrap();
             assert!(d < 1e-5, "k{k} s{s} b{b}: {d}");
-            let d = crate::model::compare::max_abs_diff(&ours_tracked, &reference).unwrap();
+            let d = crate::diagnostics::compare::max_abs_diff(&ours_tracked, &reference).unwrap();
             assert!(d < 1e-5, "tracked k{k} s{s} b{b}: {d}");
             assert_eq!(ours.dtype(), DType::F32);
         }

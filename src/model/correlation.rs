@@ -503,7 +503,7 @@ mod tests {
             let ours = correlate_fft(key.as_tensor(), ker.as_tensor(), pad).unwrap();
             let direct = key.conv2d(&ker, pad, 1, 1, 1).unwrap();
             assert_eq!(ours.dims(), direct.dims());
-            assert!(crate::model::compare::max_rel_diff(&ours, &direct).unwrap() < 2e-6);
+            assert!(crate::diagnostics::compare::max_rel_diff(&ours, &direct).unwrap() < 2e-6);
             // A loss weighting every output differently exercises all gradient entries.
             let wts =
                 Tensor::from_vec(values(direct.elem_count(), 3), direct.shape(), &dev).unwrap();
@@ -522,9 +522,9 @@ mod tests {
             for v in [&key, &ker] {
                 let (a, b) = (g1.get(v).unwrap(), g2.get(v).unwrap());
                 assert!(
-                    crate::model::compare::max_rel_diff(a, b).unwrap() < 2e-5,
+                    crate::diagnostics::compare::max_rel_diff(a, b).unwrap() < 2e-5,
                     "gradient differs by {}",
-                    crate::model::compare::max_rel_diff(a, b).unwrap()
+                    crate::diagnostics::compare::max_rel_diff(a, b).unwrap()
                 );
             }
         }

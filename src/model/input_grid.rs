@@ -4,7 +4,7 @@
 //! object's top survives). Its pick and place pixels are then cells of the coarse grid, which
 //! map back to the centre of their block in the observation; labels map the other way.
 
-use crate::render::{Pixel, OBS_H, OBS_W};
+use crate::vocab::{Pixel, OBS_H, OBS_W};
 use candle_core::Result;
 use std::borrow::Cow;
 
@@ -94,6 +94,19 @@ pub fn to_observation_map(map: &[f32], stride: usize) -> Vec<f32> {
             let (r, c) = (i / OBS_W / s, i % OBS_W / s);
             map.get(r * w + c).copied().unwrap_or(0.0)
         })
+        .collect()
+}
+
+/// Several maps of the model's grid (`[R, H/s, W/s]`, as the place probabilities) on the
+/// observation's (`[R, OBS_H, OBS_W]`), each as [`to_observation_map`].
+pub fn to_observation_maps(maps: Vec<f32>, stride: usize) -> Vec<f32> {
+    let s = stride.max(1);
+    if s == 1 {
+        return maps;
+    }
+    let hw = (OBS_H / s) * (OBS_W / s);
+    maps.chunks(hw)
+        .flat_map(|m| to_observation_map(m, s))
         .collect()
 }
 

@@ -4,7 +4,6 @@
 
 pub mod attention;
 pub mod blocks;
-pub mod compare;
 pub mod config;
 pub mod conv;
 pub mod conv_op;
@@ -17,9 +16,9 @@ pub mod input_grid;
 pub mod keys;
 pub mod lingunet;
 pub mod load;
+pub mod meter;
 pub mod norm;
 pub mod preprocess;
-pub mod profile;
 pub mod resample;
 pub mod scratch;
 pub mod semantic;
@@ -27,11 +26,11 @@ pub mod spatial;
 pub mod transport;
 pub mod two_stream;
 pub mod warp;
-pub mod work;
 
 pub use attention::Attention;
 pub use config::ModelConfig;
 pub use load::{load_cliport, stated_config, LoadError, LoadReport};
+pub use meter::{Meter, Readings, Unmetered};
 pub use norm::BnMode;
 pub use transport::{Transport, TransportFeatures};
-pub use two_stream::{Cliport, Decision, EncodedInstruction, StageMacs, StageTimes};
+pub use two_stream::{Cliport, Decision, EncodedInstruction};

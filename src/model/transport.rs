@@ -7,7 +7,7 @@ use super::norm::BnMode;
 use super::semantic::SemanticStream;
 use super::spatial::SpatialStream;
 use super::warp::{Rotation, WarpTable};
-use crate::render::Pixel;
+use crate::vocab::{Pixel, Rotations};
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
@@ -76,7 +76,7 @@ impl Transport {
         let pv = (pick.row + p, pick.col + p);
         let rots: Vec<Rotation> = (0..self.n_rotations)
             .map(|k| Rotation {
-                angle_deg: k as f64 * 360.0 / self.n_rotations as f64,
+                angle_deg: Rotations::new(self.n_rotations).angle_deg(k),
                 pivot: (pv.0 as f64, pv.1 as f64),
                 h: hp,
                 w: wp,

@@ -1,13 +1,14 @@
 //! The whole CLIPort network: `attention` (pick) + `transport` (place), the instruction
-//! encoding shared by an act, and the act() decision rule (spec §10) with per-stage timings.
+//! encoding shared by an act, and the act() decision rule (spec §10).
 
 use super::attention::Attention;
 use super::config::ModelConfig;
+use super::input_grid;
+use super::meter::{Meter, Readings, Unmetered};
 use super::transport::{Transport, TransportFeatures};
-use crate::render::Pixel;
+use crate::vocab::{Observation, Pixel, RotIndex, Rotations, OBS_CHANNELS};
 use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::VarBuilder;
-use std::time::{Duration, Instant};
 
 /// (key, shape) pairs, in request or state-dict order.
 pub type KeyShapes = Vec<(String, Vec<usize>)>;
@@ -15,6 +16,8 @@ pub type KeyShapes = Vec<(String, Vec<usize>)>;
 /// The two modules, parameters under `attention.` and `transport.`.
 pub struct Cliport {
     cfg: ModelConfig,
+    /// Where the weights live; inputs are made there.
+    device: Device,
     pub attention: Attention,
     pub transport: Transport,
     /// Whether the semantic streams' text towers hold identical weights (the frozen CLIP of a
@@ -30,45 +33,19 @@ pub struct EncodedInstruction {
     pub query: Tensor,
 }
 
-/// Wall-clock time of each stage of one act().
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
-pub struct StageTimes {
-    pub encode_text: Duration,
-    pub attention: Duration,
-    pub pick_softmax: Duration,
-    pub crops: Duration,
-    pub query: Duration,
-    pub key: Duration,
-    pub correlation: Duration,
-    pub place_softmax: Duration,
-    pub total: Duration,
-    /// Process CPU time (all threads) of the whole act, where the OS reports it.
-    pub cpu_total: Duration,
-    /// Multiply-adds of the convolutions of each stream ([`super::work`]).
-    pub macs: StageMacs,
-}
-
-/// Multiply-adds of one act()'s convolutions, per stage, counted from the layer shapes.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
-pub struct StageMacs {
-    pub attention: u64,
-    pub query: u64,
-    pub key: u64,
-}
-
-/// What act() decides, before pixels become poses.
+/// What act() decides, in observation pixels (the model's grid mapped back by
+/// [`super::input_grid`] where a preset subsamples the observation).
 #[derive(Debug, Clone)]
 pub struct Decision {
     pub pick: Pixel,
     pub place: Pixel,
-    pub rot_index: usize,
+    pub rot: RotIndex,
     pub pick_confidence: f32,
     pub place_confidence: f32,
-    /// Pick probabilities, row-major `[H, W]`.
+    /// Pick probabilities, row-major `[OBS_H, OBS_W]`.
     pub pick_probs: Vec<f32>,
-    /// Place probabilities `[R, H, W]`.
+    /// Place probabilities `[R, OBS_H, OBS_W]`.
     pub place_probs: Vec<f32>,
-    pub times: StageTimes,
 }
 
 impl Cliport {
@@ -77,6 +54,7 @@ impl Cliport {
         let transport = Transport::load(vb.pp("transport"), cfg)?;
         Ok(Self {
             cfg: cfg.clone(),
+            device: vb.device().clone(),
             attention,
             transport,
             shared_text: [false; 2],
@@ -102,6 +80,10 @@ impl Cliport {
 
     pub fn config(&self) -> &ModelConfig {
         &self.cfg
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
     }
 
     /// Declares which of the key/query text towers are identical to the attention's (the
@@ -130,17 +112,26 @@ impl Cliport {
         })
     }
 
-    /// Raw HWC image (`[H][W][6]` f32, RGB 0..255 + heights) → `[1, 6, H, W]`.
+    /// The network input of an observation: `[1, 6, H, W]` (RGB 0..255 + heights) on the
+    /// model's grid ([`super::input_grid`]) and device.
+    pub fn input(&self, obs: &Observation) -> Result<Tensor> {
+        let hwc = obs.to_input_hwc();
+        let grid = input_grid::model_input(&hwc, self.cfg.obs_stride)?;
+        self.image_tensor(&grid)
+    }
+
+    /// Raw HWC image (`[H][W][6]` f32, RGB 0..255 + heights) on the model's grid →
+    /// `[1, 6, H, W]` on the model's device.
     pub fn image_tensor(&self, hwc: &[f32]) -> Result<Tensor> {
         let (h, w) = self.cfg.in_shape;
-        if hwc.len() != h * w * 6 {
+        if hwc.len() != h * w * OBS_CHANNELS {
             candle_core::bail!(
-                "image has {} values, expected {h}×{w}×6 = {}",
+                "image has {} values, expected {h}×{w}×{OBS_CHANNELS} = {}",
                 hwc.len(),
-                h * w * 6
+                h * w * OBS_CHANNELS
             );
         }
-        Tensor::from_slice(hwc, (h, w, 6), &Device::Cpu)?
+        Tensor::from_slice(hwc, (h, w, OBS_CHANNELS), &self.device)?
             .permute((2, 0, 1))?
             .unsqueeze(0)?
             .contiguous()
@@ -162,90 +153,71 @@ impl Cliport {
             .forward(img, pick, &l.key, &l.query, self.cfg.bn_mode)
     }
 
-    /// One act(): pick = argmax of the pick softmax, place = argmax over (row, col, rotation)
-    /// of the place softmax, first maximum in that order on ties.
-    pub fn decide(
+    /// One act() on a network input ([`Self::input`]): pick = argmax of the pick softmax,
+    /// place = argmax over (row, col, rotation) of the place softmax, first maximum in that
+    /// order on ties; answered in observation pixels.
+    pub fn decide(&self, img: &Tensor, l: &EncodedInstruction) -> Result<Decision> {
+        Ok(self.decide_metered::<Unmetered>(img, l)?.0)
+    }
+
+    /// One act() on an observation.
+    pub fn act(&self, obs: &Observation, l: &EncodedInstruction) -> Result<Decision> {
+        self.decide(&self.input(obs)?, l)
+    }
+
+    /// [`Self::decide`], with each stage measured by `M` (the profiler's meter reads clocks and
+    /// multiply-add counters; [`Unmetered`] reads nothing). The same operations either way.
+    pub fn decide_metered<M: Meter>(
         &self,
         img: &Tensor,
         l: &EncodedInstruction,
-        mut times: StageTimes,
-    ) -> Result<Decision> {
-        let start = Instant::now();
-        let cpu0 = super::profile::process_cpu_time();
+    ) -> Result<(Decision, Readings<M::Reading>)> {
+        let mut r = Readings::<M::Reading>::default();
         let bn = self.cfg.bn_mode;
         let tr = &self.transport;
-        let t = Instant::now();
-        let padded = tr.padded(img)?;
-        times.crops = t.elapsed();
+        let (padded, m) = M::measure(|| tr.padded(img));
+        r.padding = m;
+        let padded = padded?;
         // The key stream does not depend on the pick: it runs on a second thread beside the
         // attention and query streams (the same operations, so the same numbers).
         let (picked, kernel, key) = std::thread::scope(|scope| {
-            let key_job = scope.spawn(|| {
-                let t = Instant::now();
-                let (key, macs) = super::work::counted(|| tr.key(&padded, &l.key, bn));
-                key.map(|k| (k, t.elapsed(), macs))
-            });
+            let key_job = scope.spawn(|| M::measure(|| tr.key(&padded, &l.key, bn)));
             let picked = (|| {
-                let t = Instant::now();
-                let (pick_logits, macs) = super::work::counted(|| self.pick_logits(img, l));
-                let pick_logits = pick_logits?;
-                times.attention = t.elapsed();
-                times.macs.attention = macs;
-                let t = Instant::now();
-                let picked = pick_from_logits(&pick_logits)?;
-                times.pick_softmax = t.elapsed();
-                let t = Instant::now();
-                let crops = tr.crops(&padded, picked.0)?;
-                times.crops += t.elapsed();
-                let t = Instant::now();
-                let (kernel, macs) = super::work::counted(|| tr.kernel(&crops, &l.query, bn));
-                let kernel = kernel?;
-                times.query = t.elapsed();
-                times.macs.query = macs;
-                Ok::<_, candle_core::Error>((picked, kernel))
+                let (pick_logits, m) = M::measure(|| self.pick_logits(img, l));
+                r.attention = m;
+                let (picked, m) = M::measure(|| pick_from_logits(&pick_logits?));
+                r.pick_softmax = m;
+                let picked = picked?;
+                let (crops, m) = M::measure(|| tr.crops(&padded, picked.0));
+                r.crops = m;
+                let (kernel, m) = M::measure(|| tr.kernel(&crops?, &l.query, bn));
+                r.query = m;
+                Ok::<_, candle_core::Error>((picked, kernel?))
             })();
-            let keyed = key_job
+            let (key, m) = key_job
                 .join()
                 .map_err(|_| candle_core::Error::Msg("the key stream thread panicked".into()))?;
-            let ((picked, kernel), (key, key_time, key_macs)) = (picked?, keyed?);
-            times.key = key_time;
-            times.macs.key = key_macs;
-            Ok::<_, candle_core::Error>((picked, kernel, key))
+            r.key = m;
+            let (picked, kernel) = picked?;
+            Ok::<_, candle_core::Error>((picked, kernel, key?))
         })?;
         let (pick, pick_probs, pick_confidence) = picked;
-        let t = Instant::now();
-        let place_logits = tr.correlate(&TransportFeatures { key, kernel })?;
-        times.correlation = t.elapsed();
-        let t = Instant::now();
-        let (place, rot_index, place_probs, place_confidence) = place_from_logits(&place_logits)?;
-        times.place_softmax = t.elapsed();
-        times.total += start.elapsed();
-        if let (Some(a), Some(b)) = (cpu0, super::profile::process_cpu_time()) {
-            times.cpu_total += b.saturating_sub(a);
-        }
-        Ok(Decision {
-            pick,
-            place,
-            rot_index,
+        let (place_logits, m) = M::measure(|| tr.correlate(&TransportFeatures { key, kernel }));
+        r.correlation = m;
+        let (placed, m) = M::measure(|| place_from_logits(&place_logits?));
+        r.place_softmax = m;
+        let (place, rot_index, place_probs, place_confidence) = placed?;
+        let stride = self.cfg.obs_stride;
+        let decision = Decision {
+            pick: input_grid::to_observation(pick, stride),
+            place: input_grid::to_observation(place, stride),
+            rot: Rotations::new(tr.n_rotations()).index(rot_index),
             pick_confidence,
             place_confidence,
-            pick_probs,
-            place_probs,
-            times,
-        })
-    }
-
-    /// Encodes the tokens and decides (times include the text encoding).
-    pub fn act(&self, hwc: &[f32], tokens: &Tensor) -> Result<Decision> {
-        let start = Instant::now();
-        let l = self.encode(tokens)?;
-        let times = StageTimes {
-            encode_text: start.elapsed(),
-            total: start.elapsed(),
-            ..Default::default()
+            pick_probs: input_grid::to_observation_maps(pick_probs, stride),
+            place_probs: input_grid::to_observation_maps(place_probs, stride),
         };
-        let img = self.image_tensor(hwc)?;
-        self.decide(&img, &l, times)
+        Ok((decision, r))
     }
 }
 

@@ -1,14 +1,10 @@
 //! Observations of the tabletop: the top-down colour and height maps (spec `tasks.md` §3),
 //! pixel ↔ world conversion, and pictures for people.
 
-mod observation;
 pub mod picture;
-mod pixel;
 mod topdown;
 mod visual;
 
-pub use observation::{Observation, OBS_CHANNELS};
-pub use pixel::{pixel_to_world, world_to_pixel, Pixel, BOUNDS, OBS_H, OBS_W, PIXEL_SIZE};
 pub use topdown::{
     shade, top_down, top_down_with, Background, RaySampling, SceneItem, TopDown, SAMPLE_REACH,
     SHADING, SUBSAMPLES, TABLE_ALBEDO, TABLE_RENDERED,

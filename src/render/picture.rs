@@ -1,9 +1,8 @@
 //! Pictures of an observation for people: the colour map, the height map as a colour ramp,
 //! and an oblique shaded view built from the two maps. PNG files are written atomically.
 
-use super::pixel::{OBS_H, OBS_W};
-use super::Observation;
 use crate::atomic_file::atomic_write;
+use crate::vocab::{Observation, OBS_H, OBS_W};
 use image::{ImageFormat, Rgb, RgbImage};
 use std::path::Path;
 

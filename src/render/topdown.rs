@@ -4,9 +4,8 @@
 //! Rays are cast per object over the cells its bounding circle covers, so a cell costs nothing
 //! unless something is above it; the table (z = 0, the whole map) is the default surface.
 
-use super::pixel::{BOUNDS, OBS_H, OBS_W, PIXEL_SIZE};
 use super::visual::VisualPart;
-use super::Observation;
+use crate::vocab::{Observation, BOUNDS, OBS_H, OBS_W, PIXEL_SIZE};
 use rapier3d::math::{Pose, Vector};
 use rapier3d::parry::query::Ray;
 

@@ -2,7 +2,7 @@
 
 use super::suction::PrimitiveOutcome;
 use super::world::World;
-use crate::agent::Pose;
+use crate::vocab::Pose;
 use serde::Deserialize;
 
 /// The motion primitive of a task (spec §5.3, §5.5); an action's pick and place poses are the

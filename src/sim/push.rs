@@ -8,7 +8,7 @@
 
 use super::suction::{PrimitiveOutcome, Touch};
 use super::world::{World, RELEASE_MIN_STEPS, SETTLE_BUDGET, TIME_STEP};
-use crate::agent::Pose;
+use crate::vocab::Pose;
 use rapier3d::math::{Pose as RPose, Rotation, Vector};
 use rapier3d::prelude::{ColliderBuilder, RigidBodyBuilder};
 

@@ -8,7 +8,7 @@
 //! Every motion is a fixed number of physics steps (no wall clock).
 
 use super::world::{ObjectId, World, TIME_STEP};
-use crate::agent::Pose;
+use crate::vocab::Pose;
 use rapier3d::math::{Pose as RPose, Vector};
 use rapier3d::prelude::{RigidBodyHandle, RigidBodyType, SphericalJointBuilder};
 

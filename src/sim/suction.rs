@@ -19,7 +19,7 @@
 use super::world::{
     from_rapier, to_rapier, ObjectId, SettleOutcome, World, RELEASE_MIN_STEPS, SETTLE_BUDGET,
 };
-use crate::agent::Pose;
+use crate::vocab::Pose;
 use rapier3d::math::{Pose as RPose, Vector};
 use rapier3d::parry::bounding_volume::BoundingVolume;
 use rapier3d::parry::query::{Ray, ShapeCastOptions};

@@ -2,11 +2,11 @@
 //! top-down renders of the current state (§3).
 
 use super::assets::{self, AssetGeometry};
-use crate::agent::Pose;
 use crate::render::{
-    top_down, top_down_with, Background, Observation, RaySampling, SceneItem, TopDown, VisualPart,
-    OBS_H, OBS_W,
+    top_down, top_down_with, Background, RaySampling, SceneItem, TopDown, VisualPart,
 };
+use crate::vocab::Pose;
+use crate::vocab::{Observation, OBS_H, OBS_W};
 use rapier3d::math::{Pose as RPose, Rotation, Vector};
 use rapier3d::prelude::{
     CoefficientCombineRule, ColliderBuilder, ColliderHandle, PhysicsWorld, RigidBodyBuilder,
@@ -530,7 +530,7 @@ impl World {
 
     /// The scripted expert's exact top-down map (spec §2.2) over the task bounds (z < 0.30):
     /// one ray per cell at the cell's lower corner, so every cell an object owns is a point on
-    /// that object's top ([`crate::render::pixel_to_world`] of the cell, at its height).
+    /// that object's top ([`crate::vocab::pixel_to_world`] of the cell, at its height).
     pub fn oracle_map(&self) -> TopDown {
         self.top_down_with(TASK_Z_MAX, Background::Table, RaySampling::Corner)
     }
@@ -538,9 +538,9 @@ impl World {
     /// The cells (`row · OBS_W + col`, increasing) the scripted expert draws a pick from when it
     /// picks the object owning cell `px` in [`Self::oracle_map`] (that object's visible top);
     /// empty when no object owns `px`. This is the soft pick label of the expert's action.
-    pub fn pick_cells(&self, px: crate::render::Pixel) -> Vec<u32> {
+    pub fn pick_cells(&self, px: crate::vocab::Pixel) -> Vec<u32> {
         let map = self.oracle_map();
-        let k = px.row * crate::render::OBS_W + px.col;
+        let k = px.row * crate::vocab::OBS_W + px.col;
         match map.owner.get(k).copied().flatten() {
             Some(id) => (0..map.owner.len() as u32)
                 .filter(|&i| map.owner[i as usize] == Some(id))

@@ -1,6 +1,6 @@
 //! Pose algebra on [`Pose`] (position + xyzw quaternion) through nalgebra isometries.
 
-use crate::agent::Pose;
+use crate::vocab::Pose;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 pub fn to_iso(p: &Pose) -> Isometry3<f64> {

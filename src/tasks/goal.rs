@@ -1,8 +1,8 @@
 //! Goal records and the reward bookkeeping shared by all tasks (spec `tasks.md` §7.1, §7.4).
 
 use super::metric::{points_in_zone, pose_matches};
-use crate::agent::Pose;
 use crate::sim::{ObjectId, World};
+use crate::vocab::Pose;
 use std::collections::VecDeque;
 
 /// An object a goal is about.

@@ -1,7 +1,7 @@
 //! The two reward metrics of the common engine (spec `tasks.md` §7.2, §7.3).
 
 use super::frames::{apply, compose, invert, planar_distance, yaw_of};
-use crate::agent::Pose;
+use crate::vocab::Pose;
 
 /// Spacing of zone sample points.
 const POINT_SPACING: f64 = 0.02;

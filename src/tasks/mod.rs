@@ -36,8 +36,8 @@ pub use split::{split_seeds, Split, FIRST_TEST_SEED};
 pub use template::{Template, TemplateError};
 pub use variant_task::VariantTask;
 
-use crate::agent::Action;
 use crate::sim::{ObjectId, World};
+use crate::vocab::Action;
 
 /// Slot values of a goal: placeholder name → text (`{"colors": "blue and yellow"}`).
 pub type Slots = BTreeMap<String, String>;

@@ -2,14 +2,12 @@
 
 use super::frames::{compose, distance, invert, yaw_only};
 use super::goal::Goal;
-use crate::agent::{Action, Pose};
-use crate::render::{pixel_to_world, world_to_pixel, Pixel, OBS_W};
 use crate::sim::World;
+use crate::vocab::{pixel_to_world, world_to_pixel, Pixel, OBS_W};
+use crate::vocab::{Action, Pose, Rotations};
 use rand::Rng;
 
 /// Number of discrete place rotations of the action interface (§4).
-pub const N_ROTATIONS: usize = 36;
-
 /// The expert's action for the current goal, or `None` when no candidate object is visible.
 pub fn expert_action<R: Rng>(goal: &Goal, world: &World, rng: &mut R) -> Option<Action> {
     let n = goal.objects.len();
@@ -71,7 +69,7 @@ pub fn expert_action<R: Rng>(goal: &Goal, world: &World, rng: &mut R) -> Option<
             place,
             pick_px,
             place_px,
-            rot_index: rotation_index(&pick, &place),
+            rot: Rotations::EXPERT.of_pair(&pick, &place),
             pick_confidence: 1.0,
             place_confidence: 1.0,
         });
@@ -81,26 +79,9 @@ pub fn expert_action<R: Rng>(goal: &Goal, world: &World, rng: &mut R) -> Option<
 
 /// Discrete rotation label of an expert action (§4): θ = yaw(pick) − yaw(place), rounded to
 /// 10° steps, modulo 36.
-pub fn rotation_index(pick: &Pose, place: &Pose) -> usize {
-    let theta = pick.yaw() - place.yaw();
-    let step = 2.0 * std::f64::consts::PI / N_ROTATIONS as f64;
-    ((theta / step).round() as i64).rem_euclid(N_ROTATIONS as i64) as usize
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn rotation_label_is_minus_place_yaw() {
-        let pick = Pose::from_yaw([0.5, 0.0, 0.0], 0.0);
-        let place = Pose::from_yaw([0.5, 0.0, 0.0], -30f64.to_radians());
-        assert_eq!(rotation_index(&pick, &place), 3);
-        let place = Pose::from_yaw([0.5, 0.0, 0.0], 30f64.to_radians());
-        assert_eq!(rotation_index(&pick, &place), 33);
-        let place = Pose::from_yaw([0.5, 0.0, 0.0], 0.0);
-        assert_eq!(rotation_index(&pick, &place), 0);
-    }
 
     #[test]
     fn place_pose_keeps_the_grasp_offset() {
@@ -166,7 +147,7 @@ mod tests {
             Some(far),
             "farthest first"
         );
-        assert_eq!(a.rot_index, rotation_index(&a.pick, &a.place));
+        assert_eq!(a.rot, Rotations::EXPERT.of_pair(&a.pick, &a.place));
         let out = w.pick_place(&a.pick, &a.place);
         assert_eq!(out.picked, Some(far));
         assert!(goal.object_matches(1, &w.pose(far), 0), "{:?}", w.pose(far));

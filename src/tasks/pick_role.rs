@@ -93,10 +93,11 @@ impl fmt::Display for ObjectLabel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::{Action, Agent, AgentError, Pose};
+    use crate::agent::{Agent, AgentError};
     use crate::episode::{run_episode, run_prepared_episode, EpisodeOptions, Policy, StepRecord};
-    use crate::render::{pixel_to_world, Observation, Pixel, OBS_W};
     use crate::tasks::{make_task_in, task_names, Split, Task};
+    use crate::vocab::{pixel_to_world, Observation, Pixel, OBS_W};
+    use crate::vocab::{Action, Pose};
 
     /// One variant of each family.
     const FAMILIES: [&str; 3] = [
@@ -119,7 +120,7 @@ mod tests {
                 place: pick,
                 pick_px: Pixel::new(0, 0),
                 place_px: Pixel::new(0, 0),
-                rot_index: 0,
+                rot: crate::vocab::Rotations::EXPERT.index(0),
                 pick_confidence: 1.0,
                 place_confidence: 1.0,
             })

@@ -1,8 +1,8 @@
 //! Random collision-free poses and random sizes for scene generation (spec `tasks.md` §6.1, §6.2).
 
-use crate::agent::Pose;
-use crate::render::{pixel_to_world, Pixel, OBS_H, OBS_W, PIXEL_SIZE};
 use crate::sim::World;
+use crate::vocab::Pose;
+use crate::vocab::{pixel_to_world, Pixel, OBS_H, OBS_W, PIXEL_SIZE};
 use rand::Rng;
 
 /// Each dimension uniform in `[min, max)` (equal bounds give that value).

@@ -5,8 +5,8 @@ use super::families::{builder_for, SceneBuilder, SceneContext};
 use super::goal::Progress;
 use super::oracle::expert_action;
 use super::{Slots, Split, Task, TaskError};
-use crate::agent::Action;
 use crate::sim::{ObjectId, World};
+use crate::vocab::Action;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

@@ -3,10 +3,10 @@
 //! each with paraphrased captions; and two-object scenes (a block beside a bowl, two blocks)
 //! with the tasks' instructions as captions, so the sentence feature must keep both colours.
 
-use crate::agent::Pose;
-use crate::render::{world_to_pixel, OBS_H, OBS_W};
 use crate::sim::World;
 use crate::tasks::palette;
+use crate::vocab::Pose;
+use crate::vocab::{world_to_pixel, OBS_H, OBS_W};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::{BTreeMap, HashSet};

@@ -24,8 +24,13 @@ pub fn run_bytes(cfg: &ModelConfig, batch: usize, cache_bytes: u64) -> u64 {
     cache_bytes + s + s.saturating_mul(batch as u64)
 }
 
-/// Physical memory of this machine (`MemTotal`), where the OS reports it.
-pub use crate::model::profile::physical_bytes;
+/// Physical memory of this machine (`MemTotal` of `/proc/meminfo`), where the OS reports it.
+pub fn physical_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = s.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
 
 #[cfg(test)]
 mod tests {

@@ -3,10 +3,10 @@
 //! seeded choice of which record each step trains on.
 
 use super::TrainError;
-use crate::agent::Pose;
 use crate::data::augment::random_transform;
 use crate::data::{Dataset, EpisodeData};
-use crate::render::{world_to_pixel, Pixel, OBS_H, OBS_W};
+use crate::vocab::{world_to_pixel, Pixel, OBS_H, OBS_W};
+use crate::vocab::{Pose, Rotations};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::HashMap;
@@ -30,15 +30,6 @@ pub struct Sample {
     pub origin: (String, u64, usize),
 }
 
-/// The place rotation label of a pick and a place pose among `n_rotations`:
-/// `round((θ_place − θ_pick)/(2π/R)) mod R` with θ = −yaw, the original's p1_theta − p0_theta
-/// (so the label is relative to the pick).
-pub fn rotation_label(pick: &Pose, place: &Pose, n_rotations: usize) -> usize {
-    let theta = pick.yaw() - place.yaw();
-    let step = std::f64::consts::TAU / n_rotations as f64;
-    ((theta / step).round() as i64).rem_euclid(n_rotations as i64) as usize
-}
-
 /// Labels of record `t` of an episode (unaugmented).
 pub fn sample_from(ep: &EpisodeData, t: usize, n_rotations: usize) -> Result<Sample, TrainError> {
     let (Some(obs), Some(action), Some(instr)) = (
@@ -57,7 +48,9 @@ pub fn sample_from(ep: &EpisodeData, t: usize, n_rotations: usize) -> Result<Sam
         instruction: instr.clone(),
         pick: px(&action.pick),
         place: px(&action.place),
-        rot: rotation_label(&action.pick, &action.place, n_rotations),
+        rot: Rotations::new(n_rotations)
+            .of_pair(&action.pick, &action.place)
+            .k,
         pick_cells: ep.pick_cells.as_ref().and_then(|c| c.get(t)).cloned(),
         origin: (ep.task.clone(), ep.seed, t),
     })

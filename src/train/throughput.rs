@@ -99,7 +99,7 @@ pub fn measure(model: ModelConfig, batch: usize, steps: usize) -> Result<TrainTi
     if let Some(b) = batches.next() {
         trainer.train_batch(b)?;
     }
-    let cpu0 = crate::model::profile::process_cpu_time();
+    let cpu0 = crate::diagnostics::process::process_cpu_time();
     let t = Instant::now();
     gemm::start_counting();
     for b in batches {
@@ -107,7 +107,7 @@ pub fn measure(model: ModelConfig, batch: usize, steps: usize) -> Result<TrainTi
     }
     let (mm_s, macs) = gemm::stop_counting();
     let wall = t.elapsed().as_secs_f64();
-    let cpu = crate::model::profile::process_cpu_time()
+    let cpu = crate::diagnostics::process::process_cpu_time()
         .zip(cpu0)
         .map(|(b, a)| (b - a).as_secs_f64());
     Ok(TrainTiming {

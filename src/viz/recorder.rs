@@ -5,8 +5,9 @@
 use super::error::VizError;
 use super::gif::write_gif;
 use super::step::{step_picture, write_png, StepCaption};
-use crate::agent::{Action, Affordances};
-use crate::render::Observation;
+use crate::agent::Affordances;
+use crate::vocab::Action;
+use crate::vocab::Observation;
 use image::RgbImage;
 use std::path::{Path, PathBuf};
 
@@ -114,8 +115,8 @@ impl EpisodeRecorder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::Pose;
-    use crate::render::Pixel;
+    use crate::vocab::Pixel;
+    use crate::vocab::Pose;
 
     #[test]
     fn writes_a_png_per_step_and_a_gif() {
@@ -127,7 +128,7 @@ mod tests {
             place: Pose::from_yaw([0.6, 0.0, 0.0], 1.0),
             pick_px: Pixel::new(100, 50),
             place_px: Pixel::new(200, 90),
-            rot_index: 0,
+            rot: crate::vocab::Rotations::EXPERT.index(0),
             pick_confidence: 1.0,
             place_confidence: 1.0,
         };

@@ -7,9 +7,10 @@ use super::error::VizError;
 use super::font;
 use super::heatmap::overlay_heatmap;
 use super::marks::{draw_marks, ActionMarks};
-use crate::agent::{Action, Affordances};
+use crate::agent::Affordances;
 use crate::atomic_file::atomic_write;
-use crate::render::{Observation, Pixel, OBS_H, OBS_W};
+use crate::vocab::Action;
+use crate::vocab::{Observation, Pixel, OBS_H, OBS_W};
 use image::RgbImage;
 use plotters::prelude::*;
 use std::path::Path;
@@ -242,7 +243,7 @@ pub fn write_png(path: &Path, img: &RgbImage) -> Result<(), VizError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::Pose;
+    use crate::vocab::Pose;
 
     fn action() -> Action {
         Action {
@@ -250,7 +251,7 @@ mod tests {
             place: Pose::from_yaw([0.6, 0.1, 0.02], 0.3),
             pick_px: Pixel::new(160, 80),
             place_px: Pixel::new(192, 112),
-            rot_index: 1,
+            rot: crate::vocab::Rotations::EXPERT.index(1),
             pick_confidence: 1.0,
             place_confidence: 1.0,
         }

@@ -75,7 +75,7 @@ fn tokenizer_build_command() {
 
 #[test]
 fn clip_timings_for_cliport_bench() {
-    let t = cliport::clip::bench::clip_timings(1).expect("timings");
+    let t = cliport::diagnostics::clip_bench::clip_timings(1).expect("timings");
     assert_eq!(t.runs, 1);
     for (name, d) in [
         ("encode_text", t.encode_text),

@@ -11,7 +11,7 @@ use cliport::model::warp::{Rotation, WarpTable};
 use cliport::model::{
     BnMode, Cliport, Decision, EncodedInstruction, ModelConfig, TransportFeatures,
 };
-use cliport::render::Pixel;
+use cliport::vocab::Pixel;
 use std::collections::HashMap;
 use std::sync::OnceLock;
 
@@ -544,16 +544,15 @@ fn act_matches_the_reference_poses() {
     let d = Decision {
         pick,
         place,
-        rot_index,
+        rot: cliport::Rotations::EXPERT.index(rot_index),
         pick_confidence,
         place_confidence,
         pick_probs,
         place_probs,
-        times: Default::default(),
     };
     println!(
         "act(): pick {:?} place {:?} rot {} conf {} {}",
-        d.pick, d.place, d.rot_index, d.pick_confidence, d.place_confidence
+        d.pick, d.place, d.rot.k, d.pick_confidence, d.place_confidence
     );
     let px = |v: &serde_json::Value| {
         [
@@ -564,8 +563,13 @@ fn act_matches_the_reference_poses() {
     assert_eq!([d.pick.row, d.pick.col], px(&act["pick"]));
     assert_eq!([d.place.row, d.place.col], px(&act["place"]));
     let theta = act["place"][2].as_f64().unwrap();
-    assert!((d.rot_index as f64 * std::f64::consts::TAU / 36.0 - theta).abs() < 1e-9);
-    let a = cliport::agent::decision_to_action(&d, &hwc, 36);
+    assert!((d.rot.k as f64 * std::f64::consts::TAU / 36.0 - theta).abs() < 1e-9);
+    // The observation behind the fixture's image: its height channel (channel 3 of 6).
+    let obs = cliport::Observation {
+        color: vec![0; hwc.len() / 2],
+        height: hwc.chunks(6).map(|c| c[3]).collect(),
+    };
+    let a = cliport::agent::decision_to_action(&d, &obs);
     let close = |x: &[f64], y: &serde_json::Value| {
         x.iter()
             .enumerate()

@@ -2,11 +2,11 @@
 //! along one side of a three-sided square, end to end.
 
 use super::{Scene, SceneBuilder, SceneContext};
-use crate::agent::Pose;
 use crate::sim::World;
 use crate::tasks::frames::apply;
 use crate::tasks::goal::{Goal, GoalObject, Metric, DEFAULT_ROT_EPS};
 use crate::tasks::{fill_template, random_pose, Slots};
+use crate::vocab::Pose;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;

@@ -2,12 +2,12 @@
 //! kitting pieces into their own holes of a kit, one piece per instruction.
 
 use super::{requested_colour, requested_shape, rgb, Scene, SceneBuilder, SceneContext};
-use crate::agent::Pose;
 use crate::sim::World;
 use crate::tasks::config::VariantConfig;
 use crate::tasks::frames::apply;
 use crate::tasks::goal::{Goal, GoalObject, Metric, DEFAULT_POS_EPS, DEFAULT_ROT_EPS};
 use crate::tasks::{fill_template, palette, random_pose, Slots, Split, TaskError};
+use crate::vocab::Pose;
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

@@ -1,12 +1,12 @@
 //! packing-boxes-pairs (spec `tasks.md` §11.2): boxes of one or two colours into the brown box.
 
 use super::{requested_colours, rgb, Scene, SceneBuilder, SceneContext};
-use crate::agent::Pose;
 use crate::sim::World;
 use crate::tasks::frames::compose;
 use crate::tasks::goal::{Goal, GoalObject, Metric};
 use crate::tasks::language::join_colours;
 use crate::tasks::{kd_partition, palette, random_pose, random_size, zone_points, Slots};
+use crate::vocab::Pose;
 use rand::seq::index::sample;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

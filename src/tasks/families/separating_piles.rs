@@ -2,11 +2,11 @@
 //! small blocks into the named one of two coloured squares with the spatula.
 
 use super::{requested_colour, rgb, Scene, SceneBuilder, SceneContext};
-use crate::agent::Pose;
 use crate::sim::World;
 use crate::tasks::config::VariantConfig;
 use crate::tasks::goal::{Goal, GoalObject, Metric};
 use crate::tasks::{fill_template, random_pose, zone_points, Slots, Split, TaskError};
+use crate::vocab::Pose;
 use rand::seq::index::sample;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

@@ -2,13 +2,13 @@
 //! stacked into a 3-2-1 pyramid on a three-plate stand, one block per instruction.
 
 use super::{requested_colour, rgb, Scene, SceneBuilder, SceneContext};
-use crate::agent::Pose;
 use crate::sim::World;
 use crate::tasks::config::VariantConfig;
 use crate::tasks::frames::apply;
 use crate::tasks::goal::{Goal, GoalObject, Metric, DEFAULT_POS_EPS, DEFAULT_ROT_EPS};
 use crate::tasks::language::colour_words;
 use crate::tasks::{fill_template, random_pose, Slots, Split, TaskError};
+use crate::vocab::Pose;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;

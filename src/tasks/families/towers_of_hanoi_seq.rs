@@ -2,13 +2,13 @@
 //! three-rod stand moved from the lighter brown side to the darker one, one move per instruction.
 
 use super::{requested_colour, rgb, Scene, SceneBuilder, SceneContext};
-use crate::agent::Pose;
 use crate::sim::assets::{HANOI_ROD, HANOI_ROD_Y};
 use crate::sim::World;
 use crate::tasks::config::VariantConfig;
 use crate::tasks::frames::apply;
 use crate::tasks::goal::{Goal, GoalObject, Metric, DEFAULT_POS_EPS, DEFAULT_ROT_EPS};
 use crate::tasks::{fill_template, random_pose, Slots, Split, TaskError};
+use crate::vocab::Pose;
 use rand::seq::index::sample;
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;

@@ -1,11 +1,8 @@
 //! Timings of the CLIP stages for `cliport bench` (the criterion bench `benches/clip.rs` times
 //! the same calls): RN50 on formula weights, one prompt, one 320×320 image.
 
-use super::config::ClipConfig;
-use super::error::ClipError;
-use super::model::Clip;
-use super::tokenizer::ClipTokenizer;
 use crate::checkpoint::FormulaBackend;
+use crate::clip::{Clip, ClipConfig, ClipError, ClipTokenizer};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use std::time::{Duration, Instant};
@@ -35,7 +32,7 @@ pub fn formula_rn50() -> Result<Clip, ClipError> {
     let vb = VarBuilder::from_backend(Box::new(FormulaBackend::new()), DType::F32, Device::Cpu);
     Ok(Clip::new(
         &ClipConfig::rn50(),
-        vb.pp(super::source::DEFAULT_CKPT_PREFIX),
+        vb.pp(crate::clip::DEFAULT_CKPT_PREFIX),
     )?)
 }
 

@@ -31,11 +31,6 @@ pub fn rss_bytes() -> Option<u64> {
     proc_kb("/proc/self/status", "VmRSS:")
 }
 
-/// Physical memory of this machine (`MemTotal`), in bytes.
-pub fn physical_bytes() -> Option<u64> {
-    proc_kb("/proc/meminfo", "MemTotal:")
-}
-
 #[cfg(test)]
 mod tests {
     #[test]

@@ -1,6 +1,5 @@
-//! The pick-and-place action (spec `tasks.md` §4).
+//! A rigid pose: position and unit quaternion (spec `tasks.md` §4).
 
-use crate::render::Pixel;
 use serde::{Deserialize, Serialize};
 
 /// A position (x, y, z in metres) and a quaternion written (x, y, z, w).
@@ -25,19 +24,4 @@ impl Pose {
         let [x, y, z, w] = self.rotation;
         (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
     }
-}
-
-/// One pick and one place. `pick_px`/`place_px` are heightmap cells; `rot_index` k ∈ 0..n_rot
-/// gives θ = k·2π/n_rot and the place pose carries a yaw of −θ.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Action {
-    pub pick: Pose,
-    pub place: Pose,
-    pub pick_px: Pixel,
-    pub place_px: Pixel,
-    pub rot_index: usize,
-    /// The policy's probability of its pick (1.0 for the scripted expert).
-    pub pick_confidence: f32,
-    /// The policy's probability of its place (1.0 for the scripted expert).
-    pub place_confidence: f32,
 }
