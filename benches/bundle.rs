@@ -6,6 +6,7 @@
 //! `RAYON_NUM_THREADS` says otherwise, so it times what `cliport run` does.
 
 use cliport::eval::{build_agent, preferred_op_threads, AgentSpec, DEFAULT_BUNDLE};
+use cliport::render::WorldView;
 use criterion::Criterion;
 
 fn main() {

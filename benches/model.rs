@@ -11,8 +11,8 @@ use candle_core::Module;
 use candle_core::{Device, Tensor};
 use cliport::diagnostics::process::{peak_rss_bytes, process_cpu_time, rss_bytes};
 use cliport::diagnostics::profile_decide;
-use cliport::model::conv::Conv2d;
 use cliport::model::{Cliport, ModelConfig};
+use cliport::nn::conv::Conv2d;
 use cliport::vocab::Pixel;
 use criterion::Criterion;
 

@@ -1,6 +1,7 @@
 //! Speed of the tabletop stages: building and settling a scene, one observation render, one
 //! suction pick-and-place (with its settle). `cargo bench --bench tabletop`.
 
+use cliport::render::WorldView;
 use cliport::sim::{ObjectId, World};
 use cliport::vocab::Pose;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};

@@ -2,6 +2,7 @@
 //! pick-and-place step, a whole expert episode (`cargo bench --bench tasks`).
 
 use cliport::episode::{run_episode, EpisodeOptions, Policy};
+use cliport::render::WorldView;
 use cliport::sim::World;
 use cliport::tasks::{make_task_in, task_names, Split};
 use criterion::{criterion_group, criterion_main, Criterion};

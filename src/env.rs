@@ -2,6 +2,7 @@
 //! their own loop (`reset` → `observe` → `step(action)` → reward / done). The commands use the
 //! whole-episode loop of [`crate::episode`]; both rest on the same `Task` and `World` calls.
 
+use crate::render::WorldView;
 use crate::sim::World;
 use crate::tasks::{make_task_in, Split, Task, TaskError};
 use crate::vocab::Action;

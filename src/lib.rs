@@ -22,6 +22,7 @@
 pub mod agent;
 pub mod allocator;
 pub mod atomic_file;
+pub mod bundle;
 pub mod checkpoint;
 pub mod clip;
 pub mod data;
@@ -32,6 +33,7 @@ pub mod episode;
 #[cfg(feature = "eval")]
 pub mod eval;
 pub mod model;
+pub mod nn;
 pub mod render;
 pub mod sim;
 pub mod tasks;

@@ -1,5 +1,6 @@
 //! Renderer conventions (spec §3.2–§3.4) and fidelity against the original's observations.
 
+use cliport::render::WorldView;
 use cliport::render::{shade, Background, RaySampling, TABLE_RENDERED};
 use cliport::sim::{World, OBS_Z_MAX};
 use cliport::vocab::Pose;

@@ -1,5 +1,6 @@
 //! Simulator behaviour: settling, the suction primitive, determinism.
 
+use cliport::render::WorldView;
 use cliport::sim::{ObjectKind, Touch, World, KIT_SHAPE_COUNT};
 use cliport::vocab::Pose;
 

@@ -5,6 +5,7 @@
 use cliport::data::{episode_file_name, write_episode, EpisodeData};
 use cliport::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
 use cliport::model::ModelConfig;
+use cliport::render::WorldView;
 use cliport::tasks::{make_task_in, split_seeds, Split};
 use cliport::train::{AdamWParams, ClipSource, DemoPool, PickLabel, TrainSettings, Trainer};
 use std::path::Path;
@@ -122,7 +123,7 @@ fn assert_same_weights(a: &Trainer, b: &Trainer, tol: f32) {
     );
     assert_eq!(wa.len(), wb.len());
     for (k, ta) in &wa {
-        let d = cliport::diagnostics::compare::max_abs_diff(ta, &wb[k]).unwrap();
+        let d = cliport::nn::compare::max_abs_diff(ta, &wb[k]).unwrap();
         assert!(d <= tol, "{k} differs by {d}");
     }
 }
@@ -213,7 +214,7 @@ fn a_run_can_start_from_another_runs_weights() {
     let wf = fresh.store().trained_state().unwrap();
     assert!(wa
         .iter()
-        .any(|(k, t)| cliport::diagnostics::compare::max_abs_diff(t, &wf[k]).unwrap() > 0.0));
+        .any(|(k, t)| cliport::nn::compare::max_abs_diff(t, &wf[k]).unwrap() > 0.0));
     let mut wider = s.clone();
     wider.model.n_rotations = 4;
     let err = Trainer::init_from(wider, tmp.path(), &ckpt).err().unwrap();
@@ -375,13 +376,13 @@ fn export_averages_checkpoints_of_one_network_and_refuses_others() {
     let mut moved = 0;
     for (k, t) in &ma {
         let mean = ((&m1[k] + &m2[k]).unwrap() / 2.0).unwrap();
-        let d = cliport::diagnostics::compare::max_abs_diff(t, &mean).unwrap();
+        let d = cliport::nn::compare::max_abs_diff(t, &mean).unwrap();
         assert!(d <= 1e-6, "{k}: {d}");
-        let step = cliport::diagnostics::compare::max_abs_diff(&m1[k], &m2[k]).unwrap();
+        let step = cliport::nn::compare::max_abs_diff(&m1[k], &m2[k]).unwrap();
         if step > 1e-4 {
             // The mean sits half a step from either checkpoint.
             moved += 1;
-            let to_first = cliport::diagnostics::compare::max_abs_diff(t, &m1[k]).unwrap();
+            let to_first = cliport::nn::compare::max_abs_diff(t, &m1[k]).unwrap();
             assert!(
                 to_first >= step / 4.0,
                 "{k}: not the mean ({to_first} of {step})"
@@ -488,8 +489,8 @@ fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
                 mean = (mean + &one[name]).unwrap();
             }
             let mean = (mean / 4.0).unwrap();
-            let scale = cliport::diagnostics::compare::max_abs(&mean).unwrap();
-            let d = cliport::diagnostics::compare::max_abs_diff(g, &mean).unwrap();
+            let scale = cliport::nn::compare::max_abs(&mean).unwrap();
+            let d = cliport::nn::compare::max_abs_diff(g, &mean).unwrap();
             rows.push((name.clone(), d, scale));
         }
         // The whole gradient within 1e-5 relative; and every tensor whose gradient is not
@@ -521,7 +522,7 @@ fn a_batch_gradient_is_the_mean_of_single_sample_gradients() {
         // The samples differ, so the single gradients differ (the comparison can fail).
         // (The tensor with the largest gradient: some tensors get none from some samples.)
         let name = &rows.iter().max_by(|a, b| a.2.total_cmp(&b.2)).unwrap().0;
-        let d = cliport::diagnostics::compare::max_abs_diff(&singles[0][name], &singles[1][name]);
+        let d = cliport::nn::compare::max_abs_diff(&singles[0][name], &singles[1][name]);
         assert!(
             d.unwrap() > 0.0,
             "{name}: samples 0 and 1 give the same gradient"
@@ -548,11 +549,11 @@ fn a_sharded_batch_has_the_gradient_of_a_single_pass() {
     assert_eq!(single.len(), sharded.len());
     let global = single
         .values()
-        .map(|g| cliport::diagnostics::compare::max_abs(g).unwrap())
+        .map(|g| cliport::nn::compare::max_abs(g).unwrap())
         .fold(0f32, f32::max);
     let worst = single
         .iter()
-        .map(|(k, g)| cliport::diagnostics::compare::max_abs_diff(g, &sharded[k]).unwrap())
+        .map(|(k, g)| cliport::nn::compare::max_abs_diff(g, &sharded[k]).unwrap())
         .fold(0f32, f32::max);
     assert!(
         global > 0.0 && worst <= 1e-5 * global,
@@ -561,7 +562,7 @@ fn a_sharded_batch_has_the_gradient_of_a_single_pass() {
     // A shard alone is not the batch (the comparison can fail).
     let off = single
         .iter()
-        .map(|(k, g)| cliport::diagnostics::compare::max_abs_diff(g, &half[k]).unwrap())
+        .map(|(k, g)| cliport::nn::compare::max_abs_diff(g, &half[k]).unwrap())
         .fold(0f32, f32::max);
     assert!(
         off > 1e-3 * global,

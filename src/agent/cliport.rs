@@ -10,9 +10,7 @@ use crate::vocab::{pixel_to_world, Action, Observation, Pixel, Pose, OBS_W};
 use candle_core::Tensor;
 use std::path::Path;
 
-pub use crate::model::load::BUNDLE_WEIGHTS;
-/// The CLIP tokenizer of a bundle folder (the bundled one is used when it is absent).
-pub const BUNDLE_TOKENIZER: &str = "tokenizer.json";
+pub use crate::bundle::{BUNDLE_TOKENIZER, BUNDLE_WEIGHTS};
 
 /// A CLIPort policy: the network, the CLIP tokenizer and the last act's affordances.
 pub struct CliportAgent {

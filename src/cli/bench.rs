@@ -3,6 +3,7 @@
 
 use clap::Args;
 use cliport::episode::{run_episode, EpisodeOptions, Policy};
+use cliport::render::WorldView;
 use cliport::sim::World;
 use cliport::tasks::{make_task_in, split_seeds, task_names, Split};
 use indicatif::ProgressBar;

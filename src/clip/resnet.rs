@@ -11,8 +11,8 @@
 //! frozen tower uses afterwards.
 
 use super::config::ClipConfig;
-use crate::model::im2col;
-use crate::model::norm::{batch_statistics, BatchNorm2d};
+use crate::nn::im2col;
+use crate::nn::norm::{batch_statistics, BatchNorm2d};
 use candle_core::{DType, Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use std::sync::{Arc, Mutex};
@@ -78,7 +78,7 @@ impl TrainBn {
 /// A bias-free convolution followed by an eval-mode BatchNorm, folded into one conv with bias.
 ///
 /// The frozen tower (no gradient tracked, f32 on the CPU) runs the model's inference
-/// convolutions ([`crate::model::im2col`]): 1×1 ones as matrix products, the others on a
+/// convolutions ([`crate::nn::im2col`]): 1×1 ones as matrix products, the others on a
 /// banded im2col, the folded bias added as the result is written. A tower being trained
 /// keeps differentiable candle ops: stride-1 1×1 convolutions and 3×3 ones with ≥ 64 input
 /// channels as one matrix product (`[O, k²·C] × [k²·C, H·W]`, the 3×3 case on an explicit
@@ -156,7 +156,7 @@ impl ConvBn {
         let (b, c, h, w) = x.dims4()?;
         let o = self.weight.dim(0)?;
         #[cfg(feature = "diagnostics")]
-        crate::diagnostics::work::count_conv_on((b, c, h, w), o, self.k, self.stride, self.padding);
+        crate::nn::work::count_conv_on((b, c, h, w), o, self.k, self.stride, self.padding);
         if self.frozen_path(x) {
             let w_mat = self.weight.reshape((o, c * self.k * self.k))?;
             let bias = self.bias.as_ref();

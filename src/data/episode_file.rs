@@ -428,6 +428,9 @@ pub fn parse_episode(path: &Path, buf: &[u8]) -> Result<EpisodeData, DataError> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::agent::fixed::Fixed;
+    use crate::episode::{run_episode, EpisodeOptions, Policy};
+    use crate::tasks::{make_task_in, Split};
 
     fn sample_episode() -> EpisodeData {
         let mut obs = Observation::empty();
@@ -502,5 +505,77 @@ mod tests {
             e.contains("junk.safetensors") && e.contains("not a cliport episode"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn relabelling_labels_every_state_and_breaks_a_repeat_with_the_expert() {
+        let mut task = make_task_in("packing-boxes-pairs-seen-colors", Split::Train).unwrap();
+        let opts = EpisodeOptions {
+            max_steps: Some(5),
+            ..Default::default()
+        };
+        let corner = Pixel::new(3, 3);
+        let mut agent = Fixed {
+            pick: corner,
+            rot: crate::vocab::Rotations::EXPERT.index(0),
+        };
+        let mut steps = Vec::new();
+        let r = run_episode(
+            task.as_mut(),
+            0,
+            Policy::Relabel(&mut agent),
+            &opts,
+            &mut |s, _| steps.push(s.clone()),
+        )
+        .unwrap();
+        // The agent misses; the expert then acts once on the unchanged scene; and so on.
+        let by_agent: Vec<bool> = steps.iter().map(|s| s.action.pick_px == corner).collect();
+        assert_eq!(by_agent, [true, false, true, false, true]);
+        assert_eq!(r.missed_picks, 3);
+        for s in &steps {
+            let label = s.expert.as_ref().expect("every state is labelled");
+            assert_ne!(label.pick_px, corner);
+            if s.action.pick_px != corner {
+                assert_eq!(&s.action, label, "the expert acts with its label");
+                assert!(
+                    s.outcome.picked.is_some(),
+                    "the expert's pick holds a block"
+                );
+            }
+        }
+        let changed = |a: &Observation, b: &Observation| {
+            a.height
+                .iter()
+                .zip(&b.height)
+                .filter(|(x, y)| (*x - *y).abs() > 0.002)
+                .count()
+        };
+        // (Settling may nudge a cell or two.)
+        assert!(
+            changed(&steps[0].obs, &steps[1].obs) < 10,
+            "a missed pick leaves the scene as it was"
+        );
+        assert!(
+            changed(&steps[1].obs, &steps[2].obs) > 50,
+            "the expert's action moves a block"
+        );
+
+        // Stored: the labels of steps 0, 2 and 4; step 1 repeats step 0's scene.
+        let ep = EpisodeData::from_relabelled_run("train", steps.clone(), &r);
+        assert_eq!(ep.steps(), 3);
+        for (k, i) in [0, 2, 4].into_iter().enumerate() {
+            assert!(ep.observations[k] == steps[i].obs);
+            assert_eq!(Some(&ep.actions[k]), steps[i].expert.as_ref());
+            assert_eq!(ep.instructions[k], steps[i].instruction);
+        }
+        assert!(ep.observations[3] == r.final_observation);
+        assert_eq!(ep.total_reward, r.total_reward);
+
+        // The other policies label nothing.
+        let r = run_episode(task.as_mut(), 0, Policy::Oracle, &opts, &mut |s, _| {
+            assert!(s.expert.is_none())
+        })
+        .unwrap();
+        assert!(r.steps > 0);
     }
 }

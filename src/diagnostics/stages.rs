@@ -1,10 +1,10 @@
 //! Per-stage time and multiply-adds of one act() (`cliport bench --stages model`): the profiler's
-//! [`Meter`] reads the wall clock and the per-thread multiply-add counter ([`super::work`])
+//! [`Meter`] reads the wall clock and the per-thread multiply-add counter ([`crate::nn::work`])
 //! around each stage of the same `decide_metered` a plain act runs unmetered.
 
 use super::process::process_cpu_time;
-use super::work::counted;
 use crate::model::{Cliport, Decision, EncodedInstruction, Meter, Readings};
+use crate::nn::work::counted;
 use candle_core::{Result, Tensor};
 use std::time::{Duration, Instant};
 
@@ -22,7 +22,7 @@ pub struct StageTimes {
     pub total: Duration,
     /// Process CPU time (all threads) of the whole act, where the OS reports it.
     pub cpu_total: Duration,
-    /// Multiply-adds of the convolutions of each stream ([`super::work`]).
+    /// Multiply-adds of the convolutions of each stream ([`crate::nn::work`]).
     pub macs: StageMacs,
 }
 

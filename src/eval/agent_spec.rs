@@ -4,38 +4,10 @@ use super::error::EvalError;
 use crate::agent::{Agent, CliportAgent};
 use std::path::{Path, PathBuf};
 
-pub use crate::agent::{BUNDLE_TOKENIZER, BUNDLE_WEIGHTS};
-pub use crate::model::load::BUNDLE_CONFIG;
-/// The folder under `weights/` that holds the shipped bundle (what `cliport run` uses when no
-/// weights are named).
-pub const DEFAULT_BUNDLE: &str = "tabletop-fast";
-/// Names another default bundle folder (it must hold `model.safetensors`).
-pub const WEIGHTS_ENV: &str = "CLIPORT_WEIGHTS";
-
-/// The shipped bundle: `$CLIPORT_WEIGHTS` when set (an error if it holds no weights), else
-/// `weights/tabletop-fast` under the current folder, else under the source tree this binary
-/// was built from. `None` when neither holds a `model.safetensors`.
-pub fn default_bundle() -> Result<Option<PathBuf>, EvalError> {
-    if let Some(dir) = std::env::var_os(WEIGHTS_ENV) {
-        let dir = PathBuf::from(dir);
-        if !dir.join(BUNDLE_WEIGHTS).is_file() {
-            return Err(weights_error(
-                &dir,
-                format!("${WEIGHTS_ENV} names a folder without {BUNDLE_WEIGHTS}"),
-            ));
-        }
-        return Ok(Some(dir));
-    }
-    let candidates = [
-        PathBuf::from("weights").join(DEFAULT_BUNDLE),
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("weights")
-            .join(DEFAULT_BUNDLE),
-    ];
-    Ok(candidates
-        .into_iter()
-        .find(|d| d.join(BUNDLE_WEIGHTS).is_file()))
-}
+pub use crate::bundle::{
+    default_bundle, resolve_weights, BUNDLE_CONFIG, BUNDLE_TOKENIZER, BUNDLE_WEIGHTS,
+    DEFAULT_BUNDLE, WEIGHTS_ENV,
+};
 
 /// The agent asked for on the command line.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -75,85 +47,6 @@ impl AgentSpec {
                 _ => "none".to_string(),
             }),
         }
-    }
-}
-
-fn weights_error(path: &Path, message: impl Into<String>) -> EvalError {
-    EvalError::Weights {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
-}
-
-/// The weight file `--weights DIR` / `--checkpoint FILE` point to: the checkpoint as given;
-/// for a folder its `model.safetensors`, else its only `.safetensors` / `.ckpt` file; with
-/// neither, the shipped bundle's ([`default_bundle`]). A training checkpoint folder
-/// ([`crate::train::is_checkpoint_folder`]) is refused with the `cliport export` command that
-/// turns it into weights: it holds the trained streams without the frozen CLIP.
-pub fn resolve_weights(
-    weights: Option<&Path>,
-    checkpoint: Option<&Path>,
-) -> Result<PathBuf, EvalError> {
-    let file = locate_weights(weights, checkpoint)?;
-    match file.parent() {
-        Some(dir) if crate::train::is_checkpoint_folder(dir) => Err(weights_error(
-            dir,
-            format!(
-                "this is a training checkpoint (the trained streams and the optimiser, without the frozen CLIP); make it weights first: cliport export --checkpoint {} --out DIR",
-                dir.display()
-            ),
-        )),
-        _ => Ok(file),
-    }
-}
-
-fn locate_weights(weights: Option<&Path>, checkpoint: Option<&Path>) -> Result<PathBuf, EvalError> {
-    match (weights, checkpoint) {
-        (_, Some(file)) => {
-            if file.is_file() {
-                Ok(file.to_path_buf())
-            } else {
-                Err(weights_error(
-                    file,
-                    "no such checkpoint file (expected an original .ckpt or a .safetensors file)",
-                ))
-            }
-        }
-        (Some(dir), None) if dir.is_file() => Ok(dir.to_path_buf()),
-        (Some(dir), None) => {
-            if !dir.is_dir() {
-                return Err(weights_error(dir, "no such weights folder"));
-            }
-            let bundled = dir.join(BUNDLE_WEIGHTS);
-            if bundled.is_file() {
-                return Ok(bundled);
-            }
-            let entries = std::fs::read_dir(dir).map_err(|e| weights_error(dir, e.to_string()))?;
-            let mut found: Vec<PathBuf> = entries
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| {
-                    p.is_file()
-                        && p.extension()
-                            .is_some_and(|x| x == "safetensors" || x == "ckpt")
-                })
-                .collect();
-            found.sort();
-            match found.len() {
-                1 => Ok(found.remove(0)),
-                0 => Err(weights_error(dir, format!("the folder holds no {BUNDLE_WEIGHTS} (nor any .safetensors or .ckpt file)"))),
-                _ => Err(weights_error(
-                    dir,
-                    format!(
-                        "the folder holds no {BUNDLE_WEIGHTS} but several weight files ({}); pick one with --checkpoint FILE",
-                        found.iter().filter_map(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()).collect::<Vec<_>>().join(", ")
-                    ),
-                )),
-            }
-        }
-        (None, None) => match default_bundle()? {
-            Some(dir) => Ok(dir.join(BUNDLE_WEIGHTS)),
-            None => Err(EvalError::NoWeights),
-        },
     }
 }
 
@@ -222,14 +115,14 @@ mod tests {
         let ckpt = dir.path().join("ckpt-0001000");
         std::fs::create_dir(&ckpt).unwrap();
         for f in [
-            crate::train::CHECKPOINT_MODEL,
-            crate::train::CHECKPOINT_OPTIMIZER,
-            crate::train::CHECKPOINT_STATE,
+            crate::bundle::CHECKPOINT_MODEL,
+            crate::bundle::CHECKPOINT_OPTIMIZER,
+            crate::bundle::CHECKPOINT_STATE,
         ] {
             std::fs::write(ckpt.join(f), b"x").unwrap();
         }
         let as_folder = resolve_weights(Some(&ckpt), None).unwrap_err().to_string();
-        let as_file = resolve_weights(None, Some(&ckpt.join(crate::train::CHECKPOINT_MODEL)))
+        let as_file = resolve_weights(None, Some(&ckpt.join(crate::bundle::CHECKPOINT_MODEL)))
             .unwrap_err()
             .to_string();
         for msg in [as_folder, as_file] {
@@ -240,7 +133,7 @@ mod tests {
             );
         }
         // Without the state and optimiser files the folder is ordinary weights.
-        std::fs::remove_file(ckpt.join(crate::train::CHECKPOINT_STATE)).unwrap();
+        std::fs::remove_file(ckpt.join(crate::bundle::CHECKPOINT_STATE)).unwrap();
         assert_eq!(
             resolve_weights(Some(&ckpt), None).unwrap(),
             ckpt.join(BUNDLE_WEIGHTS)
@@ -291,7 +184,7 @@ mod tests {
             ),
             None => assert!(matches!(
                 resolve_weights(None, None),
-                Err(EvalError::NoWeights)
+                Err(crate::bundle::BundleError::NoWeights)
             )),
         }
         let err = resolve_weights(Some(d), None).unwrap_err().to_string();

@@ -26,13 +26,8 @@ pub enum EvalError {
     NoEpisodes(usize),
     #[error("--first-seed {first} with {episodes} episodes runs past the largest seed; choose a smaller first seed")]
     SeedOverflow { first: u64, episodes: usize },
-    #[error("--agent cliport needs weights and no bundle was found in weights/tabletop-fast: give --weights DIR (a bundle folder holding model.safetensors), --checkpoint FILE (an original .ckpt or a .safetensors file) or set $CLIPORT_WEIGHTS")]
-    NoWeights,
-    #[error("{path}: {message}")]
-    Weights {
-        path: std::path::PathBuf,
-        message: String,
-    },
+    #[error(transparent)]
+    Bundle(#[from] crate::bundle::BundleError),
     #[error("cannot load the CLIPort agent from {path}: {source}")]
     ModelLoad {
         path: std::path::PathBuf,

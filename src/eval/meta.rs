@@ -37,28 +37,10 @@ pub fn version() -> String {
     env!("CARGO_PKG_VERSION").to_string()
 }
 
-/// The source revision of the checkout this program was built from, asked of git at run time.
+/// The source revision this program was built from (stamped in by `build.rs`; `-dirty` when
+/// the checkout had changes, "unknown" outside a git checkout).
 pub fn git_revision() -> String {
-    let dir = env!("CARGO_MANIFEST_DIR");
-    let rev = std::process::Command::new("git")
-        .args(["-C", dir, "rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-    let Some(rev) = rev.filter(|r| !r.is_empty()) else {
-        return "unknown".to_string();
-    };
-    let dirty = std::process::Command::new("git")
-        .args(["-C", dir, "diff", "--quiet", "HEAD", "--"])
-        .status()
-        .map(|s| !s.success())
-        .unwrap_or(false);
-    if dirty {
-        format!("{rev}-dirty")
-    } else {
-        rev
-    }
+    env!("CLIPORT_GIT_REVISION").to_string()
 }
 
 /// `host (os arch, N CPUs)`.

@@ -2,10 +2,10 @@
 
 use super::config::ModelConfig;
 use super::fusion::StreamFusion;
-use super::norm::BnMode;
 use super::semantic::SemanticStream;
 use super::spatial::SpatialStream;
-use super::warp::{Rotation, WarpTable};
+use crate::nn::norm::BnMode;
+use crate::nn::warp::{Rotation, WarpTable};
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 

@@ -4,9 +4,9 @@
 use super::correlation::CorrelationMethod;
 use super::fusion::StreamFusionKind;
 use super::lingunet::DecoderDims;
-use super::norm::BnMode;
 use super::spatial::SpatialWidths;
 use crate::clip::ClipConfig;
+use crate::nn::norm::BnMode;
 use serde::{Deserialize, Serialize};
 
 /// Everything that fixes the network's shapes and its inference behaviour.

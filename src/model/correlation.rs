@@ -45,7 +45,7 @@ pub fn place_logits(
         CorrelationMethod::Fft => correlate_fft(key, kernel, pad)?,
         CorrelationMethod::Direct => key.conv2d(kernel, pad, 1, 1, 1)?,
     };
-    let out = super::resample::resize_bilinear(&out, hk, wk, false)?;
+    let out = crate::nn::resample::resize_bilinear(&out, hk, wk, false)?;
     out.narrow(2, pad, hk - 2 * pad)?
         .narrow(3, pad, wk - 2 * pad)?
         .squeeze(0)
@@ -503,7 +503,7 @@ mod tests {
             let ours = correlate_fft(key.as_tensor(), ker.as_tensor(), pad).unwrap();
             let direct = key.conv2d(&ker, pad, 1, 1, 1).unwrap();
             assert_eq!(ours.dims(), direct.dims());
-            assert!(crate::diagnostics::compare::max_rel_diff(&ours, &direct).unwrap() < 2e-6);
+            assert!(crate::nn::compare::max_rel_diff(&ours, &direct).unwrap() < 2e-6);
             // A loss weighting every output differently exercises all gradient entries.
             let wts =
                 Tensor::from_vec(values(direct.elem_count(), 3), direct.shape(), &dev).unwrap();
@@ -522,9 +522,9 @@ mod tests {
             for v in [&key, &ker] {
                 let (a, b) = (g1.get(v).unwrap(), g2.get(v).unwrap());
                 assert!(
-                    crate::diagnostics::compare::max_rel_diff(a, b).unwrap() < 2e-5,
+                    crate::nn::compare::max_rel_diff(a, b).unwrap() < 2e-5,
                     "gradient differs by {}",
-                    crate::diagnostics::compare::max_rel_diff(a, b).unwrap()
+                    crate::nn::compare::max_rel_diff(a, b).unwrap()
                 );
             }
         }

@@ -3,10 +3,10 @@
 //! with the spatial stream at six.
 
 use super::blocks::ResStage;
-use super::conv::Conv2d;
 use super::fusion::{LangMult, LateralFusion};
-use super::norm::{BatchNorm2d, BnMode};
-use super::resample::{resize_bilinear, upsample2x};
+use crate::nn::conv::Conv2d;
+use crate::nn::norm::{BatchNorm2d, BnMode};
+use crate::nn::resample::{resize_bilinear, upsample2x};
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 

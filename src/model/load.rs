@@ -46,10 +46,7 @@ pub struct LoadReport {
     pub dtypes: BTreeMap<String, usize>,
 }
 
-/// The weight file of a bundle folder.
-pub const BUNDLE_WEIGHTS: &str = "model.safetensors";
-/// The model configuration beside [`BUNDLE_WEIGHTS`] in a bundle folder.
-pub const BUNDLE_CONFIG: &str = "config.json";
+pub use crate::bundle::{BUNDLE_CONFIG, BUNDLE_WEIGHTS};
 /// The safetensors metadata key under which an export also states its `ModelConfig` (JSON), so
 /// that the file alone, copied away from its `config.json`, still loads as its network.
 pub const CONFIG_METADATA: &str = "cliport.model_config";

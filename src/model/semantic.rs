@@ -2,9 +2,9 @@
 //! `clip_rn50.`) and the LingUNet decoder.
 
 use super::lingunet::{DecoderDims, LingUNetDecoder, VisualFeatures};
-use super::norm::BnMode;
 use super::preprocess;
 use crate::clip::{Clip, ClipConfig};
+use crate::nn::norm::BnMode;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 

@@ -1,9 +1,9 @@
 //! The spatial stream `ResNet45_10s(out_dim)` with its six lateral outputs (spec §3).
 
 use super::blocks::ResStage;
-use super::conv::Conv2d;
 use super::preprocess;
-use super::resample::resize_bilinear;
+use crate::nn::conv::Conv2d;
+use crate::nn::resample::resize_bilinear;
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 

@@ -3,10 +3,10 @@
 use super::config::ModelConfig;
 use super::correlation::{place_logits, CorrelationMethod};
 use super::fusion::StreamFusion;
-use super::norm::BnMode;
 use super::semantic::SemanticStream;
 use super::spatial::SpatialStream;
-use super::warp::{Rotation, WarpTable};
+use crate::nn::norm::BnMode;
+use crate::nn::warp::{Rotation, WarpTable};
 use crate::vocab::{Pixel, Rotations};
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;

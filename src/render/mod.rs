@@ -1,12 +1,14 @@
 //! Observations of the tabletop: the top-down colour and height maps (spec `tasks.md` §3),
 //! pixel ↔ world conversion, and pictures for people.
 
+mod outline_index;
 pub mod picture;
 mod topdown;
-mod visual;
+mod view;
 
+pub use outline_index::OutlineIndex;
 pub use topdown::{
-    shade, top_down, top_down_with, Background, RaySampling, SceneItem, TopDown, SAMPLE_REACH,
-    SHADING, SUBSAMPLES, TABLE_ALBEDO, TABLE_RENDERED,
+    shade, top_down, top_down_with, Background, RaySampling, TopDown, SAMPLE_REACH, SHADING,
+    SUBSAMPLES, TABLE_ALBEDO, TABLE_RENDERED,
 };
-pub use visual::{inside_loops, Outline, OutlineIndex, VisualPart, VisualShape};
+pub use view::WorldView;

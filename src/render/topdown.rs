@@ -4,9 +4,9 @@
 //! Rays are cast per object over the cells its bounding circle covers, so a cell costs nothing
 //! unless something is above it; the table (z = 0, the whole map) is the default surface.
 
-use super::visual::VisualPart;
+use crate::sim::SceneItem;
 use crate::vocab::{Observation, BOUNDS, OBS_H, OBS_W, PIXEL_SIZE};
-use rapier3d::math::{Pose, Vector};
+use rapier3d::math::Vector;
 use rapier3d::parry::query::Ray;
 
 /// Albedo of the visible table (spec §1: 0.2 grey).
@@ -72,15 +72,6 @@ fn sample_offsets(n: usize, reach: [f32; 4]) -> Vec<(f32, f32)> {
         }
     }
     out
-}
-
-/// One object as the renderer needs it.
-pub struct SceneItem<'a> {
-    /// Caller's key, reported back in [`TopDown::owner`].
-    pub key: usize,
-    /// World pose of the object frame.
-    pub pose: Pose,
-    pub parts: &'a [VisualPart],
 }
 
 /// Raw top-down maps: height (m above z = 0), albedo and owner per cell, row-major
@@ -257,7 +248,8 @@ impl TopDown {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::render::VisualShape;
+    use crate::sim::{VisualPart, VisualShape};
+    use rapier3d::math::Pose;
     use rapier3d::math::Rotation;
 
     #[test]

@@ -2,7 +2,7 @@
 //! every object kind, in the object's own (description) frame.
 
 use super::kit_outlines::{kit_outline, KitOutline};
-use crate::render::{VisualPart, VisualShape};
+use crate::sim::{VisualPart, VisualShape};
 use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::parry::mass_properties::MassProperties;
 use rapier3d::parry::shape::SharedShape;

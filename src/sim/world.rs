@@ -1,12 +1,9 @@
 //! The tabletop world: rapier bodies for the table and every object, settling (§5.4), and the
-//! top-down renders of the current state (§3).
+//! the visual parts the renderer draws (the render layer's `WorldView`).
 
 use super::assets::{self, AssetGeometry};
-use crate::render::{
-    top_down, top_down_with, Background, RaySampling, SceneItem, TopDown, VisualPart,
-};
+use super::visual::{SceneItem, VisualPart};
 use crate::vocab::Pose;
-use crate::vocab::{Observation, OBS_H, OBS_W};
 use rapier3d::math::{Pose as RPose, Rotation, Vector};
 use rapier3d::prelude::{
     CoefficientCombineRule, ColliderBuilder, ColliderHandle, PhysicsWorld, RigidBodyBuilder,
@@ -501,7 +498,9 @@ impl World {
         }
     }
 
-    fn scene_items(&self) -> impl Iterator<Item = SceneItem<'_>> + '_ {
+    /// What the renderer sees: every object's pose and visual parts, keyed by its index
+    /// (an [`ObjectId`]'s number).
+    pub fn scene_items(&self) -> impl Iterator<Item = SceneItem<'_>> + '_ {
         self.objects.iter().enumerate().filter_map(move |(i, o)| {
             let o = o.as_ref()?;
             let b = self.physics.bodies.get(o.body)?;
@@ -511,57 +510,6 @@ impl World {
                 parts: &o.visuals,
             })
         })
-    }
-
-    /// Raw top-down maps up to `z_max` (heights, albedos, owners).
-    pub fn top_down(&self, z_max: f32) -> TopDown {
-        top_down(self.scene_items(), z_max)
-    }
-
-    /// [`Self::top_down`] with a chosen background and ray sampling.
-    pub fn top_down_with(
-        &self,
-        z_max: f32,
-        background: Background,
-        sampling: RaySampling,
-    ) -> TopDown {
-        top_down_with(self.scene_items(), z_max, background, sampling)
-    }
-
-    /// The scripted expert's exact top-down map (spec §2.2) over the task bounds (z < 0.30):
-    /// one ray per cell at the cell's lower corner, so every cell an object owns is a point on
-    /// that object's top ([`crate::vocab::pixel_to_world`] of the cell, at its height).
-    pub fn oracle_map(&self) -> TopDown {
-        self.top_down_with(TASK_Z_MAX, Background::Table, RaySampling::Corner)
-    }
-
-    /// The cells (`row · OBS_W + col`, increasing) the scripted expert draws a pick from when it
-    /// picks the object owning cell `px` in [`Self::oracle_map`] (that object's visible top);
-    /// empty when no object owns `px`. This is the soft pick label of the expert's action.
-    pub fn pick_cells(&self, px: crate::vocab::Pixel) -> Vec<u32> {
-        let map = self.oracle_map();
-        let k = px.row * crate::vocab::OBS_W + px.col;
-        match map.owner.get(k).copied().flatten() {
-            Some(id) => (0..map.owner.len() as u32)
-                .filter(|&i| map.owner[i as usize] == Some(id))
-                .collect(),
-            None => Vec::new(),
-        }
-    }
-
-    /// The policy observation (spec §3): colour (shaded albedo, table 47) and height maps over
-    /// the observation bounds, by vertical ray casts.
-    pub fn observe(&self) -> Observation {
-        self.top_down(OBS_Z_MAX).to_observation()
-    }
-
-    /// Per heightmap cell (row-major `[OBS_H][OBS_W]`), the topmost object below z = 0.30 at
-    /// the cell's lower corner (`None` = table), as in [`Self::oracle_map`]: picking at
-    /// `pixel_to_world(cell)` of a cell owned by an object touches that object.
-    pub fn segmentation(&self) -> Vec<Option<ObjectId>> {
-        let td = self.oracle_map();
-        debug_assert_eq!(td.owner.len(), OBS_H * OBS_W);
-        td.owner.into_iter().map(|o| o.map(ObjectId)).collect()
     }
 
     /// Object owning the collider, if any (the table has none).

@@ -2,6 +2,7 @@
 
 use super::frames::{compose, distance, invert, yaw_only};
 use super::goal::Goal;
+use crate::render::WorldView;
 use crate::sim::World;
 use crate::vocab::{pixel_to_world, world_to_pixel, Pixel, OBS_W};
 use crate::vocab::{Action, Pose, Rotations};

@@ -1,5 +1,6 @@
 //! Random collision-free poses and random sizes for scene generation (spec `tasks.md` §6.1, §6.2).
 
+use crate::render::WorldView;
 use crate::sim::World;
 use crate::vocab::Pose;
 use crate::vocab::{pixel_to_world, Pixel, OBS_H, OBS_W, PIXEL_SIZE};

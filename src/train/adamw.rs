@@ -222,7 +222,7 @@ mod tests {
 
     #[test]
     fn fused_update_equals_the_tensor_expression() {
-        use crate::diagnostics::compare::{max_abs, max_abs_diff};
+        use crate::nn::compare::{max_abs, max_abs_diff};
         let dev = Device::Cpu;
         let init: Vec<f32> = (0..50).map(|i| ((i * 7 % 13) as f32 - 6.0) / 3.0).collect();
         let x = Var::from_vec(init.clone(), (5, 10), &dev).unwrap();

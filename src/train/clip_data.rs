@@ -3,6 +3,7 @@
 //! each with paraphrased captions; and two-object scenes (a block beside a bowl, two blocks)
 //! with the tasks' instructions as captions, so the sentence feature must keep both colours.
 
+use crate::render::WorldView;
 use crate::sim::World;
 use crate::tasks::palette;
 use crate::vocab::Pose;

@@ -287,7 +287,7 @@ mod tests {
             t.store.set_buffer(&name, biased).unwrap();
         }
         let got = t.model().unwrap().encode_image(&img).unwrap();
-        let d = crate::diagnostics::compare::max_rel_diff(&got, &want).unwrap();
+        let d = crate::nn::compare::max_rel_diff(&got, &want).unwrap();
         assert!(
             d < 1e-4,
             "folded eval tower differs from the training tower by {d}"

@@ -107,7 +107,7 @@ mod tests {
         assert_eq!(d(&a, &b), 0.0);
         assert!(d(&a, &c) > 0.0);
         let bound = 1.0 / 27f32.sqrt();
-        let m = crate::diagnostics::compare::max_abs(&a).unwrap();
+        let m = crate::nn::compare::max_abs(&a).unwrap();
         assert!(m <= bound && m > 0.5 * bound);
     }
 

@@ -119,17 +119,9 @@ struct StateFile {
 }
 
 const STATE_FORMAT: &str = "cliport-train-checkpoint/1";
-/// The files of a checkpoint folder ([`Trainer::save`]): the trained streams (CLIP excluded),
-/// the AdamW moments, and the step with the run's settings.
-pub const CHECKPOINT_MODEL: &str = "model.safetensors";
-pub const CHECKPOINT_OPTIMIZER: &str = "optimizer.safetensors";
-pub const CHECKPOINT_STATE: &str = "state.json";
-
-/// Whether `dir` is a checkpoint folder written by [`Trainer::save`] (its state and optimiser
-/// files are there). Its weights lack the frozen CLIP, so they act only after `cliport export`.
-pub fn is_checkpoint_folder(dir: &Path) -> bool {
-    dir.join(CHECKPOINT_STATE).is_file() && dir.join(CHECKPOINT_OPTIMIZER).is_file()
-}
+pub use crate::bundle::{
+    is_checkpoint_folder, CHECKPOINT_MODEL, CHECKPOINT_OPTIMIZER, CHECKPOINT_STATE,
+};
 
 /// The transporter being trained, its optimiser and step counter.
 pub struct Trainer {

@@ -7,10 +7,10 @@ use candle_core::{DType, Device, Tensor};
 use cliport::model::two_stream::{
     argmax_first, pick_from_logits, place_from_logits, softmax, KeyShapes,
 };
-use cliport::model::warp::{Rotation, WarpTable};
 use cliport::model::{
     BnMode, Cliport, Decision, EncodedInstruction, ModelConfig, TransportFeatures,
 };
+use cliport::nn::warp::{Rotation, WarpTable};
 use cliport::vocab::Pixel;
 use std::collections::HashMap;
 use std::sync::OnceLock;

@@ -283,7 +283,7 @@ mod tests {
         ] {
             let ours = resize_bilinear(x.as_tensor(), h, w, ac).unwrap();
             let theirs = resize_taps(x.as_tensor(), h, w, ac).unwrap();
-            let d = crate::diagnostics::compare::max_abs_diff(&ours, &theirs).unwrap();
+            let d = crate::nn::compare::max_abs_diff(&ours, &theirs).unwrap();
             assert!(d <= 1e-6, "{h}x{w} ac={ac}: value {d}");
             let n: usize = ours.dims().iter().product();
             let wts: Vec<f32> = (0..n).map(|i| ((i * 13) % 7) as f32 - 2.5).collect();
@@ -301,8 +301,8 @@ mod tests {
                 .backward()
                 .unwrap();
             let (ga, gb) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());
-            let scale = crate::diagnostics::compare::max_abs(gb).unwrap();
-            let d = crate::diagnostics::compare::max_abs_diff(ga, gb).unwrap();
+            let scale = crate::nn::compare::max_abs(gb).unwrap();
+            let d = crate::nn::compare::max_abs_diff(ga, gb).unwrap();
             assert!(d <= 1e-5 * scale, "{h}x{w} ac={ac}: gradient {d}");
         }
     }

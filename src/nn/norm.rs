@@ -164,23 +164,17 @@ mod tests {
             let alone = bn
                 .forward(&x.narrow(0, 2 * g, 2).unwrap(), BnMode::Batch)
                 .unwrap();
-            let d = crate::diagnostics::compare::max_abs_diff(
-                &grouped.narrow(0, 2 * g, 2).unwrap(),
-                &alone,
-            )
-            .unwrap();
+            let d = crate::nn::compare::max_abs_diff(&grouped.narrow(0, 2 * g, 2).unwrap(), &alone)
+                .unwrap();
             assert!(d < 1e-5, "group {g}: {d}");
         }
         // One group is the plain BatchNorm; groups must divide N.
         let one = bn.forward_grouped(&x, BnMode::Batch, 1).unwrap();
         let plain = bn.forward(&x, BnMode::Batch).unwrap();
-        assert_eq!(
-            crate::diagnostics::compare::max_abs_diff(&one, &plain).unwrap(),
-            0.0
-        );
+        assert_eq!(crate::nn::compare::max_abs_diff(&one, &plain).unwrap(), 0.0);
         assert!(bn.forward_grouped(&x, BnMode::Batch, 4).is_err());
         // Grouped statistics differ from whole-batch ones (the test can fail).
-        let d = crate::diagnostics::compare::max_abs_diff(&grouped, &plain).unwrap();
+        let d = crate::nn::compare::max_abs_diff(&grouped, &plain).unwrap();
         assert!(d > 1e-3, "{d}");
     }
 }

@@ -90,12 +90,12 @@ impl Conv2d {
             && x.dtype() == DType::F32
     }
 
-    /// Counts the call's multiply-adds ([`crate::diagnostics::work`]); nothing without the
+    /// Counts the call's multiply-adds ([`crate::nn::work`]); nothing without the
     /// `diagnostics` feature.
     #[cfg(feature = "diagnostics")]
     fn count(&self, x: &Tensor) -> Result<()> {
         let (o, _, k, _) = self.weight.dims4()?;
-        crate::diagnostics::work::count_conv_on(x.dims4()?, o, k, self.stride, self.padding);
+        crate::nn::work::count_conv_on(x.dims4()?, o, k, self.stride, self.padding);
         Ok(())
     }
 
@@ -208,9 +208,9 @@ mod tests {
                 .broadcast_add(&bias.reshape((1, o, 1, 1)).unwrap())
                 .unwrap();
             assert_eq!(ours.dims(), reference.dims(), "k{k} s{s}");
-            let d = crate::diagnostics::compare::max_abs_diff(&ours, &reference).unwrap();
+            let d = crate::nn::compare::max_abs_diff(&ours, &reference).unwrap();
             assert!(d < 1e-5, "k{k} s{s} b{b}: {d}");
-            let d = crate::diagnostics::compare::max_abs_diff(&ours_tracked, &reference).unwrap();
+            let d = crate::nn::compare::max_abs_diff(&ours_tracked, &reference).unwrap();
             assert!(d < 1e-5, "tracked k{k} s{s} b{b}: {d}");
             assert_eq!(ours.dtype(), DType::F32);
         }

@@ -365,9 +365,9 @@ mod tests {
             .collect()
     }
 
-    /// `max|Δ| / max|ref|` ([`crate::diagnostics::compare::max_rel_diff`]).
+    /// `max|Δ| / max|ref|` ([`crate::nn::compare::max_rel_diff`]).
     fn rel(a: &Tensor, b: &Tensor) -> f32 {
-        crate::diagnostics::compare::max_rel_diff(a, b).unwrap()
+        crate::nn::compare::max_rel_diff(a, b).unwrap()
     }
 
     /// `ours` equals `theirs` within 1e-5 relative in value, and in the gradient of each of

@@ -1,0 +1,19 @@
+//! The layers the CLIP encoders and the CLIPort streams share: convolution (with its CPU
+//! fast paths: im2col, GEMM, fused residual, per-thread scratch), BatchNorm, resampling and
+//! the rotation warp. Below `clip` and `model`; it imports only the floor (`checkpoint`'s
+//! formula values, `threads`).
+
+pub mod conv;
+pub mod conv_op;
+pub mod cpu_data;
+pub mod gemm;
+pub mod im2col;
+pub mod norm;
+pub mod resample;
+pub mod scratch;
+pub mod warp;
+
+#[cfg(feature = "diagnostics")]
+pub mod compare;
+#[cfg(feature = "diagnostics")]
+pub mod work;
