@@ -1,6 +1,7 @@
 //! Task-level stages of the episode loop: scene reset, the expert's choice, one expert
 //! pick-and-place step, a whole expert episode (`cargo bench --bench tasks`).
 
+use cliport::episode::apply_action;
 use cliport::episode::{run_episode, EpisodeOptions, Policy};
 use cliport::render::WorldView;
 use cliport::sim::World;
@@ -26,10 +27,10 @@ fn bench_tasks(c: &mut Criterion) {
         g.bench_function("reset_and_one_step", |b| {
             b.iter(|| {
                 task.reset(&mut world, 10001).unwrap();
-                if let Some(a) = task.oracle(&world) {
-                    world.pick_place(&a.pick, &a.place);
+                match task.oracle(&world) {
+                    Some(a) => apply_action(task.as_mut(), &mut world, &a).total_reward,
+                    None => task.reward(),
                 }
-                task.reward(&world)
             })
         });
         let mut seed = 10001;

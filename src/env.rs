@@ -2,6 +2,7 @@
 //! their own loop (`reset` → `observe` → `step(action)` → reward / done). The commands use the
 //! whole-episode loop of [`crate::episode`]; both rest on the same `Task` and `World` calls.
 
+use crate::episode::{apply_action, Applied};
 use crate::render::WorldView;
 use crate::sim::World;
 use crate::tasks::{make_task_in, Split, Task, TaskError};
@@ -19,6 +20,8 @@ pub struct StepOutcome {
     pub total_reward: f64,
     /// The goal is reached or the step budget is spent.
     pub done: bool,
+    /// What the action did (what its pick held, the primitive's outcome).
+    pub applied: Applied,
 }
 
 /// One task's scenes, one episode at a time.
@@ -26,7 +29,6 @@ pub struct Env {
     task: Box<dyn Task>,
     world: World,
     steps: usize,
-    total: f64,
 }
 
 impl Env {
@@ -37,7 +39,6 @@ impl Env {
             task: make_task_in(task, split)?,
             world: World::new(),
             steps: 0,
-            total: 0.0,
         })
     }
 
@@ -46,7 +47,6 @@ impl Env {
         self.world = World::new();
         self.task.reset(&mut self.world, seed)?;
         self.steps = 0;
-        self.total = 0.0;
         Ok(self.world.observe())
     }
 
@@ -64,18 +64,17 @@ impl Env {
         self.task.oracle(&self.world)
     }
 
-    /// Executes one pick-and-place with the suction primitive, settles, scores.
+    /// Applies `action` with the task's primitive (suction or push) and scores it, as a step of
+    /// [`crate::episode::run_episode`] does ([`apply_action`]).
     pub fn step(&mut self, action: &Action) -> StepOutcome {
-        self.world.pick_place(&action.pick, &action.place);
+        let applied = apply_action(self.task.as_mut(), &mut self.world, action);
         self.steps += 1;
-        let total = self.task.reward(&self.world);
-        let reward = total - self.total;
-        self.total = total;
         StepOutcome {
             obs: self.world.observe(),
-            reward,
-            total_reward: total,
+            reward: applied.reward,
+            total_reward: applied.total_reward,
             done: self.task.done() || self.steps >= self.task.max_steps(),
+            applied,
         }
     }
 

@@ -30,10 +30,12 @@ pub mod data;
 pub mod diagnostics;
 pub mod env;
 pub mod episode;
+mod error;
 #[cfg(feature = "eval")]
 pub mod eval;
 pub mod model;
 pub mod nn;
+pub mod prelude;
 pub mod render;
 pub mod sim;
 pub mod tasks;
@@ -46,5 +48,6 @@ pub mod vocab;
 
 pub use agent::{Agent, CliportAgent};
 pub use env::{Env, StepOutcome};
+pub use error::{Error, Result};
 pub use tasks::{Split, Task};
 pub use vocab::{Action, Observation, Pixel, Pose, RotIndex, Rotations};

@@ -103,7 +103,7 @@ fn reward_is_zero_at_reset_and_one_when_the_expert_is_done() {
             let mut w = World::new();
             t.reset(&mut w, seed).unwrap();
             // The pile starts between the squares, not in the target one (at most a few blocks).
-            assert!(t.reward(&w) < 0.2, "{name} {seed}");
+            assert!(t.score(&w) < 0.2, "{name} {seed}");
             let r = run_episode(
                 t.as_mut(),
                 seed,

@@ -1,6 +1,7 @@
 //! align-rope and the rope: the beads stay joined and at rest, the expert's moves drag the rope
 //! without breaking it, reward 0 at reset and the expert's score.
 
+use cliport::episode::apply_action;
 use cliport::sim::{ObjectId, ObjectKind, World};
 use cliport::tasks::{make_task_in, Split};
 
@@ -56,7 +57,7 @@ fn expert_moves_keep_the_rope_joined() {
     for seed in [10001, 10003] {
         let mut w = World::new();
         t.reset(&mut w, seed).unwrap();
-        assert_eq!(t.reward(&w), 0.0, "{seed}: initial scene");
+        assert_eq!(t.score(&w), 0.0, "{seed}: initial scene");
         let ids = beads(&w);
         let mut total = 0.0;
         for step in 0..t.max_steps() {
@@ -64,8 +65,7 @@ fn expert_moves_keep_the_rope_joined() {
                 break;
             }
             let Some(a) = t.oracle(&w) else { break };
-            w.pick_place(&a.pick, &a.place);
-            total = t.reward(&w);
+            total = apply_action(t.as_mut(), &mut w, &a).total_reward;
             assert!(
                 max_gap(&w, &ids) < 0.02,
                 "{seed} step {step}: the rope tore"

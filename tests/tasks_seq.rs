@@ -2,6 +2,7 @@
 //! reward 0 on the initial scene and 1 once the expert is done, one instruction per goal whose
 //! slot values fill the task's template, requested slots, and the families' own facts.
 
+use cliport::episode::apply_action;
 use cliport::episode::{run_episode, run_prepared_episode, EpisodeOptions, Policy, StepRecord};
 use cliport::sim::{ObjectKind, World};
 use cliport::tasks::{fill_template, make_task, make_task_in, Slots, Split, Task};
@@ -35,7 +36,7 @@ fn reward_is_zero_at_reset_and_one_when_the_expert_is_done() {
             let mut t = make_task_in(name, split).unwrap();
             let mut w = World::new();
             t.reset(&mut w, seed).unwrap();
-            assert_eq!(t.reward(&w), 0.0, "{name} {seed}: initial scene");
+            assert_eq!(t.score(&w), 0.0, "{name} {seed}: initial scene");
             let (steps, total) = expert_episode(t.as_mut(), seed);
             assert!((total - 1.0).abs() < 1e-9, "{name} {seed}: {total}");
             // Partial credit grows by one goal's weight per expert step.
@@ -83,8 +84,7 @@ fn each_goal_has_its_own_instruction_filled_from_the_slots() {
             assert_eq!(fill_template(&template, &t.slots()).unwrap(), s.instruction);
             assert_eq!(t.instruction(), s.instruction);
             let a = t.oracle(&w).unwrap();
-            w.pick_place(&a.pick, &a.place);
-            t.reward(&w);
+            apply_action(t.as_mut(), &mut w, &a);
         }
     }
 }

@@ -4,10 +4,10 @@
 use super::{Affordances, Agent, AgentError};
 use crate::clip::ClipTokenizer;
 use crate::model::{
-    load_cliport, Cliport, Decision, EncodedInstruction, LoadError, LoadReport, ModelConfig,
+    load_cliport_on, Cliport, Decision, EncodedInstruction, LoadError, LoadReport, ModelConfig,
 };
 use crate::vocab::{pixel_to_world, Action, Observation, Pixel, Pose, OBS_W};
-use candle_core::Tensor;
+use candle_core::{Device, Tensor};
 use std::path::Path;
 
 pub use crate::bundle::{BUNDLE_TOKENIZER, BUNDLE_WEIGHTS};
@@ -36,6 +36,15 @@ impl CliportAgent {
     /// `model.safetensors` + `tokenizer.json` pair, else the bundled one. The report says how
     /// many CLIP tensors the three copies share.
     pub fn load(path: &Path, cfg: Option<&ModelConfig>) -> Result<(Self, LoadReport), LoadError> {
+        Self::load_on(path, cfg, &Device::Cpu)
+    }
+
+    /// [`Self::load`] onto `device` ([`crate::model::load_cliport_on`]).
+    pub fn load_on(
+        path: &Path,
+        cfg: Option<&ModelConfig>,
+        device: &Device,
+    ) -> Result<(Self, LoadReport), LoadError> {
         let beside = path.with_file_name(BUNDLE_TOKENIZER);
         let tokenizer =
             if path.file_name().is_some_and(|n| n == BUNDLE_WEIGHTS) && beside.is_file() {
@@ -44,7 +53,7 @@ impl CliportAgent {
                 ClipTokenizer::bundled()
             }
             .map_err(|e| LoadError::Tokenizer(e.to_string()))?;
-        let (model, report) = load_cliport(path, cfg)?;
+        let (model, report) = load_cliport_on(path, cfg, device)?;
         Ok((Self::new(model, tokenizer), report))
     }
 

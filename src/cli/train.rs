@@ -291,7 +291,7 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
         };
         let config = serde_json::json!({ "settings": settings, "data": args.data, "demos_per_folder": pool.counts(), "init_from": args.init_from });
         write_atomic(
-            &args.out.join("config.json"),
+            &args.out.join(cliport::bundle::BUNDLE_CONFIG),
             serde_json::to_string_pretty(&config)?.as_bytes(),
         )
         .map_err(undo)?;

@@ -6,8 +6,10 @@ use crate::agent::{Affordances, Agent, AgentError};
 use crate::render::WorldView;
 use crate::sim::{PrimitiveOutcome, World};
 use crate::tasks::{fill_template, ObjectLabel, PickRole, Task, TaskError};
-use crate::vocab::Action;
-use crate::vocab::Observation;
+use crate::vocab::{Action, Observation};
+
+mod step;
+pub use step::{apply_action, Applied};
 
 /// Who chooses the actions.
 pub enum Policy<'a> {
@@ -176,21 +178,21 @@ pub fn run_prepared_episode(
             _ => expert.as_ref(),
         };
         let pick_cells = labelled.map(|a| world.pick_cells(a.pick_px));
-        // What a grounded pick would hold, from the goal state before the action.
-        let pending = task.pending_goal_objects(world);
-        // The primitive settles the world afterwards (spec §5.4).
-        let outcome = world.act(task.primitive(), &action.pick, &action.place);
-        let pick_role = PickRole::of(outcome.picked, &pending);
+        let Applied {
+            outcome,
+            pick_role,
+            picked_object,
+            reward,
+            total_reward,
+        } = apply_action(task, world, &action);
         match pick_role {
             PickRole::Goal => picked_goal += 1,
             PickRole::Other => picked_other += 1,
             PickRole::Nothing => missed_picks += 1,
         }
         last_missed = pick_role == PickRole::Nothing;
-        let picked_object = outcome.picked.and_then(|id| ObjectLabel::of(world, id));
-        let reward = task.reward(world);
-        rewards.push(reward - total);
-        total = reward;
+        rewards.push(reward);
+        total = total_reward;
         let affordances = match &policy {
             Policy::Agent(agent) | Policy::Relabel(agent) if agent_acted => agent.affordances(),
             _ => None,
@@ -206,7 +208,7 @@ pub fn run_prepared_episode(
                 pick_cells,
                 pick_role,
                 picked_object,
-                reward,
+                reward: total_reward,
             },
             affordances,
         );

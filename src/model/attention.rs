@@ -6,6 +6,7 @@ use super::semantic::SemanticStream;
 use super::spatial::SpatialStream;
 use crate::nn::norm::BnMode;
 use crate::nn::warp::{Rotation, WarpTable};
+use crate::vocab::OBS_CHANNELS;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
@@ -21,7 +22,12 @@ pub struct Attention {
 
 impl Attention {
     pub fn load(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
-        let spatial = SpatialStream::load(vb.pp("attn_stream_one"), 6, 1, &cfg.spatial_widths())?;
+        let spatial = SpatialStream::load(
+            vb.pp("attn_stream_one"),
+            OBS_CHANNELS,
+            1,
+            &cfg.spatial_widths(),
+        )?;
         let semantic =
             SemanticStream::load(vb.pp("attn_stream_two"), &cfg.clip, &cfg.decoder_dims(), 1)?;
         let fusion = StreamFusion::load(vb.pp("fusion"), cfg.attn_fusion, 1)?;
@@ -76,7 +82,7 @@ impl Attention {
     /// Pick logits `[H, W]` (before the softmax) for the raw image `[1, 6, H, W]` (RGB 0..255,
     /// heights in m) and the sentence feature `l` of this module's CLIP.
     pub fn forward(&self, img: &Tensor, l: &Tensor, bn: BnMode) -> Result<Tensor> {
-        let mut out = self.forward_modes(img, l, &[bn], &mut |_, _, _| {})?;
+        let mut out = self.forward_traced(img, l, &[bn], &mut |_, _, _| {})?;
         out.pop()
             .ok_or_else(|| candle_core::Error::Msg("no attention output".into()))
     }
@@ -108,8 +114,20 @@ impl Attention {
 
     /// Pick logits for several BatchNorm modes at once (the spatial stream and CLIP are
     /// mode-independent and run once). `trace(mode, name, tensor)` sees the stream outputs
-    /// (`spatial_out`, `lat0`…`lat5`, `semantic_out`) and the decoder checkpoints.
+    /// (`spatial_out`, `lat0`…`lat5`, `semantic_out`) and the decoder checkpoints: the parity
+    /// tests' hook (feature `diagnostics`).
+    #[cfg(feature = "diagnostics")]
     pub fn forward_modes(
+        &self,
+        img: &Tensor,
+        l: &Tensor,
+        modes: &[BnMode],
+        trace: &mut dyn FnMut(Option<BnMode>, &str, &Tensor),
+    ) -> Result<Vec<Tensor>> {
+        self.forward_traced(img, l, modes, trace)
+    }
+
+    fn forward_traced(
         &self,
         img: &Tensor,
         l: &Tensor,

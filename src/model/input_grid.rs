@@ -4,16 +4,16 @@
 //! object's top survives). Its pick and place pixels are then cells of the coarse grid, which
 //! map back to the centre of their block in the observation; labels map the other way.
 
-use crate::vocab::{Pixel, OBS_H, OBS_W};
+use crate::vocab::{Pixel, OBS_CHANNELS, OBS_H, OBS_W};
 use candle_core::Result;
 use std::borrow::Cow;
 
 /// The model input for a full observation `hwc` (`OBS_H × OBS_W × 6`, RGB + heights ×3): the
 /// observation itself (borrowed) at stride 1.
 pub fn model_input(hwc: &[f32], stride: usize) -> Result<Cow<'_, [f32]>> {
-    if hwc.len() != OBS_H * OBS_W * 6 {
+    if hwc.len() != OBS_H * OBS_W * OBS_CHANNELS {
         candle_core::bail!(
-            "observation has {} values, expected {OBS_H}×{OBS_W}×6",
+            "observation has {} values, expected {OBS_H}×{OBS_W}×{OBS_CHANNELS}",
             hwc.len()
         );
     }
@@ -24,19 +24,20 @@ pub fn model_input(hwc: &[f32], stride: usize) -> Result<Cow<'_, [f32]>> {
         candle_core::bail!("stride {stride} does not divide the {OBS_H}×{OBS_W} observation");
     }
     let (h, w) = (OBS_H / stride, OBS_W / stride);
+    const C: usize = OBS_CHANNELS;
     let n = (stride * stride) as f32;
-    let mut out = vec![0f32; h * w * 6];
+    let mut out = vec![0f32; h * w * C];
     for r in 0..h {
         for c in 0..w {
-            let cell = &mut out[(r * w + c) * 6..(r * w + c + 1) * 6];
+            let cell = &mut out[(r * w + c) * C..(r * w + c + 1) * C];
             cell[3..].fill(f32::NEG_INFINITY);
             for dr in 0..stride {
                 for dc in 0..stride {
-                    let i = ((r * stride + dr) * OBS_W + c * stride + dc) * 6;
+                    let i = ((r * stride + dr) * OBS_W + c * stride + dc) * C;
                     for ch in 0..3 {
                         cell[ch] += hwc[i + ch] / n;
                     }
-                    for ch in 3..6 {
+                    for ch in 3..C {
                         cell[ch] = cell[ch].max(hwc[i + ch]);
                     }
                 }

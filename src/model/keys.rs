@@ -4,6 +4,7 @@
 
 use super::config::ModelConfig;
 use super::fusion::StreamFusionKind;
+use crate::vocab::OBS_CHANNELS;
 
 /// (key, shape) pairs; BatchNorm `num_batches_tracked` entries have shape `[]` and are the
 /// only integer tensors.
@@ -11,7 +12,10 @@ pub fn state_dict_keys(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
     let mut keys = Vec::new();
     let (sw, dd) = (cfg.spatial_widths(), cfg.decoder_dims());
     let spatial = |keys: &mut Vec<(String, Vec<usize>)>, p: &str, out: usize| {
-        keys.push((format!("{p}.conv1.0.weight"), vec![sw.conv1, 6, 3, 3]));
+        keys.push((
+            format!("{p}.conv1.0.weight"),
+            vec![sw.conv1, OBS_CHANNELS, 3, 3],
+        ));
         keys.push((format!("{p}.conv1.0.bias"), vec![sw.conv1]));
         let mut c = sw.conv1;
         for (i, &o) in sw.layers.iter().enumerate() {

@@ -236,6 +236,17 @@ pub fn load_cliport(
     path: &Path,
     cfg: Option<&ModelConfig>,
 ) -> Result<(Cliport, LoadReport), LoadError> {
+    load_cliport_on(path, cfg, &Device::Cpu)
+}
+
+/// [`load_cliport`] with the weights placed on `device` (the CPU in this build; a CUDA or
+/// Metal device where candle is built with that feature). Every tensor the model makes later
+/// is made on the device of its weights or input.
+pub fn load_cliport_on(
+    path: &Path,
+    cfg: Option<&ModelConfig>,
+    device: &Device,
+) -> Result<(Cliport, LoadReport), LoadError> {
     let stated = match cfg {
         Some(_) => None,
         None => stated_config(path)?,
@@ -251,7 +262,7 @@ pub fn load_cliport(
         })?,
     };
     let (sd, report) = prepare(sd, &cfg)?;
-    let vb = sd.into_var_builder(DType::F32, &Device::Cpu);
+    let vb = sd.into_var_builder(DType::F32, device);
     let mut model = Cliport::new(&cfg, vb).map_err(|e| LoadError::Build {
         path: path.to_path_buf(),
         source: e,

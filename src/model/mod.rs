@@ -21,7 +21,7 @@ pub mod two_stream;
 pub use crate::nn::norm::BnMode;
 pub use attention::Attention;
 pub use config::ModelConfig;
-pub use load::{load_cliport, stated_config, LoadError, LoadReport};
+pub use load::{load_cliport, load_cliport_on, stated_config, LoadError, LoadReport};
 pub use meter::{Meter, Readings, Unmetered};
 pub use transport::{Transport, TransportFeatures};
 pub use two_stream::{Cliport, Decision, EncodedInstruction};

@@ -7,7 +7,7 @@ use super::semantic::SemanticStream;
 use super::spatial::SpatialStream;
 use crate::nn::norm::BnMode;
 use crate::nn::warp::{Rotation, WarpTable};
-use crate::vocab::{Pixel, Rotations};
+use crate::vocab::{Pixel, Rotations, OBS_CHANNELS};
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
@@ -37,9 +37,9 @@ impl Transport {
     pub fn load(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
         let (sw, dd, out) = (cfg.spatial_widths(), cfg.decoder_dims(), cfg.trans_out_dim);
         Ok(Self {
-            key_spatial: SpatialStream::load(vb.pp("key_stream_one"), 6, out, &sw)?,
+            key_spatial: SpatialStream::load(vb.pp("key_stream_one"), OBS_CHANNELS, out, &sw)?,
             key_semantic: SemanticStream::load(vb.pp("key_stream_two"), &cfg.clip, &dd, out)?,
-            query_spatial: SpatialStream::load(vb.pp("query_stream_one"), 6, out, &sw)?,
+            query_spatial: SpatialStream::load(vb.pp("query_stream_one"), OBS_CHANNELS, out, &sw)?,
             query_semantic: SemanticStream::load(vb.pp("query_stream_two"), &cfg.clip, &dd, out)?,
             fusion_key: StreamFusion::load(vb.pp("fusion_key"), cfg.trans_fusion, out)?,
             fusion_query: StreamFusion::load(vb.pp("fusion_query"), cfg.trans_fusion, out)?,

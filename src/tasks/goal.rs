@@ -171,6 +171,14 @@ impl Progress {
         self.handed_out
     }
 
+    /// What [`Self::update`] would hand out for `world`, without advancing.
+    pub fn score(&self, world: &World) -> f64 {
+        match self.goals.front() {
+            Some(goal) => self.completed + goal.score(world),
+            None => self.handed_out,
+        }
+    }
+
     /// Cumulative reward so far.
     pub fn total(&self) -> f64 {
         self.handed_out

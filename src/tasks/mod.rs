@@ -45,8 +45,8 @@ pub type Slots = BTreeMap<String, String>;
 /// One benchmark task: builds its scene, states its goal, scores the world, knows the expert move.
 ///
 /// Call order per episode: [`Task::reset`] (or [`Task::reset_with`]), then per step
-/// `instruction` → act → `World::pick_place` → [`Task::reward`] (exactly once per action: it
-/// advances the goal bookkeeping) → [`Task::done`].
+/// `instruction` → act → [`crate::episode::apply_action`] (the task's primitive, then
+/// [`Task::after_action`]) → [`Task::done`]. [`Task::score`] and [`Task::reward`] only read.
 pub trait Task: Send {
     /// The variant name (`"packing-shapes"`).
     fn name(&self) -> &str;
@@ -69,8 +69,14 @@ pub trait Task: Send {
     fn slots(&self) -> Slots;
     /// The task's own template, e.g. `"pack all the {colors} blocks into the brown box"`.
     fn default_template(&self) -> String;
-    /// Cumulative partial credit in [0, 1] after the last action (spec §7.4).
-    fn reward(&mut self, world: &World) -> f64;
+    /// Advances the goal bookkeeping after one action on `world` (a met goal is done, the next
+    /// one becomes current) and returns the cumulative partial credit in [0, 1] (spec §7.4).
+    /// The step function ([`crate::episode::apply_action`]) calls it once per action.
+    fn after_action(&mut self, world: &World) -> f64;
+    /// Cumulative partial credit handed out so far (0 after reset).
+    fn reward(&self) -> f64;
+    /// The cumulative credit `world` would earn now, without advancing anything.
+    fn score(&self, world: &World) -> f64;
     /// No goal left, or more than 0.99 handed out.
     fn done(&self) -> bool;
     /// The scripted expert's next action (spec §8); `None` when it gives up (nothing visible).

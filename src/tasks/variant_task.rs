@@ -108,8 +108,16 @@ impl Task for VariantTask {
         self.config.template.clone()
     }
 
-    fn reward(&mut self, world: &World) -> f64 {
+    fn after_action(&mut self, world: &World) -> f64 {
         self.progress.update(world)
+    }
+
+    fn reward(&self) -> f64 {
+        self.progress.total()
+    }
+
+    fn score(&self, world: &World) -> f64 {
+        self.progress.score(world)
     }
 
     fn done(&self) -> bool {

@@ -35,7 +35,7 @@ impl Observation {
 
     /// The 6-channel network input `[OBS_H][OBS_W][6]` = R, G, B, H, H, H as f32, row-major HWC.
     pub fn to_input_hwc(&self) -> Vec<f32> {
-        let mut out = Vec::with_capacity(OBS_H * OBS_W * 6);
+        let mut out = Vec::with_capacity(OBS_H * OBS_W * OBS_CHANNELS);
         for i in 0..OBS_H * OBS_W {
             let h = self.height[i];
             out.extend_from_slice(&[
