@@ -214,12 +214,18 @@ fn assert_checkpoints_whole(run: &Path, at: std::time::Duration) {
             let step = cliport::train::trainer::checkpoint_step(&e.path())
                 .unwrap_or_else(|err| panic!("after a kill at {at:?}, {name}: {err}"));
             assert_eq!(format!("ckpt-{step:07}"), name);
-            for f in ["model.safetensors", "optimizer.safetensors"] {
+            // A folder a reader would take holds every file of a checkpoint, each whole.
+            for f in [
+                cliport::bundle::CHECKPOINT_MODEL,
+                cliport::bundle::CHECKPOINT_OPTIMIZER,
+            ] {
                 let p = e.path().join(f);
-                if p.exists() {
-                    cliport::checkpoint::read_safetensors(&p)
-                        .unwrap_or_else(|err| panic!("after a kill at {at:?}: {err}"));
-                }
+                assert!(
+                    p.is_file(),
+                    "after a kill at {at:?}, {name} has no {f}: a partial checkpoint"
+                );
+                cliport::checkpoint::read_safetensors(&p)
+                    .unwrap_or_else(|err| panic!("after a kill at {at:?}: {err}"));
             }
         }
     }
@@ -243,20 +249,22 @@ fn killed_training_resumes_and_its_log_continues_at_the_right_step() {
     assert_eq!(want.iter().map(|s| s.0).collect::<Vec<_>>(), [1, 2, 3]);
 
     let run = tmp.path().join("killed");
+    // Checkpoint writes are a small part of a short run: kill it more often.
+    let kills = 2 * KILLS;
     let killed = kill_repeatedly(
         191919,
-        KILLS,
+        kills,
         span,
-        (0.1, 0.7),
+        (0.1, 0.95),
         || train(&demos, &run, run.join("latest").exists()),
         || drop(std::fs::remove_dir_all(&run)),
         |at| assert_checkpoints_whole(&run, at),
     );
     assert!(
-        killed >= KILLS / 2,
-        "only {killed} of {KILLS} runs were killed"
+        killed >= kills / 2,
+        "only {killed} of {kills} runs were killed"
     );
-    eprintln!("train: {killed} of {KILLS} runs killed (uninterrupted: {span:?})");
+    eprintln!("train: {killed} of {kills} runs killed (uninterrupted: {span:?})");
     let resume = run.join("latest").exists();
     run_ok(&mut train(&demos, &run, resume));
     let got = log_steps(&run);
