@@ -41,22 +41,14 @@ fn the_embedding_example_runs_an_episode_and_prints_a_score() {
     assert!(stdout.contains("step 1: pick ("), "{stdout}");
 }
 
-#[test]
-fn the_lean_library_has_none_of_the_command_lines_dependencies() {
+/// The crates (names) of `cargo tree -e normal` with these extra arguments.
+fn tree_crates(extra: &[&str]) -> Vec<String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "tree",
-            "--offline",
-            "-e",
-            "normal",
-            "--no-default-features",
-            "--prefix",
-            "none",
-            "--format",
-            "{p}",
-        ])
+        .args(["tree", "--offline", "-e", "normal", "--prefix", "none"])
+        .args(["--format", "{p}"])
+        .args(extra)
         .output()
         .expect("cargo tree");
     assert!(
@@ -64,33 +56,23 @@ fn the_lean_library_has_none_of_the_command_lines_dependencies() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let tree = String::from_utf8_lossy(&out.stdout);
-    let crates: Vec<&str> = tree
+    String::from_utf8_lossy(&out.stdout)
         .lines()
-        .filter_map(|l| l.split_whitespace().next())
-        .collect();
-    assert!(crates.contains(&"candle-core"), "{tree}");
+        .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+        .collect()
+}
+
+#[test]
+fn the_lean_library_has_none_of_the_command_lines_dependencies() {
+    let lean = tree_crates(&["--no-default-features"]);
+    assert!(lean.iter().any(|c| c == "candle-core"), "{lean:?}");
+    let full = tree_crates(&[]);
     for heavy in ["clap", "indicatif", "plotters", "anyhow"] {
         assert!(
-            !crates.contains(&heavy),
-            "{heavy} in the lean tree:\n{tree}"
+            !lean.iter().any(|c| c == heavy),
+            "{heavy} in the lean tree: {lean:?}"
         );
+        // With the defaults (the command line) it is there, so the check above can fail.
+        assert!(full.iter().any(|c| c == heavy), "{heavy} not in {full:?}");
     }
-    // With the defaults (the command line) they are there, so the check above can fail.
-    let full = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "tree",
-            "--offline",
-            "-e",
-            "normal",
-            "--prefix",
-            "none",
-            "--format",
-            "{p}",
-        ])
-        .output()
-        .expect("cargo tree");
-    let full = String::from_utf8_lossy(&full.stdout);
-    assert!(full.lines().any(|l| l.starts_with("clap ")), "{full}");
 }

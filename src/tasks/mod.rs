@@ -45,7 +45,7 @@ pub type Slots = BTreeMap<String, String>;
 /// One benchmark task: builds its scene, states its goal, scores the world, knows the expert move.
 ///
 /// Call order per episode: [`Task::reset`] (or [`Task::reset_with`]), then per step
-/// `instruction` → act → [`crate::episode::apply_action`] (the task's primitive, then
+/// `instruction` → act → the episode layer's `apply_action` (the task's primitive, then
 /// [`Task::after_action`]) → [`Task::done`]. [`Task::score`] and [`Task::reward`] only read.
 pub trait Task: Send {
     /// The variant name (`"packing-shapes"`).
@@ -71,7 +71,7 @@ pub trait Task: Send {
     fn default_template(&self) -> String;
     /// Advances the goal bookkeeping after one action on `world` (a met goal is done, the next
     /// one becomes current) and returns the cumulative partial credit in [0, 1] (spec §7.4).
-    /// The step function ([`crate::episode::apply_action`]) calls it once per action.
+    /// The episode layer's step function (`apply_action`) calls it once per action.
     fn after_action(&mut self, world: &World) -> f64;
     /// Cumulative partial credit handed out so far (0 after reset).
     fn reward(&self) -> f64;
