@@ -21,6 +21,12 @@ pub enum TrainError {
         path: PathBuf,
         source: std::io::Error,
     },
+    /// Writing a checkpoint's tensors failed (a full disk, …); candle's error is the source.
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        source: candle_core::Error,
+    },
     #[error("`{path}` is not a training checkpoint: {why}")]
     BadCheckpoint { path: PathBuf, why: String },
     #[error("model: {0}")]

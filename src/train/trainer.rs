@@ -485,7 +485,7 @@ impl Trainer {
         let save = |map: &HashMap<String, Tensor>, name: &str| {
             let path = tmp.join(name);
             candle_core::safetensors::save(map, &path)
-                .map_err(|e| TrainError::Data(format!("cannot write {}: {e}", path.display())))
+                .map_err(|source| TrainError::Write { path, source })
         };
         save(&model, CHECKPOINT_MODEL)?;
         save(&self.opt.state(), CHECKPOINT_OPTIMIZER)?;
