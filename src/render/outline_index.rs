@@ -4,7 +4,7 @@
 use crate::sim::{Outline, VisualPart, VisualShape};
 
 /// The edges of a prism's loops bucketed by local y, for the many point-in-outline tests of one
-/// render: a test looks only at the edges of its band, and gives exactly [`inside_loops`]'s
+/// render: a test looks only at the edges of its band, and gives exactly [`crate::sim::inside_loops`]'s
 /// answer (the same test per edge; the parity of all loops' crossings is their even-odd XOR).
 #[derive(Debug, Clone)]
 pub struct OutlineIndex {

@@ -36,7 +36,7 @@ pub enum RaySampling {
     Observation,
     /// `n × n` rays evenly inside the cell (no reach).
     Grid(usize),
-    /// One ray at the cell's lower corner, the point [`super::pixel_to_world`] returns: a cell
+    /// One ray at the cell's lower corner, the point [`crate::vocab::pixel_to_world`] returns: a cell
     /// owned by an object in this sampling is a pick point on that object (oracle masks).
     Corner,
 }

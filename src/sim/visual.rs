@@ -40,7 +40,7 @@ pub struct VisualPart {
 
 /// One object as the renderer needs it.
 pub struct SceneItem<'a> {
-    /// Caller's key, reported back in [`TopDown::owner`].
+    /// Caller's key, reported back in the renderer's owner map (`render::TopDown::owner`).
     pub key: usize,
     /// World pose of the object frame.
     pub pose: Pose,

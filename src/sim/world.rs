@@ -24,7 +24,7 @@ pub const SETTLE_MIN_STEPS: usize = 3;
 /// After a release, physics runs at least this long (0.25 s) before the rest check, as the
 /// original's tool retreat does; an object released over an edge has begun to tip by then.
 pub const RELEASE_MIN_STEPS: usize = 60;
-/// Top of the oracle / task workspace (spec §1), used by [`World::segmentation`].
+/// Top of the oracle / task workspace (spec §1), used by the expert's map and the segmentation (`render::WorldView`).
 pub const TASK_Z_MAX: f32 = 0.30;
 /// Top of the observation workspace (spec §1).
 pub const OBS_Z_MAX: f32 = 0.28;
