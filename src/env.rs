@@ -119,6 +119,48 @@ mod tests {
         assert_eq!(a.instruction(), b.instruction());
     }
 
+    /// A push task steps with its own primitive (the blade), as `run_episode` does: the expert's
+    /// pushes solve the episode through `Env` too.
+    #[test]
+    fn a_push_task_steps_with_the_push() {
+        let mut env = Env::new("separating-piles-seen-colors", Split::Test).unwrap();
+        env.reset(10001).unwrap();
+        let mut total = 0.0;
+        for _ in 0..env.task().max_steps() {
+            let Some(a) = env.oracle_action() else { break };
+            let out = env.step(&a);
+            total = out.total_reward;
+            if out.done {
+                break;
+            }
+        }
+        assert!(total > 0.99, "reward {total}");
+    }
+
+    /// Reading the reward changes nothing: `reward()` and `score(&world)` may be called any
+    /// number of times between steps.
+    #[test]
+    fn reading_the_reward_is_free_of_side_effects() {
+        let mut env = Env::new("towers-of-hanoi-seq-seen-colors", Split::Test).unwrap();
+        env.reset(10001).unwrap();
+        let a = env.oracle_action().unwrap();
+        let out = env.step(&a);
+        let (task, world) = (env.task(), env.world());
+        for _ in 0..3 {
+            assert_eq!(task.reward(), out.total_reward);
+            assert_eq!(task.score(world), out.total_reward);
+        }
+        let instruction = env.instruction();
+        let b = env.oracle_action().unwrap();
+        let next = env.step(&b);
+        assert!(next.total_reward >= out.total_reward);
+        assert_ne!(
+            env.instruction(),
+            instruction,
+            "the next goal of the sequence is current"
+        );
+    }
+
     #[test]
     fn unknown_task_is_an_error() {
         assert!(Env::new("stack-everything", Split::Test).is_err());
