@@ -63,6 +63,24 @@ enum Command {
     Version,
 }
 
+/// The library looks for the shipped bundle in `$CLIPORT_WEIGHTS`, `./weights/` and above the
+/// running program. The binary also knows the source tree it was built from: when none of
+/// those holds the bundle (an installed `cliport` run from elsewhere) and that tree still
+/// does, it names it through `$CLIPORT_WEIGHTS` (only the binary embeds a build path).
+fn find_the_built_bundle() {
+    use cliport::bundle::{default_bundle, BUNDLE_WEIGHTS, DEFAULT_BUNDLE, WEIGHTS_ENV};
+    if std::env::var_os(WEIGHTS_ENV).is_some() || matches!(default_bundle(), Ok(Some(_))) {
+        return;
+    }
+    let built = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("weights")
+        .join(DEFAULT_BUNDLE);
+    if built.join(BUNDLE_WEIGHTS).is_file() {
+        // Before any other thread exists.
+        std::env::set_var(WEIGHTS_ENV, built);
+    }
+}
+
 pub fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     // Training steps reuse the memory the previous one freed (no page faults). Not for acting:
@@ -80,6 +98,7 @@ pub fn main() -> std::process::ExitCode {
     if trains_only {
         cliport::threads::inline_elementwise_ops();
     }
+    find_the_built_bundle();
     if let Some(n) = cli.threads {
         // Read once, when candle builds its thread pools (no tensor work has happened yet, and
         // no other thread exists that could read the environment concurrently).
