@@ -13,7 +13,7 @@ pub mod resample;
 pub mod scratch;
 pub mod warp;
 
-#[cfg(feature = "diagnostics")]
+#[cfg(any(test, feature = "diagnostics"))]
 pub mod compare;
 #[cfg(feature = "diagnostics")]
 pub mod work;
