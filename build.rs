@@ -32,8 +32,27 @@ fn main() {
         None => "unknown".to_string(),
     };
     println!("cargo:rustc-env=CLIPORT_GIT_REVISION={stamp}");
-    // A new commit, a checkout or staged changes, and any edit of the sources.
-    for path in [".git/HEAD", ".git/index", "src", "Cargo.toml"] {
-        println!("cargo:rerun-if-changed={path}");
+    // A new commit, a checkout or staged changes, and any edit of the sources. Only paths that
+    // exist are named: cargo reruns a build script on every build for a missing one (a source
+    // tarball has no .git; in a worktree .git is a file).
+    let mut watch: Vec<std::path::PathBuf> = vec!["src".into(), "Cargo.toml".into()];
+    let text = |args: &[&str]| {
+        git(args).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    if let Some(dir) = text(&["rev-parse", "--git-dir"]) {
+        let dir = std::path::PathBuf::from(dir);
+        watch.push(dir.join("HEAD"));
+        watch.push(dir.join("index"));
+    }
+    if let (Some(common), Some(head_ref)) = (
+        text(&["rev-parse", "--git-common-dir"]),
+        text(&["rev-parse", "--symbolic-full-name", "HEAD"]),
+    ) {
+        let common = std::path::PathBuf::from(common);
+        watch.push(common.join(&head_ref));
+        watch.push(common.join("packed-refs"));
+    }
+    for path in watch.iter().filter(|p| p.exists()) {
+        println!("cargo:rerun-if-changed={}", path.display());
     }
 }
