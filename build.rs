@@ -36,9 +36,8 @@ fn main() {
     // exist are named: cargo reruns a build script on every build for a missing one (a source
     // tarball has no .git; in a worktree .git is a file).
     let mut watch: Vec<std::path::PathBuf> = vec!["src".into(), "Cargo.toml".into()];
-    let text = |args: &[&str]| {
-        git(args).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
+    let text =
+        |args: &[&str]| git(args).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
     if let Some(dir) = text(&["rev-parse", "--git-dir"]) {
         let dir = std::path::PathBuf::from(dir);
         watch.push(dir.join("HEAD"));
