@@ -33,7 +33,7 @@ fn snapped(a: &Action, obs: &Observation, stride: usize, n_rot: usize) -> Action
         pick_confidence: 1.0,
         place_confidence: 1.0,
         pick_probs: Vec::new(),
-        place_probs: Vec::new(),
+        place_map: Vec::new(),
     };
     decision_to_action(&d, obs)
 }

@@ -94,17 +94,10 @@ impl CliportAgent {
     /// The action and the affordance maps of a decision.
     fn answer(&mut self, d: Decision, obs: &Observation) -> Action {
         let action = decision_to_action(&d, obs);
-        let hw = d.pick_probs.len();
-        let k = d.rot.k;
-        let place = d
-            .place_probs
-            .get(k * hw..(k + 1) * hw)
-            .unwrap_or(&[])
-            .to_vec();
         self.affordances = Some(Affordances {
+            place_rot: d.rot.k,
             pick: d.pick_probs,
-            place,
-            place_rot: k,
+            place: d.place_map,
         });
         action
     }

@@ -84,10 +84,10 @@ pub fn to_observation(p: Pixel, stride: usize) -> Pixel {
 
 /// A coarse `h × w` map spread over the observation grid (each value on its `s × s` block),
 /// for pictures; the identity for stride 1.
-pub fn to_observation_map(map: &[f32], stride: usize) -> Vec<f32> {
+pub fn to_observation_map(map: Vec<f32>, stride: usize) -> Vec<f32> {
     let s = stride.max(1);
     if s == 1 {
-        return map.to_vec();
+        return map;
     }
     let w = OBS_W / s;
     (0..OBS_H * OBS_W)
@@ -95,19 +95,6 @@ pub fn to_observation_map(map: &[f32], stride: usize) -> Vec<f32> {
             let (r, c) = (i / OBS_W / s, i % OBS_W / s);
             map.get(r * w + c).copied().unwrap_or(0.0)
         })
-        .collect()
-}
-
-/// Several maps of the model's grid (`[R, H/s, W/s]`, as the place probabilities) on the
-/// observation's (`[R, OBS_H, OBS_W]`), each as [`to_observation_map`].
-pub fn to_observation_maps(maps: Vec<f32>, stride: usize) -> Vec<f32> {
-    let s = stride.max(1);
-    if s == 1 {
-        return maps;
-    }
-    let hw = (OBS_H / s) * (OBS_W / s);
-    maps.chunks(hw)
-        .flat_map(|m| to_observation_map(m, s))
         .collect()
 }
 
@@ -146,7 +133,7 @@ mod tests {
         );
         assert_eq!(to_observation(p, 1), p);
         let m: Vec<f32> = (0..(OBS_H / 2) * (OBS_W / 2)).map(|i| i as f32).collect();
-        let full = to_observation_map(&m, 2);
+        let full = to_observation_map(m.clone(), 2);
         assert_eq!(full.len(), OBS_H * OBS_W);
         assert_eq!(full[OBS_W + 1], 0.0);
         assert_eq!(full[2], 1.0);

@@ -44,8 +44,9 @@ pub struct Decision {
     pub place_confidence: f32,
     /// Pick probabilities, row-major `[OBS_H, OBS_W]`.
     pub pick_probs: Vec<f32>,
-    /// Place probabilities `[R, OBS_H, OBS_W]`.
-    pub place_probs: Vec<f32>,
+    /// Place probabilities of the chosen rotation `rot`, `[OBS_H, OBS_W]` (its slice of the
+    /// softmax over all rotations and cells).
+    pub place_map: Vec<f32>,
 }
 
 impl Cliport {
@@ -208,14 +209,15 @@ impl Cliport {
         r.place_softmax = m;
         let (place, rot_index, place_probs, place_confidence) = placed?;
         let stride = self.cfg.obs_stride;
+        let place_map = rotation_slice(&place_probs, rot_index, pick_probs.len());
         let decision = Decision {
             pick: input_grid::to_observation(pick, stride),
             place: input_grid::to_observation(place, stride),
             rot: Rotations::new(tr.n_rotations()).index(rot_index),
             pick_confidence,
             place_confidence,
-            pick_probs: input_grid::to_observation_maps(pick_probs, stride),
-            place_probs: input_grid::to_observation_maps(place_probs, stride),
+            pick_probs: input_grid::to_observation_map(pick_probs, stride),
+            place_map: input_grid::to_observation_map(place_map, stride),
         };
         Ok((decision, r))
     }
@@ -263,12 +265,16 @@ pub fn place_from_logits(logits: &Tensor) -> Result<(Pixel, usize, Vec<f32>, f32
     let best = argmax_first((0..probs.len()).map(|i| probs[at(i)]));
     let flat = at(best);
     let (rot, pix) = (flat / hw, flat % hw);
-    Ok((
-        Pixel::new(pix / w, pix % w),
-        rot,
-        probs.clone(),
-        probs[flat],
-    ))
+    let confidence = probs[flat];
+    Ok((Pixel::new(pix / w, pix % w), rot, probs, confidence))
+}
+
+/// Rotation `k`'s map `[H, W]` (`hw = H·W` cells) of place probabilities `[R, H, W]`.
+fn rotation_slice(probs: &[f32], k: usize, hw: usize) -> Vec<f32> {
+    probs
+        .get(k * hw..(k + 1) * hw)
+        .map(<[f32]>::to_vec)
+        .unwrap_or_default()
 }
 
 /// Softmax over all entries (float32, max-subtracted, as PyTorch).

@@ -547,8 +547,8 @@ fn act_matches_the_reference_poses() {
         rot: cliport::Rotations::EXPERT.index(rot_index),
         pick_confidence,
         place_confidence,
+        place_map: place_probs[rot_index * pick_probs.len()..][..pick_probs.len()].to_vec(),
         pick_probs,
-        place_probs,
     };
     println!(
         "act(): pick {:?} place {:?} rot {} conf {} {}",
