@@ -14,136 +14,44 @@ use crate::render::picture::PictureError;
 use crate::sim::SimError;
 use crate::tasks::{TaskError, TemplateError};
 
-/// Each variant boxes its module's error (so a `Result<T, Error>` stays small) and reports it
-/// transparently, with its source chain.
-#[derive(Debug, thiserror::Error)]
-pub enum Error {
-    #[error(transparent)]
-    Task(Box<TaskError>),
-    #[error(transparent)]
-    Template(Box<TemplateError>),
-    #[error(transparent)]
-    Sim(Box<SimError>),
-    #[error(transparent)]
-    Episode(Box<EpisodeError>),
-    #[error(transparent)]
-    Agent(Box<AgentError>),
-    #[error(transparent)]
-    Load(Box<LoadError>),
-    #[error(transparent)]
-    Bundle(Box<BundleError>),
-    #[error(transparent)]
-    Clip(Box<ClipError>),
-    #[error(transparent)]
-    Checkpoint(Box<CheckpointError>),
-    #[error(transparent)]
-    Data(Box<DataError>),
-    #[error(transparent)]
-    Picture(Box<PictureError>),
-    #[error(transparent)]
-    Candle(Box<candle_core::Error>),
+/// Declares [`Error`] with one boxed, transparent variant per module error, and the `From`
+/// that boxes it (so a `Result<T, Error>` stays small and `?` works across modules).
+macro_rules! module_errors {
+    ($($(#[$cfg:meta])* $variant:ident($ty:ty),)*) => {
+        /// Each variant boxes its module's error and reports it transparently, with its source
+        /// chain.
+        #[derive(Debug, thiserror::Error)]
+        pub enum Error {
+            $($(#[$cfg])* #[error(transparent)] $variant(Box<$ty>),)*
+        }
+
+        $($(#[$cfg])* impl From<$ty> for Error {
+            fn from(e: $ty) -> Self {
+                Self::$variant(Box::new(e))
+            }
+        })*
+    };
+}
+
+module_errors! {
+    Task(TaskError),
+    Template(TemplateError),
+    Sim(SimError),
+    Episode(EpisodeError),
+    Agent(AgentError),
+    Load(LoadError),
+    Bundle(BundleError),
+    Clip(ClipError),
+    Checkpoint(CheckpointError),
+    Data(DataError),
+    Picture(PictureError),
+    Candle(candle_core::Error),
     #[cfg(feature = "eval")]
-    #[error(transparent)]
-    Eval(Box<crate::eval::EvalError>),
+    Eval(crate::eval::EvalError),
     #[cfg(feature = "train")]
-    #[error(transparent)]
-    Train(Box<crate::train::TrainError>),
+    Train(crate::train::TrainError),
     #[cfg(feature = "pictures")]
-    #[error(transparent)]
-    Viz(Box<crate::viz::VizError>),
-}
-
-impl From<TaskError> for Error {
-    fn from(e: TaskError) -> Self {
-        Self::Task(Box::new(e))
-    }
-}
-
-impl From<TemplateError> for Error {
-    fn from(e: TemplateError) -> Self {
-        Self::Template(Box::new(e))
-    }
-}
-
-impl From<SimError> for Error {
-    fn from(e: SimError) -> Self {
-        Self::Sim(Box::new(e))
-    }
-}
-
-impl From<EpisodeError> for Error {
-    fn from(e: EpisodeError) -> Self {
-        Self::Episode(Box::new(e))
-    }
-}
-
-impl From<AgentError> for Error {
-    fn from(e: AgentError) -> Self {
-        Self::Agent(Box::new(e))
-    }
-}
-
-impl From<LoadError> for Error {
-    fn from(e: LoadError) -> Self {
-        Self::Load(Box::new(e))
-    }
-}
-
-impl From<BundleError> for Error {
-    fn from(e: BundleError) -> Self {
-        Self::Bundle(Box::new(e))
-    }
-}
-
-impl From<ClipError> for Error {
-    fn from(e: ClipError) -> Self {
-        Self::Clip(Box::new(e))
-    }
-}
-
-impl From<CheckpointError> for Error {
-    fn from(e: CheckpointError) -> Self {
-        Self::Checkpoint(Box::new(e))
-    }
-}
-
-impl From<DataError> for Error {
-    fn from(e: DataError) -> Self {
-        Self::Data(Box::new(e))
-    }
-}
-
-impl From<PictureError> for Error {
-    fn from(e: PictureError) -> Self {
-        Self::Picture(Box::new(e))
-    }
-}
-
-impl From<candle_core::Error> for Error {
-    fn from(e: candle_core::Error) -> Self {
-        Self::Candle(Box::new(e))
-    }
-}
-
-#[cfg(feature = "eval")]
-impl From<crate::eval::EvalError> for Error {
-    fn from(e: crate::eval::EvalError) -> Self {
-        Self::Eval(Box::new(e))
-    }
-}
-
-#[cfg(feature = "train")]
-impl From<crate::train::TrainError> for Error {
-    fn from(e: crate::train::TrainError) -> Self {
-        Self::Train(Box::new(e))
-    }
-}
-
-#[cfg(feature = "pictures")]
-impl From<crate::viz::VizError> for Error {
-    fn from(e: crate::viz::VizError) -> Self {
-        Self::Viz(Box::new(e))
-    }
+    Viz(crate::viz::VizError),
 }
 
 /// `Result` with [`Error`].
