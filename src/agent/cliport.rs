@@ -52,15 +52,14 @@ impl CliportAgent {
             } else {
                 ClipTokenizer::bundled()
             }
-            .map_err(|e| LoadError::Tokenizer(e.to_string()))?;
+            .map_err(LoadError::Tokenizer)?;
         let (model, report) = load_cliport_on(path, cfg, device)?;
         Ok((Self::new(model, tokenizer), report))
     }
 
     /// An agent on the parity fixtures' formula weights (tests, benchmarks).
     pub fn formula(cfg: &ModelConfig) -> Result<Self, LoadError> {
-        let tokenizer =
-            ClipTokenizer::bundled().map_err(|e| LoadError::Tokenizer(e.to_string()))?;
+        let tokenizer = ClipTokenizer::bundled().map_err(LoadError::Tokenizer)?;
         let model = Cliport::formula(cfg).map_err(|e| LoadError::Build {
             path: "formula weights".into(),
             source: e,

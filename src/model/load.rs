@@ -25,7 +25,7 @@ pub enum LoadError {
     #[error("{path}: not a CLIPort model config: {detail}")]
     Config { path: PathBuf, detail: String },
     #[error("the CLIP tokenizer: {0}")]
-    Tokenizer(String),
+    Tokenizer(#[source] crate::clip::ClipError),
     #[error("building the model from {path}: {source}")]
     Build {
         path: PathBuf,
