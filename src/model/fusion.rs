@@ -35,7 +35,7 @@ impl StreamFusion {
     pub fn forward(&self, x1: &Tensor, x2: &Tensor) -> Result<Tensor> {
         match self {
             Self::Add => x1 + x2,
-            Self::Conv(c) => c.forward(&Tensor::cat(&[x1, x2], 1)?.relu()?),
+            Self::Conv(c) => c.forward_relu_cat(x1, x2),
         }
     }
 }
@@ -54,7 +54,7 @@ impl LateralFusion {
     }
 
     pub fn forward(&self, x: &Tensor, lat: &Tensor) -> Result<Tensor> {
-        self.conv.forward(&Tensor::cat(&[x, lat], 1)?.relu()?)
+        self.conv.forward_relu_cat(x, lat)
     }
 }
 

@@ -69,11 +69,9 @@ impl Up {
         let x = Tensor::cat(&[skip, &x], 1)?;
         let x = self
             .bn_a
-            .forward_grouped(&self.conv_a.forward(&x)?, bn, groups)?
-            .relu()?;
+            .forward_grouped_relu(&self.conv_a.forward(&x)?, bn, groups, true)?;
         self.bn_b
-            .forward_grouped(&self.conv_b.forward(&x)?, bn, groups)?
-            .relu()
+            .forward_grouped_relu(&self.conv_b.forward(&x)?, bn, groups, true)
     }
 }
 

@@ -116,6 +116,26 @@ impl Conv2d {
         )
     }
 
+    /// `conv(ReLU(cat[a, b]))` for a bias-less 1×1 layer (the lateral and stream fusions): one
+    /// fused op (value and gradient) when training.
+    pub fn forward_relu_cat(&self, a: &Tensor, b: &Tensor) -> Result<Tensor> {
+        let pointwise = self.stride == 1 && self.padding == 0 && self.weight.dim(D::Minus1)? == 1;
+        if self.bias.is_none()
+            && pointwise
+            && (self.fused(a) || b.track_op())
+            && b.dtype() == DType::F32
+        {
+            #[cfg(feature = "diagnostics")]
+            {
+                let (n, ca, h, w) = a.dims4()?;
+                let cb = b.dim(1)?;
+                crate::nn::work::count_conv_on((n, ca + cb, h, w), self.out_channels(), 1, 1, 0);
+            }
+            return super::fusion_op::relu_cat_pointwise(a, b, &self.weight);
+        }
+        self.forward(&Tensor::cat(&[a, b], 1)?.relu()?)
+    }
+
     /// `relu(conv(x) + bias)`: one fused op (value and gradient) when training.
     pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
         if self.fused(x) {

@@ -6,9 +6,11 @@
 pub mod conv;
 pub mod conv_op;
 pub mod cpu_data;
+pub mod fusion_op;
 pub mod gemm;
 pub mod im2col;
 pub mod norm;
+pub mod norm_op;
 pub mod resample;
 pub mod scratch;
 pub mod warp;

@@ -1,5 +1,6 @@
 //! BatchNorm2d with the two behaviours the original shows at inference (spec `model.md` §11).
 
+use super::norm_op::{batch_norm_fused, Statistics};
 use candle_core::{DType, Result, Tensor};
 use candle_nn::VarBuilder;
 
@@ -36,9 +37,54 @@ impl BatchNorm2d {
         })
     }
 
+    /// A layer from its four tensors (eps 1e-5).
+    pub fn from_parts(
+        weight: Tensor,
+        bias: Tensor,
+        running_mean: Tensor,
+        running_var: Tensor,
+    ) -> Self {
+        Self {
+            weight,
+            bias,
+            running_mean,
+            running_var,
+            eps: 1e-5,
+        }
+    }
+
     /// Normalises `x [N, C, H, W]` with the statistics `mode` selects.
     pub fn forward(&self, x: &Tensor, mode: BnMode) -> Result<Tensor> {
         self.forward_grouped(x, mode, 1)
+    }
+
+    /// `relu?(self.forward_grouped(x, mode, groups))`. While training (gradients tracked, on
+    /// the CPU in f32) this is one fused op with its own backward ([`super::norm_op`]), the
+    /// same values within float rounding; otherwise candle's operations.
+    pub fn forward_grouped_relu(
+        &self,
+        x: &Tensor,
+        mode: BnMode,
+        groups: usize,
+        relu: bool,
+    ) -> Result<Tensor> {
+        let tracked = x.track_op() || self.weight.track_op() || self.bias.track_op();
+        if tracked && x.device().is_cpu() && x.dtype() == DType::F32 {
+            let stats = match mode {
+                BnMode::Batch => Statistics::Batch { groups },
+                BnMode::Running => Statistics::Running {
+                    mean: self.running_mean.to_dtype(DType::F32)?.to_vec1()?,
+                    var: self.running_var.to_dtype(DType::F32)?.to_vec1()?,
+                },
+            };
+            return batch_norm_fused(x, &self.weight, &self.bias, stats, self.eps, relu);
+        }
+        let y = self.forward_grouped_unfused(x, mode, groups)?;
+        if relu {
+            y.relu()
+        } else {
+            Ok(y)
+        }
     }
 
     /// As [`Self::forward`] for a batch of `groups` independent samples, each owning `N/groups`
@@ -47,6 +93,16 @@ impl BatchNorm2d {
     /// of B samples gives every sample exactly what a call on that sample alone would.
     /// `groups == 1` is PyTorch's BatchNorm over the whole of N × H × W.
     pub fn forward_grouped(&self, x: &Tensor, mode: BnMode, groups: usize) -> Result<Tensor> {
+        self.forward_grouped_relu(x, mode, groups, false)
+    }
+
+    /// [`Self::forward_grouped`] as candle's operations, whether or not gradients are tracked.
+    pub fn forward_grouped_unfused(
+        &self,
+        x: &Tensor,
+        mode: BnMode,
+        groups: usize,
+    ) -> Result<Tensor> {
         match mode {
             BnMode::Running => {
                 self.normalise(x, &self.running_mean.clone(), &self.running_var.clone())
