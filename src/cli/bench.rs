@@ -350,7 +350,7 @@ fn bench_train(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
     if !args.json {
         println!(
             "train: {} (width {}, {} trainable values), batch {} in {} shard(s), {} thread(s): {:.3} s/update, {:.2} samples/s; \
-             matrix products {:.0} % of the CPU time ({:.1} GMAC/s); CPU {:.2}× wall",
+             matrix products {:.0} % of the CPU time ({:.1} GMAC/s), direct convolutions {:.0} % ({:.1} GMAC/s); CPU {:.2}× wall",
             t.preset,
             t.width_mult,
             t.trainable_values,
@@ -361,6 +361,8 @@ fn bench_train(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
             t.samples_per_second,
             100.0 * t.matmul_share,
             t.matmul_gmacs,
+            100.0 * t.direct_share,
+            t.direct_gmacs,
             t.cpu_per_wall
         );
     }

@@ -244,12 +244,16 @@ impl Plan {
         self.forward(&mut z, rows);
         let mut p = vec![Complex64::default(); n1 * n2];
         let mut q = vec![Complex64::default(); n1 * n2];
+        // Z[k] and conj Z[−k] (indices mod n1, n2) give the two real planes' spectra.
         for y in 0..n1 {
+            let ym = if y == 0 { 0 } else { n1 - y };
+            let (zrow, mrow) = (&z[y * n2..][..n2], &z[ym * n2..][..n2]);
+            let (prow, qrow) = (&mut p[y * n2..][..n2], &mut q[y * n2..][..n2]);
             for x in 0..n2 {
-                let zk = z[y * n2 + x];
-                let zm = z[((n1 - y) % n1) * n2 + (n2 - x) % n2].conj();
-                p[y * n2 + x] = (zk + zm) * 0.5;
-                q[y * n2 + x] = (zk - zm) * Complex64::new(0.0, -0.5);
+                let xm = if x == 0 { 0 } else { n2 - x };
+                let (zk, zm) = (zrow[x], mrow[xm].conj());
+                prow[x] = (zk + zm) * 0.5;
+                qrow[x] = (zk - zm) * Complex64::new(0.0, -0.5);
             }
         }
         (p, q)

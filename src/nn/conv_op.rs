@@ -9,6 +9,7 @@
 //! `∂w += g · colsᵀ`, `∂b += Σ g`, `∂x = col2im(wᵀ · g)` (only when `x` needs it).
 
 use super::cpu_data::{f32s, storage_f32s};
+use super::direct_conv;
 use super::gemm::{sgemm, Mat};
 use super::scratch::with_scratch;
 use crate::threads::kernel_threads;
@@ -54,6 +55,10 @@ pub fn conv2d_fused_residual(
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &r.contiguous()?, op)
 }
+
+/// Images with fewer output pixels than this share matrix products
+/// ([`Geometry::images_per_product`]).
+const SIDE_BY_SIDE_BELOW: usize = 256;
 
 #[derive(Debug, Clone, Copy)]
 struct ConvOp {
@@ -111,6 +116,47 @@ impl Geometry {
         self.ho * self.wo
     }
 
+    /// The direct kernels' sizes, where they serve this convolution ([`direct_conv::applies`]).
+    fn direct(&self) -> Option<direct_conv::Shape> {
+        direct_conv::applies(self.c, self.o, self.k, self.s, self.p, self.w).then_some(
+            direct_conv::Shape {
+                c: self.c,
+                h: self.h,
+                w: self.w,
+                o: self.o,
+                k: self.k,
+                p: self.p,
+            },
+        )
+    }
+
+    /// Images per matrix product: one for large images; for small ones (the deep layers of
+    /// the query crops, 1–16 pixels each) enough side by side to give the product ≥ 256
+    /// columns, since a product a few columns wide runs at a fraction of the GEMM's speed.
+    fn images_per_product(&self) -> usize {
+        let n = self.npix().max(1);
+        if n >= SIDE_BY_SIDE_BELOW {
+            1
+        } else {
+            SIDE_BY_SIDE_BELOW.div_ceil(n).min(self.b).max(1)
+        }
+    }
+
+    /// The column matrix `[C·k·k, G·Ho·Wo]` of images `i0 .. i0+G` side by side.
+    fn cols_side_by_side(&self, x: &[f32], i0: usize, imgs: usize, cols: &mut [f32]) {
+        let (chw, n) = (self.c * self.h * self.w, self.npix());
+        for j in 0..imgs {
+            let img = &x[(i0 + j) * chw..][..chw];
+            if self.plain() {
+                for (r, src) in img.chunks(n).enumerate() {
+                    cols[r * imgs * n + j * n..][..n].copy_from_slice(src);
+                }
+            } else {
+                self.im2col_at(img, cols, imgs * n, j * n);
+            }
+        }
+    }
+
     /// A 1×1, stride-1, unpadded convolution reads the image itself as its column matrix.
     fn plain(&self) -> bool {
         self.k == 1 && self.s == 1 && self.p == 0
@@ -131,8 +177,15 @@ impl Geometry {
 
     /// im2col of one image `[C, H, W]` into `cols [C·k·k, Ho·Wo]` (every element written).
     fn im2col(&self, img: &[f32], cols: &mut [f32]) {
+        self.im2col_at(img, cols, self.npix(), 0);
+    }
+
+    /// As [`Self::im2col`] into the columns `off .. off + Ho·Wo` of a matrix whose rows are
+    /// `stride` long (several images side by side).
+    fn im2col_at(&self, img: &[f32], cols: &mut [f32], stride: usize, off: usize) {
         let (k, n) = (self.k, self.npix());
-        for (r, row) in cols[..self.kk() * n].chunks_mut(n).enumerate() {
+        for r in 0..self.kk() {
+            let row = &mut cols[r * stride + off..][..n];
             let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
             let plane = &img[ci * self.h * self.w..][..self.h * self.w];
             for oy in 0..self.ho {
@@ -163,8 +216,14 @@ impl Geometry {
     /// Adds the column-matrix gradient `gcols [C·k·k, Ho·Wo]` back onto one image's gradient
     /// `[C, H, W]` (the adjoint of [`Self::im2col`]).
     fn col2im(&self, gcols: &[f32], img: &mut [f32]) {
+        self.col2im_at(gcols, self.npix(), 0, img);
+    }
+
+    /// As [`Self::col2im`] from the columns `off .. off + Ho·Wo` of rows `stride` long.
+    fn col2im_at(&self, gcols: &[f32], stride: usize, off: usize, img: &mut [f32]) {
         let (k, n) = (self.k, self.npix());
-        for (r, row) in gcols[..self.kk() * n].chunks(n).enumerate() {
+        for r in 0..self.kk() {
+            let row = &gcols[r * stride + off..][..n];
             let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
             let plane = &mut img[ci * self.h * self.w..][..self.h * self.w];
             for oy in 0..self.ho {
@@ -218,12 +277,35 @@ impl CustomOp3 for ConvOp {
         }
         let mut out = vec![0f32; g.b * g.o * n];
         let wm = Mat::rows(w, g.o, kk);
+        let direct = g.direct();
+        let side = g.images_per_product();
+        if direct.is_none() && side > 1 {
+            for i0 in (0..g.b).step_by(side) {
+                let imgs = side.min(g.b - i0);
+                let wide = imgs * n;
+                with_scratch(kk * wide + g.o * wide, |buf| {
+                    let (cols, prod) = buf.split_at_mut(kk * wide);
+                    g.cols_side_by_side(x, i0, imgs, cols);
+                    sgemm(prod, wm, Mat::rows(cols, kk, wide), false, kernel_threads());
+                    for j in 0..imgs {
+                        let y = &mut out[(i0 + j) * g.o * n..][..g.o * n];
+                        for (oc, row) in y.chunks_mut(n).enumerate() {
+                            row.copy_from_slice(&prod[oc * wide + j * n..][..n]);
+                        }
+                    }
+                });
+            }
+        }
         for (i, (img, y)) in x
             .chunks(g.c * g.h * g.w)
             .zip(out.chunks_mut(g.o * n))
             .enumerate()
         {
-            if g.plain() {
+            if let Some(d) = direct {
+                direct_conv::forward(&d, img, w, y);
+            } else if side > 1 {
+                // Computed side by side above.
+            } else if g.plain() {
                 sgemm(y, wm, Mat::rows(img, kk, n), false, kernel_threads());
             } else {
                 with_scratch(kk * n, |cols| {
@@ -287,6 +369,43 @@ impl CustomOp3 for ConvOp {
             Vec::new()
         };
         let wm = Mat::rows(wv, g.o, kk);
+        let direct = g.direct();
+        let side = g.images_per_product();
+        if direct.is_none() && side > 1 {
+            let chw = g.c * g.h * g.w;
+            for i0 in (0..g.b).step_by(side) {
+                let imgs = side.min(g.b - i0);
+                let wide = imgs * n;
+                with_scratch(kk * wide + g.o * wide, |buf| {
+                    let (cols, gm) = buf.split_at_mut(kk * wide);
+                    let gm = &mut gm[..g.o * wide];
+                    for j in 0..imgs {
+                        let gyi = &gy[(i0 + j) * g.o * n..][..g.o * n];
+                        for (oc, row) in gyi.chunks(n).enumerate() {
+                            gm[oc * wide + j * n..][..n].copy_from_slice(row);
+                        }
+                    }
+                    g.cols_side_by_side(xv, i0, imgs, cols);
+                    let gmat = Mat::rows(gm, g.o, wide);
+                    let cmat = Mat::rows(cols, kk, wide).t();
+                    sgemm(&mut gw, gmat, cmat, true, kernel_threads());
+                    if want_x {
+                        // The column matrix is free again: it receives wᵀ·g.
+                        sgemm(cols, wm.t(), gmat, false, kernel_threads());
+                        for j in 0..imgs {
+                            let gxi = &mut gx[(i0 + j) * chw..][..chw];
+                            if g.plain() {
+                                for (r, dst) in gxi.chunks_mut(n).enumerate() {
+                                    dst.copy_from_slice(&cols[r * wide + j * n..][..n]);
+                                }
+                            } else {
+                                g.col2im_at(cols, wide, j * n, gxi);
+                            }
+                        }
+                    }
+                });
+            }
+        }
         for (i, (img, gyi)) in xv
             .chunks(g.c * g.h * g.w)
             .zip(gy.chunks(g.o * n))
@@ -296,6 +415,17 @@ impl CustomOp3 for ConvOp {
                 for (acc, row) in gb.iter_mut().zip(gyi.chunks(n)) {
                     *acc += row.iter().sum::<f32>();
                 }
+            }
+            if direct.is_none() && side > 1 {
+                continue; // Products computed side by side above.
+            }
+            if let Some(d) = direct {
+                direct_conv::weight_grad(&d, img, gyi, &mut gw);
+                if want_x {
+                    let chw = g.c * g.h * g.w;
+                    direct_conv::input_grad(&d, gyi, wv, &mut gx[i * chw..][..chw]);
+                }
+                continue;
             }
             let gmat = Mat::rows(gyi, g.o, n);
             if g.plain() {
@@ -411,6 +541,13 @@ mod tests {
             (1, 2, 0, 2, 5, 3, 9, 7, true),
             (3, 1, 1, 1, 1, 2, 3, 2, false),
             (1, 1, 1, 1, 3, 2, 4, 4, true),
+            // Wider than the direct kernels take: im2col + GEMM, and the plain 1×1 product.
+            (3, 1, 1, 2, 3, 20, 5, 6, true),
+            (1, 1, 0, 2, 4, 17, 5, 6, false),
+            // Many small images: products side by side, in groups (the last one short).
+            (3, 1, 1, 30, 3, 20, 4, 3, true),
+            (1, 1, 0, 25, 4, 17, 3, 4, false),
+            (3, 2, 1, 40, 2, 3, 5, 4, true),
         ] {
             let x = Var::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
             let wt = Var::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();

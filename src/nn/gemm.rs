@@ -8,21 +8,46 @@ use std::time::Instant;
 static TIMING: AtomicBool = AtomicBool::new(false);
 static NANOS: AtomicU64 = AtomicU64::new(0);
 static FLOPS: AtomicU64 = AtomicU64::new(0);
+static DIRECT_NANOS: AtomicU64 = AtomicU64::new(0);
+static DIRECT_FLOPS: AtomicU64 = AtomicU64::new(0);
 
-/// Starts counting the time and multiply-adds of [`sgemm`] from zero.
+/// Time and multiply-adds of one kind of product kernel.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Spent {
+    pub seconds: f64,
+    pub macs: u64,
+}
+
+/// Starts counting the time and multiply-adds of [`sgemm`] and of the direct convolution
+/// kernels ([`super::direct_conv`]) from zero.
 pub fn start_counting() {
-    NANOS.store(0, Ordering::Relaxed);
-    FLOPS.store(0, Ordering::Relaxed);
+    for a in [&NANOS, &FLOPS, &DIRECT_NANOS, &DIRECT_FLOPS] {
+        a.store(0, Ordering::Relaxed);
+    }
     TIMING.store(true, Ordering::Relaxed);
 }
 
-/// Seconds and multiply-adds spent in [`sgemm`] since [`start_counting`]; counting stops.
-pub fn stop_counting() -> (f64, u64) {
+/// What [`sgemm`] and the direct kernels spent since [`start_counting`]; counting stops.
+pub fn stop_counting() -> (Spent, Spent) {
     TIMING.store(false, Ordering::Relaxed);
-    (
-        NANOS.load(Ordering::Relaxed) as f64 * 1e-9,
-        FLOPS.load(Ordering::Relaxed),
-    )
+    let spent = |n: &AtomicU64, f: &AtomicU64| Spent {
+        seconds: n.load(Ordering::Relaxed) as f64 * 1e-9,
+        macs: f.load(Ordering::Relaxed),
+    };
+    (spent(&NANOS, &FLOPS), spent(&DIRECT_NANOS, &DIRECT_FLOPS))
+}
+
+/// A clock for a direct kernel's call when counting is on ([`count_direct`] ends it).
+pub(crate) fn direct_clock() -> Option<Instant> {
+    TIMING.load(Ordering::Relaxed).then(Instant::now)
+}
+
+/// Adds a direct kernel's call, started at `t0`, of `macs` multiply-adds.
+pub(crate) fn count_direct(t0: Option<Instant>, macs: usize) {
+    if let Some(t0) = t0 {
+        DIRECT_NANOS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        DIRECT_FLOPS.fetch_add(macs as u64, Ordering::Relaxed);
+    }
 }
 
 /// A row-major or strided view of an `rows × cols` matrix inside a slice.

@@ -6,6 +6,7 @@
 pub mod conv;
 pub mod conv_op;
 pub mod cpu_data;
+pub mod direct_conv;
 pub mod fusion_op;
 pub mod gemm;
 pub mod im2col;

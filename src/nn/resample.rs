@@ -227,10 +227,11 @@ impl candle_core::CustomOp1 for ResizeOp {
                 None => mid.copy_from_slice(g),
                 Some(t) => {
                     for (i, grow) in g.chunks(w).enumerate() {
-                        let (i0, i1) = (t.i0[i] as usize, t.i1[i] as usize);
-                        for (j, &v) in grow.iter().enumerate() {
-                            mid[i0 * w + j] += v * t.w0[i];
-                            mid[i1 * w + j] += v * t.w1[i];
+                        for (src, wt) in [(t.i0[i], t.w0[i]), (t.i1[i], t.w1[i])] {
+                            let m = &mut mid[src as usize * w..][..w];
+                            for (d, &v) in m.iter_mut().zip(grow) {
+                                *d += v * wt;
+                            }
                         }
                     }
                 }

@@ -32,6 +32,11 @@ pub struct TrainTiming {
     pub matmul_share: f64,
     /// Multiply-adds per second inside those products.
     pub matmul_gmacs: f64,
+    /// Share of the CPU time in the direct (im2col-free) convolution kernels of the narrow
+    /// layers, which do the same multiply-adds without a matrix product.
+    pub direct_share: f64,
+    /// Multiply-adds per second inside the direct kernels.
+    pub direct_gmacs: f64,
     /// Process CPU time over wall time (2 = both of two cores busy).
     pub cpu_per_wall: f64,
     /// Threads per tensor operation (candle's count).
@@ -106,7 +111,7 @@ pub fn measure(model: ModelConfig, batch: usize, steps: usize) -> Result<TrainTi
     for b in batches {
         trainer.train_batch(b)?;
     }
-    let (mm_s, macs) = gemm::stop_counting();
+    let (mm, direct) = gemm::stop_counting();
     let wall = t.elapsed().as_secs_f64();
     let cpu = crate::diagnostics::process::process_cpu_time()
         .zip(cpu0)
@@ -119,8 +124,10 @@ pub fn measure(model: ModelConfig, batch: usize, steps: usize) -> Result<TrainTi
         trainable_values,
         seconds_per_step: wall / steps as f64,
         samples_per_second: (batch * steps) as f64 / wall,
-        matmul_share: mm_s / cpu.filter(|&c| c > 0.0).unwrap_or(wall),
-        matmul_gmacs: macs as f64 / mm_s.max(1e-12) * 1e-9,
+        matmul_share: mm.seconds / cpu.filter(|&c| c > 0.0).unwrap_or(wall),
+        matmul_gmacs: mm.macs as f64 / mm.seconds.max(1e-12) * 1e-9,
+        direct_share: direct.seconds / cpu.filter(|&c| c > 0.0).unwrap_or(wall),
+        direct_gmacs: direct.macs as f64 / direct.seconds.max(1e-12) * 1e-9,
         cpu_per_wall: cpu.map_or(f64::NAN, |c| c / wall),
         op_threads: candle_core::utils::get_num_threads(),
         shards: crate::threads::kernel_threads().min(batch),

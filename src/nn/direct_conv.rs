@@ -1,0 +1,462 @@
+//! Direct (im2col-free) stride-1 convolution kernels for narrow layers, forward and backward.
+//!
+//! A narrow layer (a few channels over a large image, as in the 1/16-width training presets)
+//! does only `C·k²` multiply-adds per output value, so im2col (a `C·k²`-times larger copy of
+//! the input, written, then read and packed by the GEMM) costs more than the arithmetic. These
+//! kernels read a zero-padded copy of the input instead, in cache, and keep 4 output channels ×
+//! 16 pixels of sums in AVX2 registers:
+//!
+//! * [`forward`]: `out[o] = Σ_{c,ky,kx} w[o,c,ky,kx] · x[c, y+ky−p, x+kx−p]`;
+//! * [`input_grad`]: the same kernel on the output gradient with the transposed, flipped
+//!   weights (`∂x` of a stride-1 convolution is a convolution with padding `k−1−p`);
+//! * [`weight_grad`]: `∂w[o,c,ky,kx] += Σ_{y,x} g[o,y,x] · x[c, y+ky−p, x+kx−p]`, 4 output
+//!   channels × k shifts at a time.
+//!
+//! They serve only where [`applies`] says so (an x86-64 CPU with AVX2 and FMA, stride 1, and
+//! `p ≤ k − 1`); elsewhere the caller keeps its im2col + GEMM path.
+
+use super::gemm::{count_direct, direct_clock};
+use super::scratch::with_scratch;
+
+/// Output channels per register block.
+const OB: usize = 4;
+/// Pixels per register block (two 8-lane vectors).
+const XB: usize = 16;
+
+/// Whether the direct kernels serve a convolution with these sizes on this CPU: stride 1,
+/// `k ≤ 3`, `p ≤ k − 1`, rows of at least 16 pixels (one register block), and narrow
+/// enough (`o ≤ 16`, `c·k² ≤ 144`) that im2col + GEMM lose.
+pub fn applies(c: usize, o: usize, k: usize, stride: usize, p: usize, w: usize) -> bool {
+    stride == 1
+        && (1..=3).contains(&k)
+        && p < k
+        && w >= XB
+        && o <= 16
+        && c * k * k <= 144
+        && has_avx2_fma()
+}
+
+#[cfg(target_arch = "x86_64")]
+fn has_avx2_fma() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn has_avx2_fma() -> bool {
+    false
+}
+
+/// Sizes of one image's convolution (stride 1).
+#[derive(Debug, Clone, Copy)]
+pub struct Shape {
+    pub c: usize,
+    pub h: usize,
+    pub w: usize,
+    pub o: usize,
+    pub k: usize,
+    pub p: usize,
+}
+
+impl Shape {
+    pub fn ho(&self) -> usize {
+        self.h + 2 * self.p + 1 - self.k
+    }
+
+    pub fn wo(&self) -> usize {
+        self.w + 2 * self.p + 1 - self.k
+    }
+
+    /// Multiply-adds of the convolution (and of each of its two gradients).
+    fn macs(&self) -> usize {
+        self.o * self.c * self.k * self.k * self.ho() * self.wo()
+    }
+
+    /// Output width rounded up to whole register blocks.
+    fn wo_blocks(&self) -> usize {
+        self.wo().div_ceil(XB) * XB
+    }
+
+    /// Rows and row length of the zero-padded input copy: every read of every block in bounds.
+    fn padded(&self) -> (usize, usize) {
+        (self.h + 2 * self.p, self.wo_blocks() + self.k - 1)
+    }
+
+    /// The same convolution's input gradient, as a convolution of the output gradient.
+    fn transposed(&self) -> Shape {
+        Shape {
+            c: self.o,
+            h: self.ho(),
+            w: self.wo(),
+            o: self.c,
+            k: self.k,
+            p: self.k - 1 - self.p,
+        }
+    }
+}
+
+/// Copies `x [C, H, W]` into `dst [C, Hp, Wp]` at offset `(p, p)`, zeros elsewhere.
+fn pad_into(s: &Shape, x: &[f32], dst: &mut [f32]) {
+    let (hp, wp) = s.padded();
+    for (ci, plane) in dst[..s.c * hp * wp].chunks_mut(hp * wp).enumerate() {
+        let (top, rest) = plane.split_at_mut(s.p * wp);
+        top.fill(0.0);
+        let (mid, bottom) = rest.split_at_mut(s.h * wp);
+        bottom.fill(0.0);
+        for (y, row) in mid.chunks_mut(wp).enumerate() {
+            row[..s.p].fill(0.0);
+            row[s.p..s.p + s.w].copy_from_slice(&x[(ci * s.h + y) * s.w..][..s.w]);
+            row[s.p + s.w..].fill(0.0);
+        }
+    }
+}
+
+/// `w [O, C, k, k]` regrouped as blocks of `OB` output channels: `[O/OB↑][C][k][k][OB]`
+/// (zeros for the missing channels of the last block).
+fn pack_weights(s: &Shape, w: &[f32]) -> Vec<f32> {
+    let (kk, blocks) = (s.k * s.k, s.o.div_ceil(OB));
+    let mut out = vec![0f32; blocks * s.c * kk * OB];
+    for o in 0..s.o {
+        for ci in 0..s.c {
+            for t in 0..kk {
+                out[((o / OB * s.c + ci) * kk + t) * OB + o % OB] = w[(o * s.c + ci) * kk + t];
+            }
+        }
+    }
+    out
+}
+
+/// `out [O, Ho, Wo] = conv(x [C, H, W], w [O, C, k, k])`, stride 1, padding `p` (every value
+/// of `out` written). Only where [`applies`].
+pub fn forward(s: &Shape, x: &[f32], w: &[f32], out: &mut [f32]) {
+    assert!(
+        has_avx2_fma() && s.p < s.k && x.len() >= s.c * s.h * s.w,
+        "direct conv: unsupported call"
+    );
+    assert!(w.len() >= s.o * s.c * s.k * s.k && out.len() >= s.o * s.ho() * s.wo());
+    let t0 = direct_clock();
+    let packed = pack_weights(s, w);
+    let (hp, wp) = s.padded();
+    with_scratch(s.c * hp * wp, |xp| {
+        pad_into(s, x, xp);
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX2 and FMA are present (asserted above); every read and write is in bounds
+        // by the padded sizes (see `avx2::forward`).
+        unsafe {
+            avx2::forward(s, xp, &packed, out)
+        }
+    });
+    count_direct(t0, s.macs());
+}
+
+/// `gx [C, H, W] = ∂/∂x` of [`forward`] for the output gradient `g [O, Ho, Wo]` (every value
+/// of `gx` written).
+pub fn input_grad(s: &Shape, g: &[f32], w: &[f32], gx: &mut [f32]) {
+    let t = s.transposed();
+    let kk = s.k * s.k;
+    // wᵗ[c, o, ky, kx] = w[o, c, k−1−ky, k−1−kx].
+    let mut wt = vec![0f32; s.o * s.c * kk];
+    for o in 0..s.o {
+        for ci in 0..s.c {
+            for tap in 0..kk {
+                wt[(ci * s.o + o) * kk + (kk - 1 - tap)] = w[(o * s.c + ci) * kk + tap];
+            }
+        }
+    }
+    forward(&t, g, &wt, gx);
+}
+
+/// `gw [O, C, k, k] += ∂/∂w` of [`forward`] for the input `x [C, H, W]` and the output
+/// gradient `g [O, Ho, Wo]`.
+pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
+    assert!(
+        has_avx2_fma() && s.p < s.k && x.len() >= s.c * s.h * s.w,
+        "direct conv: unsupported call"
+    );
+    let (ho, wo, wb) = (s.ho(), s.wo(), s.wo_blocks());
+    assert!(g.len() >= s.o * ho * wo && gw.len() >= s.o * s.c * s.k * s.k);
+    let t0 = direct_clock();
+    let (hp, wp) = s.padded();
+    let blocks = s.o.div_ceil(OB);
+    let (nx, ng) = (s.c * hp * wp, blocks * OB * ho * wb);
+    with_scratch(nx + ng, |buf| {
+        let (xp, gp) = buf.split_at_mut(nx);
+        pad_into(s, x, xp);
+        // g with rows padded to whole blocks and the missing channels of the last block zero.
+        gp[..ng].fill(0.0);
+        for o in 0..s.o {
+            for y in 0..ho {
+                gp[(o * ho + y) * wb..][..wo].copy_from_slice(&g[(o * ho + y) * wo..][..wo]);
+            }
+        }
+        for b in 0..blocks {
+            for ci in 0..s.c {
+                for ky in 0..s.k {
+                    let mut sums = [[0f32; 3]; OB];
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: AVX2 and FMA are present (asserted above); reads stay inside the
+                    // padded copies (see `avx2::weight_sums`).
+                    unsafe {
+                        avx2::weight_sums(s, xp, gp, b, ci, ky, &mut sums)
+                    };
+                    for (j, row) in sums.iter().enumerate() {
+                        let o = b * OB + j;
+                        if o < s.o {
+                            for (kx, v) in row.iter().enumerate().take(s.k) {
+                                gw[((o * s.c + ci) * s.k + ky) * s.k + kx] += v;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    });
+    count_direct(t0, s.macs());
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Shape, OB, XB};
+    use std::arch::x86_64::*;
+
+    /// The register loop of [`super::forward`] over the padded input `xp [C, Hp, Wp]` and the
+    /// packed weights. For output row `y` and block `x0`, the reads are `xp[c, y+ky, x0+kx ..
+    /// x0+kx+16]`, inside the row since `Wp = Wo↑16 + k − 1`.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn forward(s: &Shape, xp: &[f32], packed: &[f32], out: &mut [f32]) {
+        let (hp, wp) = s.padded();
+        let (ho, wo, kk) = (s.ho(), s.wo(), s.k * s.k);
+        debug_assert!(xp.len() >= s.c * hp * wp);
+        let xptr = xp.as_ptr();
+        for b in 0..s.o.div_ceil(OB) {
+            let wblock = packed.as_ptr().add(b * s.c * kk * OB);
+            let live = (s.o - b * OB).min(OB);
+            for y in 0..ho {
+                for x0 in (0..wo).step_by(XB) {
+                    let mut acc = [[_mm256_setzero_ps(); 2]; OB];
+                    for ci in 0..s.c {
+                        for ky in 0..s.k {
+                            let row = xptr.add((ci * hp + y + ky) * wp + x0);
+                            for kx in 0..s.k {
+                                let a0 = _mm256_loadu_ps(row.add(kx));
+                                let a1 = _mm256_loadu_ps(row.add(kx + 8));
+                                let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
+                                for (j, acc) in acc.iter_mut().enumerate() {
+                                    let wj = _mm256_broadcast_ss(&*wv.add(j));
+                                    acc[0] = _mm256_fmadd_ps(a0, wj, acc[0]);
+                                    acc[1] = _mm256_fmadd_ps(a1, wj, acc[1]);
+                                }
+                            }
+                        }
+                    }
+                    let n = (wo - x0).min(XB);
+                    for (j, acc) in acc.iter().enumerate().take(live) {
+                        let dst = &mut out[((b * OB + j) * ho + y) * wo + x0..][..n];
+                        if n == XB {
+                            _mm256_storeu_ps(dst.as_mut_ptr(), acc[0]);
+                            _mm256_storeu_ps(dst.as_mut_ptr().add(8), acc[1]);
+                        } else {
+                            let mut tmp = [0f32; XB];
+                            _mm256_storeu_ps(tmp.as_mut_ptr(), acc[0]);
+                            _mm256_storeu_ps(tmp.as_mut_ptr().add(8), acc[1]);
+                            for (d, t) in dst.iter_mut().zip(tmp) {
+                                *d = t;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Horizontal sum of 8 lanes.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn hsum(v: __m256) -> f32 {
+        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+        let s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
+        _mm_cvtss_f32(s)
+    }
+
+    /// `sums[j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci, y+ky, x+kx]` over the padded output
+    /// gradient `gp [O↑4, Ho, Wo↑16]` (zeros past `Wo`) and the padded input.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn weight_sums(
+        s: &Shape,
+        xp: &[f32],
+        gp: &[f32],
+        b: usize,
+        ci: usize,
+        ky: usize,
+        sums: &mut [[f32; 3]; OB],
+    ) {
+        match s.k {
+            1 => weight_sums_k::<1>(s, xp, gp, b, ci, ky, sums),
+            2 => weight_sums_k::<2>(s, xp, gp, b, ci, ky, sums),
+            _ => weight_sums_k::<3>(s, xp, gp, b, ci, ky, sums),
+        }
+    }
+
+    /// [`weight_sums`] for kernels `K` wide: per 8 pixels, `K` input loads, 4 gradient loads
+    /// and `4·K` multiply-adds. Reads `xp[ci, y+ky, x0+kx .. +8]` with `x0 + 8 ≤ Wo↑16` and
+    /// `kx < K`, inside rows of `Wp = Wo↑16 + K − 1`.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn weight_sums_k<const K: usize>(
+        s: &Shape,
+        xp: &[f32],
+        gp: &[f32],
+        b: usize,
+        ci: usize,
+        ky: usize,
+        sums: &mut [[f32; 3]; OB],
+    ) {
+        let (hp, wp) = s.padded();
+        let (ho, wb) = (s.ho(), s.wo_blocks());
+        debug_assert!(s.k == K && xp.len() >= s.c * hp * wp && gp.len() >= (b + 1) * OB * ho * wb);
+        let mut acc = [[_mm256_setzero_ps(); K]; OB];
+        for y in 0..ho {
+            let xrow = xp.as_ptr().add((ci * hp + y + ky) * wp);
+            let grow = gp.as_ptr().add((b * OB * ho + y) * wb);
+            for x0 in (0..wb).step_by(8) {
+                let mut xs = [_mm256_setzero_ps(); K];
+                for (kx, v) in xs.iter_mut().enumerate() {
+                    *v = _mm256_loadu_ps(xrow.add(x0 + kx));
+                }
+                for (j, acc) in acc.iter_mut().enumerate() {
+                    let gv = _mm256_loadu_ps(grow.add(j * ho * wb + x0));
+                    for kx in 0..K {
+                        acc[kx] = _mm256_fmadd_ps(gv, xs[kx], acc[kx]);
+                    }
+                }
+            }
+        }
+        for (j, row) in acc.iter().enumerate() {
+            for kx in 0..K {
+                sums[j][kx] = hsum(row[kx]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: u64) -> Vec<f32> {
+        (0..n as u64)
+            .map(|i| crate::checkpoint::formula_value("t", &[7, 7], seed * 1_000_003 + i))
+            .collect()
+    }
+
+    /// The plain sum `Σ w · x` of a stride-1 convolution (float64).
+    fn reference(s: &Shape, x: &[f32], w: &[f32]) -> Vec<f64> {
+        let (ho, wo) = (s.ho(), s.wo());
+        let mut out = vec![0f64; s.o * ho * wo];
+        for o in 0..s.o {
+            for y in 0..ho {
+                for xo in 0..wo {
+                    let mut acc = 0f64;
+                    for ci in 0..s.c {
+                        for ky in 0..s.k {
+                            for kx in 0..s.k {
+                                let (iy, ix) = (y + ky, xo + kx);
+                                if iy < s.p || ix < s.p || iy - s.p >= s.h || ix - s.p >= s.w {
+                                    continue;
+                                }
+                                acc += w[((o * s.c + ci) * s.k + ky) * s.k + kx] as f64
+                                    * x[(ci * s.h + iy - s.p) * s.w + ix - s.p] as f64;
+                            }
+                        }
+                    }
+                    out[(o * ho + y) * wo + xo] = acc;
+                }
+            }
+        }
+        out
+    }
+
+    fn max_rel(a: &[f32], b: &[f64]) -> f64 {
+        let scale = b.iter().fold(0f64, |m, v| m.max(v.abs())).max(1e-30);
+        a.iter()
+            .zip(b)
+            .fold(0f64, |m, (&x, &y)| m.max((x as f64 - y).abs()))
+            / scale
+    }
+
+    const SHAPES: &[(usize, usize, usize, usize, usize, usize)] = &[
+        // (c, h, w, o, k, p)
+        (3, 9, 7, 4, 3, 1),
+        (5, 6, 21, 6, 3, 1),
+        (1, 1, 1, 1, 3, 1),
+        (4, 5, 17, 9, 1, 0),
+        (2, 7, 33, 3, 3, 2),
+        (3, 8, 5, 2, 3, 0),
+        (16, 4, 40, 16, 3, 1),
+    ];
+
+    #[test]
+    fn forward_and_gradients_equal_the_plain_sums() {
+        if !has_avx2_fma() {
+            eprintln!("no AVX2/FMA here: the direct kernels are not used");
+            return;
+        }
+        for &(c, h, w, o, k, p) in SHAPES {
+            let s = Shape { c, h, w, o, k, p };
+            let case = format!("{s:?}");
+            let (x, wt) = (values(c * h * w, 1), values(o * c * k * k, 2));
+            let mut out = vec![f32::NAN; o * s.ho() * s.wo()];
+            forward(&s, &x, &wt, &mut out);
+            let d = max_rel(&out, &reference(&s, &x, &wt));
+            assert!(d < 1e-5, "{case}: forward {d}");
+            // Loss Σ g · out: ∂x and ∂w by the plain sums.
+            let g = values(out.len(), 3);
+            let (mut gx_ref, mut gw_ref) = (vec![0f64; x.len()], vec![0f64; wt.len()]);
+            let (ho, wo) = (s.ho(), s.wo());
+            for oc in 0..o {
+                for y in 0..ho {
+                    for xo in 0..wo {
+                        let gv = g[(oc * ho + y) * wo + xo] as f64;
+                        for ci in 0..c {
+                            for ky in 0..k {
+                                for kx in 0..k {
+                                    let (iy, ix) = (y + ky, xo + kx);
+                                    if iy < p || ix < p || iy - p >= h || ix - p >= w {
+                                        continue;
+                                    }
+                                    let xi = (ci * h + iy - p) * w + ix - p;
+                                    let wi = ((oc * c + ci) * k + ky) * k + kx;
+                                    gx_ref[xi] += gv * wt[wi] as f64;
+                                    gw_ref[wi] += gv * x[xi] as f64;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            let mut gx = vec![f32::NAN; x.len()];
+            input_grad(&s, &g, &wt, &mut gx);
+            let d = max_rel(&gx, &gx_ref);
+            assert!(d < 1e-5, "{case}: ∂x {d}");
+            // weight_grad accumulates: start from 1 everywhere.
+            let mut gw = vec![1f32; wt.len()];
+            weight_grad(&s, &x, &g, &mut gw);
+            let gw_ref: Vec<f64> = gw_ref.iter().map(|v| v + 1.0).collect();
+            let d = max_rel(&gw, &gw_ref);
+            assert!(d < 1e-5, "{case}: ∂w {d}");
+        }
+    }
+
+    #[test]
+    fn only_narrow_stride_one_layers_apply() {
+        let avx = has_avx2_fma();
+        assert_eq!(applies(4, 4, 3, 1, 1, 40), avx);
+        assert!(!applies(4, 4, 3, 2, 1, 40), "stride 2");
+        assert!(!applies(4, 4, 1, 1, 1, 40), "padded 1×1 (p > k − 1)");
+        assert!(!applies(64, 64, 3, 1, 1, 40), "wide");
+        assert!(!applies(4, 4, 5, 1, 2, 40), "5×5");
+        assert!(
+            !applies(4, 4, 3, 1, 1, 8),
+            "rows shorter than a register block"
+        );
+    }
+}
