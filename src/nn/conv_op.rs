@@ -60,6 +60,10 @@ pub fn conv2d_fused_residual(
 /// ([`Geometry::images_per_product`]).
 const SIDE_BY_SIDE_BELOW: usize = 256;
 
+/// Images with at most this many output pixels are copied into column matrices through a
+/// table of taps ([`Geometry::tap_table`]).
+const TAP_TABLE_UP_TO: usize = 64;
+
 #[derive(Debug, Clone, Copy)]
 struct ConvOp {
     stride: usize,
@@ -143,7 +147,13 @@ impl Geometry {
     }
 
     /// The column matrix `[C·k·k, G·Ho·Wo]` of images `i0 .. i0+G` side by side.
-    fn cols_side_by_side(&self, x: &[f32], i0: usize, imgs: usize, cols: &mut [f32]) {
+    fn cols_side_by_side(
+        &self,
+        x: &[f32],
+        (i0, imgs): (usize, usize),
+        cols: &mut [f32],
+        table: Option<&[i32]>,
+    ) {
         let (chw, n) = (self.c * self.h * self.w, self.npix());
         for j in 0..imgs {
             let img = &x[(i0 + j) * chw..][..chw];
@@ -152,7 +162,7 @@ impl Geometry {
                     cols[r * imgs * n + j * n..][..n].copy_from_slice(src);
                 }
             } else {
-                self.im2col_at(img, cols, imgs * n, j * n);
+                self.im2col_at(img, cols, imgs * n, j * n, table);
             }
         }
     }
@@ -162,32 +172,75 @@ impl Geometry {
         self.k == 1 && self.s == 1 && self.p == 0
     }
 
-    /// For output column `ox` and tap `kx`: the input column, if inside the image.
-    fn in_col(&self, ox: usize, kx: usize) -> Option<usize> {
-        let ix = (ox * self.s + kx) as isize - self.p as isize;
-        (ix >= 0 && (ix as usize) < self.w).then_some(ix as usize)
+    /// The output columns `lo..hi` whose tap `kx` falls inside the image: `0 ≤ ox·s + kx − p < W`.
+    fn valid_cols(&self, kx: usize) -> (usize, usize) {
+        let lo = if kx >= self.p {
+            0
+        } else {
+            (self.p - kx).div_ceil(self.s)
+        };
+        let hi = (self.w + self.p).saturating_sub(kx).div_ceil(self.s);
+        let (lo, hi) = (lo.min(self.wo), hi.min(self.wo));
+        (lo, hi.max(lo))
     }
 
-    /// The output columns `lo..hi` whose tap `kx` falls inside the image (stride 1).
-    fn valid_cols(&self, kx: usize) -> (usize, usize) {
-        let lo = self.p.saturating_sub(kx).min(self.wo);
-        let hi = (self.w + self.p).saturating_sub(kx).min(self.wo);
-        (lo, hi.max(lo))
+    /// For a small image (at most [`TAP_TABLE_UP_TO`] output pixels): for each tap `(ky, kx)`
+    /// and output pixel, the input offset in a plane, or −1 in the padding. Copying through it
+    /// beats the row-by-row copies, which are a few values each there.
+    fn tap_table(&self) -> Option<Vec<i32>> {
+        if self.npix() > TAP_TABLE_UP_TO {
+            return None;
+        }
+        let mut t = Vec::with_capacity(self.k * self.k * self.npix());
+        for ky in 0..self.k {
+            for kx in 0..self.k {
+                for oy in 0..self.ho {
+                    for ox in 0..self.wo {
+                        let iy = (oy * self.s + ky) as isize - self.p as isize;
+                        let ix = (ox * self.s + kx) as isize - self.p as isize;
+                        let inside = (0..self.h as isize).contains(&iy)
+                            && (0..self.w as isize).contains(&ix);
+                        t.push(if inside {
+                            (iy * self.w as isize + ix) as i32
+                        } else {
+                            -1
+                        });
+                    }
+                }
+            }
+        }
+        Some(t)
     }
 
     /// im2col of one image `[C, H, W]` into `cols [C·k·k, Ho·Wo]` (every element written).
     fn im2col(&self, img: &[f32], cols: &mut [f32]) {
-        self.im2col_at(img, cols, self.npix(), 0);
+        self.im2col_at(img, cols, self.npix(), 0, self.tap_table().as_deref());
     }
 
     /// As [`Self::im2col`] into the columns `off .. off + Ho·Wo` of a matrix whose rows are
-    /// `stride` long (several images side by side).
-    fn im2col_at(&self, img: &[f32], cols: &mut [f32], stride: usize, off: usize) {
-        let (k, n) = (self.k, self.npix());
+    /// `stride` long (several images side by side), through `table` when given
+    /// ([`Self::tap_table`]).
+    fn im2col_at(
+        &self,
+        img: &[f32],
+        cols: &mut [f32],
+        stride: usize,
+        off: usize,
+        table: Option<&[i32]>,
+    ) {
+        let (k, n, hw) = (self.k, self.npix(), self.h * self.w);
         for r in 0..self.kk() {
             let row = &mut cols[r * stride + off..][..n];
             let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
-            let plane = &img[ci * self.h * self.w..][..self.h * self.w];
+            let plane = &img[ci * hw..][..hw];
+            if let Some(t) = table {
+                let taps = &t[(ky * k + kx) * n..][..n];
+                for (d, &ix) in row.iter_mut().zip(taps) {
+                    *d = if ix >= 0 { plane[ix as usize] } else { 0.0 };
+                }
+                continue;
+            }
+            let (lo, hi) = self.valid_cols(kx);
             for oy in 0..self.ho {
                 let dst = &mut row[oy * self.wo..][..self.wo];
                 let iy = (oy * self.s + ky) as isize - self.p as isize;
@@ -196,17 +249,17 @@ impl Geometry {
                     continue;
                 }
                 let src = &plane[iy as usize * self.w..][..self.w];
-                if self.s == 1 {
-                    let (lo, hi) = self.valid_cols(kx);
-                    dst[..lo].fill(0.0);
-                    dst[hi..].fill(0.0);
-                    if lo < hi {
-                        let ix0 = lo + kx - self.p;
+                dst[..lo].fill(0.0);
+                dst[hi..].fill(0.0);
+                if lo < hi {
+                    let ix0 = lo * self.s + kx - self.p;
+                    if self.s == 1 {
                         dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
-                    }
-                } else {
-                    for (ox, d) in dst.iter_mut().enumerate() {
-                        *d = self.in_col(ox, kx).map_or(0.0, |ix| src[ix]);
+                    } else {
+                        let picked = src[ix0..].iter().step_by(self.s);
+                        for (d, &v) in dst[lo..hi].iter_mut().zip(picked) {
+                            *d = v;
+                        }
                     }
                 }
             }
@@ -216,16 +269,36 @@ impl Geometry {
     /// Adds the column-matrix gradient `gcols [C·k·k, Ho·Wo]` back onto one image's gradient
     /// `[C, H, W]` (the adjoint of [`Self::im2col`]).
     fn col2im(&self, gcols: &[f32], img: &mut [f32]) {
-        self.col2im_at(gcols, self.npix(), 0, img);
+        self.col2im_at(gcols, self.npix(), 0, img, self.tap_table().as_deref());
     }
 
     /// As [`Self::col2im`] from the columns `off .. off + Ho·Wo` of rows `stride` long.
-    fn col2im_at(&self, gcols: &[f32], stride: usize, off: usize, img: &mut [f32]) {
-        let (k, n) = (self.k, self.npix());
+    fn col2im_at(
+        &self,
+        gcols: &[f32],
+        stride: usize,
+        off: usize,
+        img: &mut [f32],
+        table: Option<&[i32]>,
+    ) {
+        let (k, n, hw) = (self.k, self.npix(), self.h * self.w);
         for r in 0..self.kk() {
             let row = &gcols[r * stride + off..][..n];
             let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
-            let plane = &mut img[ci * self.h * self.w..][..self.h * self.w];
+            let plane = &mut img[ci * hw..][..hw];
+            if let Some(t) = table {
+                let taps = &t[(ky * k + kx) * n..][..n];
+                for (&g, &ix) in row.iter().zip(taps) {
+                    if ix >= 0 {
+                        plane[ix as usize] += g;
+                    }
+                }
+                continue;
+            }
+            let (lo, hi) = self.valid_cols(kx);
+            if lo >= hi {
+                continue;
+            }
             for oy in 0..self.ho {
                 let iy = (oy * self.s + ky) as isize - self.p as isize;
                 if iy < 0 || iy >= self.h as isize {
@@ -233,19 +306,15 @@ impl Geometry {
                 }
                 let src = &row[oy * self.wo..][..self.wo];
                 let dst = &mut plane[iy as usize * self.w..][..self.w];
+                let ix0 = lo * self.s + kx - self.p;
                 if self.s == 1 {
-                    let (lo, hi) = self.valid_cols(kx);
-                    if lo < hi {
-                        let ix0 = lo + kx - self.p;
-                        for (d, g) in dst[ix0..ix0 + (hi - lo)].iter_mut().zip(&src[lo..hi]) {
-                            *d += g;
-                        }
+                    for (d, g) in dst[ix0..ix0 + (hi - lo)].iter_mut().zip(&src[lo..hi]) {
+                        *d += g;
                     }
                 } else {
-                    for (ox, g) in src.iter().enumerate() {
-                        if let Some(ix) = self.in_col(ox, kx) {
-                            dst[ix] += g;
-                        }
+                    let targets = dst[ix0..].iter_mut().step_by(self.s);
+                    for (d, g) in targets.zip(&src[lo..hi]) {
+                        *d += g;
                     }
                 }
             }
@@ -279,13 +348,14 @@ impl CustomOp3 for ConvOp {
         let wm = Mat::rows(w, g.o, kk);
         let direct = g.direct();
         let side = g.images_per_product();
+        let table = g.tap_table();
         if direct.is_none() && side > 1 {
             for i0 in (0..g.b).step_by(side) {
                 let imgs = side.min(g.b - i0);
                 let wide = imgs * n;
                 with_scratch(kk * wide + g.o * wide, |buf| {
                     let (cols, prod) = buf.split_at_mut(kk * wide);
-                    g.cols_side_by_side(x, i0, imgs, cols);
+                    g.cols_side_by_side(x, (i0, imgs), cols, table.as_deref());
                     sgemm(prod, wm, Mat::rows(cols, kk, wide), false, kernel_threads());
                     for j in 0..imgs {
                         let y = &mut out[(i0 + j) * g.o * n..][..g.o * n];
@@ -371,6 +441,7 @@ impl CustomOp3 for ConvOp {
         let wm = Mat::rows(wv, g.o, kk);
         let direct = g.direct();
         let side = g.images_per_product();
+        let table = g.tap_table();
         if direct.is_none() && side > 1 {
             let chw = g.c * g.h * g.w;
             for i0 in (0..g.b).step_by(side) {
@@ -385,7 +456,7 @@ impl CustomOp3 for ConvOp {
                             gm[oc * wide + j * n..][..n].copy_from_slice(row);
                         }
                     }
-                    g.cols_side_by_side(xv, i0, imgs, cols);
+                    g.cols_side_by_side(xv, (i0, imgs), cols, table.as_deref());
                     let gmat = Mat::rows(gm, g.o, wide);
                     let cmat = Mat::rows(cols, kk, wide).t();
                     sgemm(&mut gw, gmat, cmat, true, kernel_threads());
@@ -399,7 +470,7 @@ impl CustomOp3 for ConvOp {
                                     dst.copy_from_slice(&cols[r * wide + j * n..][..n]);
                                 }
                             } else {
-                                g.col2im_at(cols, wide, j * n, gxi);
+                                g.col2im_at(cols, wide, j * n, gxi, table.as_deref());
                             }
                         }
                     }

@@ -210,11 +210,11 @@ impl CustomOp3 for BatchNormOp {
         let batch = matches!(self.stats, Statistics::Batch { .. });
         let relu = self.relu;
         // The upstream gradient, masked by the ReLU (no gradient where the output is 0).
-        let up = |o: usize| -> f32 {
-            if relu && yv[o] <= 0.0 {
+        let up = move |y: f32, d: f32| -> f64 {
+            if relu && y <= 0.0 {
                 0.0
             } else {
-                gv[o]
+                d as f64
             }
         };
         let mut gx = vec![0f32; xv.len()];
@@ -224,13 +224,15 @@ impl CustomOp3 for BatchNormOp {
             for ch in 0..g.c {
                 let (mean, var) = stats[gi * g.c + ch];
                 let (scale, _) = affine[gi * g.c + ch];
+                let (mean, scale) = (mean as f64, scale as f64);
                 let inv = 1.0 / (var as f64 + self.eps as f32 as f64).sqrt();
                 let (mut sum_g, mut sum_gx) = (0f64, 0f64);
                 for o in g.planes(gi, ch) {
-                    for i in o..o + g.hw {
-                        let d = up(i) as f64;
+                    let r = o..o + g.hw;
+                    for ((&x, &y), &d) in xv[r.clone()].iter().zip(&yv[r.clone()]).zip(&gv[r]) {
+                        let d = up(y, d);
                         sum_g += d;
-                        sum_gx += d * (xv[i] as f64 - mean as f64) * inv;
+                        sum_gx += d * (x as f64 - mean) * inv;
                     }
                 }
                 gb[ch] += sum_g;
@@ -241,9 +243,11 @@ impl CustomOp3 for BatchNormOp {
                     (0.0, 0.0)
                 };
                 for o in g.planes(gi, ch) {
-                    for i in o..o + g.hw {
-                        let xhat = (xv[i] as f64 - mean as f64) * inv;
-                        gx[i] = (scale as f64 * (up(i) as f64 - mg - xhat * mgx)) as f32;
+                    let r = o..o + g.hw;
+                    let src = xv[r.clone()].iter().zip(&yv[r.clone()]).zip(&gv[r.clone()]);
+                    for (dst, ((&x, &y), &d)) in gx[r].iter_mut().zip(src) {
+                        let xhat = (x as f64 - mean) * inv;
+                        *dst = (scale * (up(y, d) - mg - xhat * mgx)) as f32;
                     }
                 }
             }
