@@ -15,17 +15,27 @@
 //! because every output and kernel fits inside it. Two real planes share one complex transform.
 
 use candle_core::{CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
-use rustfft::num_complex::Complex64;
-use rustfft::{Fft, FftPlanner};
+use rustfft::num_complex::Complex;
+use rustfft::num_traits::{Float, NumAssign};
+use rustfft::{Fft, FftNum, FftPlanner};
 use std::sync::Arc;
 
-type Spec = Vec<Complex64>;
+/// The float type of a correlation's transforms: f64 (exact to ~1e-12, what acting uses) or
+/// f32 (about twice as fast, ~1e-6 relative: what training uses).
+pub trait Real: FftNum + Float + NumAssign {}
+impl Real for f32 {}
+impl Real for f64 {}
+
+type Spec<T> = Vec<Complex<T>>;
 
 /// How the correlation is computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum CorrelationMethod {
     /// Exact, through float64 FFTs, differentiable (default).
     Fft,
+    /// Through float32 FFTs: about twice as fast, ~1e-6 relative to the largest value. The
+    /// trainer's choice, where the gradient's own float32 noise is larger.
+    Fft32,
     /// `conv2d` as the original does it (slow: ~77 GFLOP per act at full size).
     Direct,
 }
@@ -43,6 +53,7 @@ pub fn place_logits(
     let (_, _, hk, wk) = key.dims4()?;
     let out = match method {
         CorrelationMethod::Fft => correlate_fft(key, kernel, pad)?,
+        CorrelationMethod::Fft32 => correlate_fft32(key, kernel, pad)?,
         CorrelationMethod::Direct => key.conv2d(kernel, pad, 1, 1, 1)?,
     };
     let out = crate::nn::resample::resize_bilinear(&out, hk, wk, false)?;
@@ -57,11 +68,19 @@ pub fn place_logits(
 /// in both arguments.
 pub fn correlate_fft(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor> {
     key.contiguous()?
-        .apply_op2(&kernel.contiguous()?, FftCorrelation { pad })
+        .apply_op2(&kernel.contiguous()?, FftCorrelation { pad, f32: false })
+}
+
+/// [`correlate_fft`] through float32 transforms (see [`CorrelationMethod::Fft32`]).
+pub fn correlate_fft32(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor> {
+    key.contiguous()?
+        .apply_op2(&kernel.contiguous()?, FftCorrelation { pad, f32: true })
 }
 
 struct FftCorrelation {
     pad: usize,
+    /// Float32 transforms instead of float64.
+    f32: bool,
 }
 
 /// Sizes of one correlation.
@@ -109,19 +128,31 @@ fn dims_of(key: &[usize], kernel: &[usize], pad: usize) -> Result<Dims> {
     })
 }
 
-fn f64_values(t: &Tensor) -> Result<Vec<f64>> {
-    t.to_dtype(DType::F64)?.flatten_all()?.to_vec1()
+/// A tensor's values in the transform's float type.
+fn values_as<T: Real>(t: &Tensor) -> Result<Vec<T>> {
+    let v: Vec<f32> = t.to_dtype(DType::F32)?.flatten_all()?.to_vec1()?;
+    Ok(v.into_iter().map(real).collect())
 }
 
-fn contiguous_f32(s: &CpuStorage, l: &Layout) -> Result<Vec<f64>> {
+fn contiguous_as<T: Real>(s: &CpuStorage, l: &Layout) -> Result<Vec<T>> {
     let data = match s {
         CpuStorage::F32(v) => v,
         _ => candle_core::bail!("fft correlation: only f32 inputs are supported"),
     };
     match l.contiguous_offsets() {
-        Some((a, b)) => Ok(data[a..b].iter().map(|&v| v as f64).collect()),
+        Some((a, b)) => Ok(data[a..b].iter().map(|&v| real(v)).collect()),
         None => candle_core::bail!("fft correlation: inputs must be contiguous"),
     }
+}
+
+/// An f32 in the transform's float type (exact for f32 and f64).
+fn real<T: Real>(v: f32) -> T {
+    T::from_f32(v).unwrap_or_else(T::zero)
+}
+
+/// A transform value back to f32.
+fn to_f32<T: Real>(v: T) -> f32 {
+    v.to_f32().unwrap_or(f32::NAN)
 }
 
 impl CustomOp2 for FftCorrelation {
@@ -137,9 +168,11 @@ impl CustomOp2 for FftCorrelation {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let d = dims_of(l1.dims(), l2.dims(), self.pad)?;
-        let key = contiguous_f32(s1, l1)?;
-        let ker = contiguous_f32(s2, l2)?;
-        let out = forward(&d, &key, &ker);
+        let out = if self.f32 {
+            forward::<f32>(&d, &contiguous_as(s1, l1)?, &contiguous_as(s2, l2)?)
+        } else {
+            forward::<f64>(&d, &contiguous_as(s1, l1)?, &contiguous_as(s2, l2)?)
+        };
         Ok((CpuStorage::F32(out), Shape::from((1, d.o, d.ho(), d.wo()))))
     }
 
@@ -151,12 +184,11 @@ impl CustomOp2 for FftCorrelation {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let d = dims_of(key.dims(), kernel.dims(), self.pad)?;
-        let (gk, gker) = backward(
-            &d,
-            &f64_values(key)?,
-            &f64_values(kernel)?,
-            &f64_values(grad)?,
-        );
+        let (gk, gker) = if self.f32 {
+            backward::<f32>(&d, &values_as(key)?, &values_as(kernel)?, &values_as(grad)?)
+        } else {
+            backward::<f64>(&d, &values_as(key)?, &values_as(kernel)?, &values_as(grad)?)
+        };
         let gk = Tensor::from_vec(gk, key.shape(), key.device())?;
         let gker = Tensor::from_vec(gker, kernel.shape(), kernel.device())?;
         Ok((Some(gk), Some(gker)))
@@ -164,18 +196,18 @@ impl CustomOp2 for FftCorrelation {
 }
 
 /// 2-D transforms of one size with pruned passes.
-struct Plan {
+struct Plan<T: Real> {
     n1: usize,
     n2: usize,
-    row_f: Arc<dyn Fft<f64>>,
-    col_f: Arc<dyn Fft<f64>>,
-    row_i: Arc<dyn Fft<f64>>,
-    col_i: Arc<dyn Fft<f64>>,
+    row_f: Arc<dyn Fft<T>>,
+    col_f: Arc<dyn Fft<T>>,
+    row_i: Arc<dyn Fft<T>>,
+    col_i: Arc<dyn Fft<T>>,
 }
 
-impl Plan {
+impl<T: Real> Plan<T> {
     fn new(n1: usize, n2: usize) -> Self {
-        let mut p = FftPlanner::new();
+        let mut p = FftPlanner::<T>::new();
         Self {
             n1,
             n2,
@@ -187,11 +219,11 @@ impl Plan {
     }
 
     /// Forward transform of `a` whose rows ≥ `rows` are zero.
-    fn forward(&self, a: &mut [Complex64], rows: usize) {
+    fn forward(&self, a: &mut [Complex<T>], rows: usize) {
         for r in a.chunks_mut(self.n2).take(rows) {
             self.row_f.process(r);
         }
-        let mut col = vec![Complex64::default(); self.n1];
+        let mut col = vec![Complex::<T>::new(T::zero(), T::zero()); self.n1];
         for x in 0..self.n2 {
             for y in 0..self.n1 {
                 col[y] = a[y * self.n2 + x];
@@ -204,8 +236,8 @@ impl Plan {
     }
 
     /// Unscaled inverse transform, exact only in rows `r0 .. r0+nr` (the rows read back).
-    fn inverse_rows(&self, a: &mut [Complex64], r0: usize, nr: usize) {
-        let mut col = vec![Complex64::default(); self.n1];
+    fn inverse_rows(&self, a: &mut [Complex<T>], r0: usize, nr: usize) {
+        let mut col = vec![Complex::<T>::new(T::zero(), T::zero()); self.n1];
         for x in 0..self.n2 {
             for y in 0..self.n1 {
                 col[y] = a[y * self.n2 + x];
@@ -222,9 +254,9 @@ impl Plan {
 
     /// Spectra of two real planes (`None` = zero) given as `(values, rows, cols, row offset,
     /// col offset)` in an `n1 × n2` grid, through one complex transform.
-    fn pair(&self, a: Option<Embed>, b: Option<Embed>) -> (Spec, Spec) {
+    fn pair(&self, a: Option<Embed<T>>, b: Option<Embed<T>>) -> (Spec<T>, Spec<T>) {
         let (n1, n2) = (self.n1, self.n2);
-        let mut z = vec![Complex64::default(); n1 * n2];
+        let mut z = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
         let mut rows = 0;
         for (slot, e) in [a, b].into_iter().enumerate() {
             let Some(e) = e else { continue };
@@ -242,8 +274,9 @@ impl Plan {
             }
         }
         self.forward(&mut z, rows);
-        let mut p = vec![Complex64::default(); n1 * n2];
-        let mut q = vec![Complex64::default(); n1 * n2];
+        let mut p = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
+        let mut q = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
+        let half = real::<T>(0.5);
         // Z[k] and conj Z[−k] (indices mod n1, n2) give the two real planes' spectra.
         for y in 0..n1 {
             let ym = if y == 0 { 0 } else { n1 - y };
@@ -252,15 +285,15 @@ impl Plan {
             for x in 0..n2 {
                 let xm = if x == 0 { 0 } else { n2 - x };
                 let (zk, zm) = (zrow[x], mrow[xm].conj());
-                prow[x] = (zk + zm) * 0.5;
-                qrow[x] = (zk - zm) * Complex64::new(0.0, -0.5);
+                prow[x] = (zk + zm) * half;
+                qrow[x] = (zk - zm) * Complex::new(T::zero(), -half);
             }
         }
         (p, q)
     }
 
     /// Spectra of many real planes, two per transform.
-    fn spectra(&self, planes: Vec<Embed>) -> Vec<Spec> {
+    fn spectra(&self, planes: Vec<Embed<T>>) -> Vec<Spec<T>> {
         let mut out = Vec::with_capacity(planes.len());
         let mut it = planes.into_iter();
         while let Some(a) = it.next() {
@@ -277,15 +310,15 @@ impl Plan {
 }
 
 /// A real plane placed at an offset of the transform grid.
-struct Embed<'a> {
-    v: &'a [f64],
+struct Embed<'a, T> {
+    v: &'a [T],
     h: usize,
     w: usize,
     r0: usize,
     c0: usize,
 }
 
-fn key_planes<'a>(d: &Dims, key: &'a [f64]) -> Vec<Embed<'a>> {
+fn key_planes<'a, T>(d: &Dims, key: &'a [T]) -> Vec<Embed<'a, T>> {
     (0..d.c)
         .map(|c| Embed {
             v: &key[c * d.h * d.w..(c + 1) * d.h * d.w],
@@ -297,7 +330,7 @@ fn key_planes<'a>(d: &Dims, key: &'a [f64]) -> Vec<Embed<'a>> {
         .collect()
 }
 
-fn kernel_planes<'a>(d: &Dims, ker: &'a [f64], o: usize) -> Vec<Embed<'a>> {
+fn kernel_planes<'a, T>(d: &Dims, ker: &'a [T], o: usize) -> Vec<Embed<'a, T>> {
     let n = d.kh * d.kw;
     (0..d.c)
         .map(|c| Embed {
@@ -332,22 +365,22 @@ fn over_pairs<T: Send>(o: usize, f: impl Fn(&[usize]) -> T + Sync) -> Vec<T> {
     })
 }
 
-fn forward(d: &Dims, key: &[f64], ker: &[f64]) -> Vec<f32> {
+fn forward<T: Real>(d: &Dims, key: &[T], ker: &[T]) -> Vec<f32> {
     let plan = Plan::new(d.n1(), d.n2());
     let (n2, ho, wo) = (d.n2(), d.ho(), d.wo());
     let l = plan.spectra(key_planes(d, key));
-    let scale = 1.0 / (d.n1() * n2) as f64;
+    let scale = T::one() / real::<T>((d.n1() * n2) as f32);
     let parts = over_pairs(d.o, |pairs| {
         let mut res = Vec::new();
         for &o0 in pairs {
             let outs: Vec<usize> = (o0..(o0 + 2).min(d.o)).collect();
-            let mut acc = vec![Complex64::default(); d.n1() * n2];
+            let mut acc = vec![Complex::<T>::new(T::zero(), T::zero()); d.n1() * n2];
             for (slot, &oi) in outs.iter().enumerate() {
                 let k = plan.spectra(kernel_planes(d, ker, oi));
                 let unit = if slot == 0 {
-                    Complex64::new(1.0, 0.0)
+                    Complex::new(T::one(), T::zero())
                 } else {
-                    Complex64::new(0.0, 1.0)
+                    Complex::new(T::zero(), T::one())
                 };
                 for c in 0..d.c {
                     for ((a, kk), ll) in acc.iter_mut().zip(&k[c]).zip(&l[c]) {
@@ -361,7 +394,7 @@ fn forward(d: &Dims, key: &[f64], ker: &[f64]) -> Vec<f32> {
                 for y in 0..ho {
                     for x in 0..wo {
                         let v = acc[y * n2 + x];
-                        plane[y * wo + x] = ((if slot == 0 { v.re } else { v.im }) * scale) as f32;
+                        plane[y * wo + x] = to_f32((if slot == 0 { v.re } else { v.im }) * scale);
                     }
                 }
                 res.push((oi, plane));
@@ -377,19 +410,19 @@ fn forward(d: &Dims, key: &[f64], ker: &[f64]) -> Vec<f32> {
 }
 
 /// (∂key, ∂kernel) as float32 values in the inputs' layouts.
-fn backward(d: &Dims, key: &[f64], ker: &[f64], grad: &[f64]) -> (Vec<f32>, Vec<f32>) {
+fn backward<T: Real>(d: &Dims, key: &[T], ker: &[T], grad: &[T]) -> (Vec<f32>, Vec<f32>) {
     let plan = Plan::new(d.n1(), d.n2());
     let (n1, n2, ho, wo) = (d.n1(), d.n2(), d.ho(), d.wo());
-    let scale = 1.0 / (n1 * n2) as f64;
+    let scale = T::one() / real::<T>((n1 * n2) as f32);
     let l = plan.spectra(key_planes(d, key));
     let kn = d.kh * d.kw;
     // Each worker: its share of Σ_o Ĝ[o]·K̂[o,c] and its ∂kernel planes.
     let parts = over_pairs(d.o, |pairs| {
-        let mut dkey_acc = vec![vec![Complex64::default(); n1 * n2]; d.c];
+        let mut dkey_acc = vec![vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2]; d.c];
         let mut dker = Vec::new();
         for &o0 in pairs {
             let outs: Vec<usize> = (o0..(o0 + 2).min(d.o)).collect();
-            let g_planes: Vec<Embed> = outs
+            let g_planes: Vec<Embed<T>> = outs
                 .iter()
                 .map(|&oi| Embed {
                     v: &grad[oi * ho * wo..(oi + 1) * ho * wo],
@@ -415,12 +448,12 @@ fn backward(d: &Dims, key: &[f64], ker: &[f64], grad: &[f64]) -> (Vec<f32>, Vec<
                 .flat_map(|(slot, &oi)| (0..d.c).map(move |c| (slot, oi, c)))
                 .collect();
             for job in jobs.chunks(2) {
-                let mut acc = vec![Complex64::default(); n1 * n2];
+                let mut acc = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
                 for (j, &(slot, _, c)) in job.iter().enumerate() {
                     let unit = if j == 0 {
-                        Complex64::new(1.0, 0.0)
+                        Complex::new(T::one(), T::zero())
                     } else {
-                        Complex64::new(0.0, 1.0)
+                        Complex::new(T::zero(), T::one())
                     };
                     for ((a, ll), gg) in acc.iter_mut().zip(&l[c]).zip(&g[slot]) {
                         *a += unit * (ll * gg.conj());
@@ -433,7 +466,7 @@ fn backward(d: &Dims, key: &[f64], ker: &[f64], grad: &[f64]) -> (Vec<f32>, Vec<
                         for x in 0..d.kw {
                             let v = acc[y * n2 + x];
                             plane[y * d.kw + x] =
-                                ((if j == 0 { v.re } else { v.im }) * scale) as f32;
+                                to_f32((if j == 0 { v.re } else { v.im }) * scale);
                         }
                     }
                     dker.push((oi * d.c + c, plane));
@@ -442,7 +475,7 @@ fn backward(d: &Dims, key: &[f64], ker: &[f64], grad: &[f64]) -> (Vec<f32>, Vec<
         }
         (dkey_acc, dker)
     });
-    let mut dkey_spec = vec![vec![Complex64::default(); n1 * n2]; d.c];
+    let mut dkey_spec = vec![vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2]; d.c];
     let mut dker = vec![0f32; d.o * d.c * kn];
     for (acc, planes) in parts {
         for (total, part) in dkey_spec.iter_mut().zip(acc) {
@@ -458,12 +491,12 @@ fn backward(d: &Dims, key: &[f64], ker: &[f64], grad: &[f64]) -> (Vec<f32>, Vec<
     let mut dkey = vec![0f32; d.c * d.h * d.w];
     let chans: Vec<usize> = (0..d.c).collect();
     for pair in chans.chunks(2) {
-        let mut acc = vec![Complex64::default(); n1 * n2];
+        let mut acc = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
         for (j, &c) in pair.iter().enumerate() {
             let unit = if j == 0 {
-                Complex64::new(1.0, 0.0)
+                Complex::new(T::one(), T::zero())
             } else {
-                Complex64::new(0.0, 1.0)
+                Complex::new(T::zero(), T::one())
             };
             for (a, s) in acc.iter_mut().zip(&dkey_spec[c]) {
                 *a += unit * s;
@@ -475,7 +508,7 @@ fn backward(d: &Dims, key: &[f64], ker: &[f64], grad: &[f64]) -> (Vec<f32>, Vec<
                 for x in 0..d.w {
                     let v = acc[(y + d.pad) * n2 + x + d.pad];
                     dkey[(c * d.h + y) * d.w + x] =
-                        ((if j == 0 { v.re } else { v.im }) * scale) as f32;
+                        to_f32((if j == 0 { v.re } else { v.im }) * scale);
                 }
             }
         }
@@ -501,35 +534,41 @@ mod tests {
             (3, 20, 13, 5, 8, 4),
             (2, 9, 11, 4, 4, 2),
             (3, 12, 12, 1, 6, 3),
+            (3, 60, 40, 4, 16, 8),
         ] {
-            let key = Var::from_vec(values(c * h * w, 1), (1, c, h, w), &dev).unwrap();
-            let ker = Var::from_vec(values(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
-            let ours = correlate_fft(key.as_tensor(), ker.as_tensor(), pad).unwrap();
-            let direct = key.conv2d(&ker, pad, 1, 1, 1).unwrap();
-            assert_eq!(ours.dims(), direct.dims());
-            assert!(crate::nn::compare::max_rel_diff(&ours, &direct).unwrap() < 2e-6);
-            // A loss weighting every output differently exercises all gradient entries.
-            let wts =
-                Tensor::from_vec(values(direct.elem_count(), 3), direct.shape(), &dev).unwrap();
-            let g1 = (ours * &wts)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            let g2 = (direct * &wts)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            for v in [&key, &ker] {
-                let (a, b) = (g1.get(v).unwrap(), g2.get(v).unwrap());
-                assert!(
-                    crate::nn::compare::max_rel_diff(a, b).unwrap() < 2e-5,
-                    "gradient differs by {}",
-                    crate::nn::compare::max_rel_diff(a, b).unwrap()
-                );
+            // (float32 transforms, value and gradient tolerance)
+            for (single, tol_v, tol_g) in [(false, 2e-6, 2e-5), (true, 2e-6, 2e-5)] {
+                let key = Var::from_vec(values(c * h * w, 1), (1, c, h, w), &dev).unwrap();
+                let ker = Var::from_vec(values(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
+                let ours = if single {
+                    correlate_fft32(key.as_tensor(), ker.as_tensor(), pad).unwrap()
+                } else {
+                    correlate_fft(key.as_tensor(), ker.as_tensor(), pad).unwrap()
+                };
+                let direct = key.conv2d(&ker, pad, 1, 1, 1).unwrap();
+                assert_eq!(ours.dims(), direct.dims());
+                let dv = crate::nn::compare::max_rel_diff(&ours, &direct).unwrap();
+                assert!(dv < tol_v, "f32 {single}: value differs by {dv}");
+                // A loss weighting every output differently exercises all gradient entries.
+                let wts =
+                    Tensor::from_vec(values(direct.elem_count(), 3), direct.shape(), &dev).unwrap();
+                let g1 = (ours * &wts)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .backward()
+                    .unwrap();
+                let g2 = (direct * &wts)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .backward()
+                    .unwrap();
+                for v in [&key, &ker] {
+                    let (a, b) = (g1.get(v).unwrap(), g2.get(v).unwrap());
+                    let dg = crate::nn::compare::max_rel_diff(a, b).unwrap();
+                    assert!(dg < tol_g, "f32 {single}: gradient differs by {dg}");
+                }
             }
         }
     }

@@ -342,7 +342,9 @@ impl Trainer {
                 &f.key.narrow(0, i, 1)?,
                 &f.kernel.narrow(0, i * r, r)?,
                 pad,
-                CorrelationMethod::Fft,
+                // Float32 transforms: twice as fast as acting's float64 ones, and as close to
+                // the direct sum as candle's own float32 convolution.
+                CorrelationMethod::Fft32,
             )?;
             let place_px = input_grid::to_model(s.place, stride);
             let ql = place_loss(&place, s.rot, place_px.row, place_px.col)?;
