@@ -71,6 +71,12 @@ impl Shape {
         self.o * self.c * self.k * self.k * self.ho() * self.wo()
     }
 
+    /// Whether the input itself has the padded copy's layout (a 1×1 unpadded layer on rows of
+    /// whole register blocks), so that no copy is needed.
+    fn reads_in_place(&self) -> bool {
+        self.k == 1 && self.p == 0 && self.w % XB == 0
+    }
+
     /// Output width rounded up to whole register blocks.
     fn wo_blocks(&self) -> usize {
         self.wo().div_ceil(XB) * XB
@@ -136,8 +142,14 @@ pub fn forward(s: &Shape, x: &[f32], w: &[f32], out: &mut [f32]) {
     let t0 = direct_clock();
     let packed = pack_weights(s, w);
     let (hp, wp) = s.padded();
-    with_scratch(s.c * hp * wp, |xp| {
-        pad_into(s, x, xp);
+    let copy = if s.reads_in_place() { 0 } else { s.c * hp * wp };
+    with_scratch(copy, |buf| {
+        let xp: &[f32] = if copy == 0 {
+            x
+        } else {
+            pad_into(s, x, buf);
+            buf
+        };
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 and FMA are present (asserted above); every read and write is in bounds
         // by the padded sizes (see `avx2::forward`).
@@ -177,17 +189,31 @@ pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
     let t0 = direct_clock();
     let (hp, wp) = s.padded();
     let blocks = s.o.div_ceil(OB);
-    let (nx, ng) = (s.c * hp * wp, blocks * OB * ho * wb);
+    // Copies only where the layouts differ: x padded, and g with rows padded to whole blocks
+    // and the missing channels of the last block zero.
+    let nx = if s.reads_in_place() { 0 } else { s.c * hp * wp };
+    let g_in_place = wo % XB == 0 && s.o % OB == 0;
+    let ng = if g_in_place { 0 } else { blocks * OB * ho * wb };
     with_scratch(nx + ng, |buf| {
-        let (xp, gp) = buf.split_at_mut(nx);
-        pad_into(s, x, xp);
-        // g with rows padded to whole blocks and the missing channels of the last block zero.
-        gp[..ng].fill(0.0);
-        for o in 0..s.o {
-            for y in 0..ho {
-                gp[(o * ho + y) * wb..][..wo].copy_from_slice(&g[(o * ho + y) * wo..][..wo]);
+        let (xbuf, gbuf) = buf.split_at_mut(nx);
+        let xp: &[f32] = if nx == 0 {
+            x
+        } else {
+            pad_into(s, x, xbuf);
+            xbuf
+        };
+        let gp: &[f32] = if g_in_place {
+            g
+        } else {
+            gbuf.fill(0.0);
+            for o in 0..s.o {
+                for y in 0..ho {
+                    let src = &g[(o * ho + y) * wo..][..wo];
+                    gbuf[(o * ho + y) * wb..][..wo].copy_from_slice(src);
+                }
             }
-        }
+            gbuf
+        };
         for b in 0..blocks {
             for ci in 0..s.c {
                 for ky in 0..s.k {
@@ -392,6 +418,10 @@ mod tests {
         (2, 7, 33, 3, 3, 2),
         (3, 8, 5, 2, 3, 0),
         (16, 4, 40, 16, 3, 1),
+        // Read in place: 1×1 on rows of 16 or 32, gradient rows whole blocks, o a multiple of 4.
+        (3, 5, 16, 4, 1, 0),
+        (2, 3, 32, 8, 1, 0),
+        (5, 4, 14, 4, 3, 1),
     ];
 
     #[test]
