@@ -113,9 +113,34 @@ impl WarpTable {
     /// Warps `x [N, C, H, W]` (H, W the table's source size) → `[N, C, out_h, out_w]`.
     pub fn apply(&self, x: &Tensor) -> Result<Tensor> {
         let (n, c, h, w) = x.dims4()?;
-        let flat = x.contiguous()?.reshape((n, c, h * w))?;
         let dev: &Device = x.device();
         let m = self.idx[0].len();
+        if dev.is_cpu() && x.dtype() == candle_core::DType::F32 && !x.track_op() {
+            // One gather pass on the CPU; the same products and sums, in the same order, as
+            // the selections below.
+            let x = x.contiguous()?;
+            let out = super::cpu_data::with_f32s(&x, |v| {
+                let hw = h * w;
+                if self.idx.iter().flatten().any(|&i| i as usize >= hw) {
+                    candle_core::bail!("warp table reads outside a {h}×{w} image");
+                }
+                let mut out = vec![0f32; n * c * m];
+                for (src, dst) in v.chunks(hw).zip(out.chunks_mut(m)) {
+                    let [i0, i1, i2, i3] = &self.idx;
+                    let [w0, w1, w2, w3] = &self.w;
+                    for j in 0..m {
+                        let t0 = src[i0[j] as usize] * w0[j];
+                        let t1 = src[i1[j] as usize] * w1[j];
+                        let t2 = src[i2[j] as usize] * w2[j];
+                        let t3 = src[i3[j] as usize] * w3[j];
+                        dst[j] = ((t0 + t1) + t2) + t3;
+                    }
+                }
+                Ok(out)
+            })?;
+            return Tensor::from_vec(out, (n, c, self.out_h, self.out_w), dev);
+        }
+        let flat = x.contiguous()?.reshape((n, c, h * w))?;
         let mut acc: Option<Tensor> = None;
         for t in 0..4 {
             let idx = Tensor::from_slice(&self.idx[t], m, dev)?;
@@ -196,6 +221,34 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0f32, f32::max);
         assert!(worst < 1e-4, "{worst}");
+    }
+
+    #[test]
+    fn the_gather_pass_equals_the_selections_exactly() {
+        let (h, w) = (17, 12);
+        let v: Vec<f32> = (0..2 * 3 * h * w).map(|i| ((i * 29) % 13) as f32 * 0.37).collect();
+        let x = Tensor::from_vec(v, (2, 3, h, w), &Device::Cpu).unwrap();
+        let rots: Vec<Rotation> = [0.0, 45.0, 170.0]
+            .iter()
+            .map(|&a| Rotation {
+                angle_deg: a,
+                pivot: (8.0, 5.5),
+                h,
+                w,
+            })
+            .collect();
+        let table = WarpTable::new(&rots, 2, 10, 1, 9);
+        let gathered = table.apply(&x).unwrap();
+        // A tracked input takes candle's selections (which carry gradients).
+        let tracked = candle_core::Var::from_tensor(&x).unwrap();
+        let selected = table.apply(tracked.as_tensor()).unwrap();
+        assert_eq!(gathered.dims(), &[2, 3, 30, 9]);
+        let (a, b) = (
+            gathered.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            selected.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+        );
+        assert_eq!(a, b);
+        assert!(a.iter().any(|&v| v != 0.0));
     }
 
     #[test]
