@@ -12,6 +12,29 @@ struct AxisTaps {
 }
 
 impl AxisTaps {
+    /// The adjoint as a gather: for each source index, the (output index, weight) pairs that
+    /// read it, ordered as the outputs and their two taps are, so that summing them in order
+    /// adds exactly what scattering output by output adds.
+    fn adjoint(&self, n_in: usize) -> (Vec<usize>, Vec<(u32, f32)>) {
+        let mut count = vec![0usize; n_in + 1];
+        for (&a, &b) in self.i0.iter().zip(&self.i1) {
+            count[a as usize + 1] += 1;
+            count[b as usize + 1] += 1;
+        }
+        for i in 0..n_in {
+            count[i + 1] += count[i];
+        }
+        let mut next = count.clone();
+        let mut entries = vec![(0u32, 0f32); 2 * self.i0.len()];
+        for j in 0..self.i0.len() {
+            for (src, wt) in [(self.i0[j], self.w0[j]), (self.i1[j], self.w1[j])] {
+                entries[next[src as usize]] = (j as u32, wt);
+                next[src as usize] += 1;
+            }
+        }
+        (count, entries)
+    }
+
     fn from_sources(n_in: usize, srcs: impl Iterator<Item = f32>) -> Self {
         let mut t = AxisTaps {
             i0: vec![],
@@ -219,6 +242,7 @@ impl candle_core::CustomOp1 for ResizeOp {
         let (gs, gl) = grad.storage_and_layout();
         let gd = super::cpu_data::storage_f32s(&gs, gl)?;
         let mut gx = vec![0f32; n * c * h_in * w_in];
+        let adjoint_w = tw.as_ref().map(|t| t.adjoint(w_in));
         for_planes(&mut gx, h_in * w_in, |p, dst| {
             let g = &gd[p * h * w..(p + 1) * h * w];
             // Rows: [h, w] → [h_in, w].
@@ -238,12 +262,15 @@ impl candle_core::CustomOp1 for ResizeOp {
             }
             // Columns: [h_in, w] → [h_in, w_in].
             for (mrow, drow) in mid.chunks(w).zip(dst.chunks_mut(w_in)) {
-                match &tw {
+                match &adjoint_w {
                     None => drow.copy_from_slice(mrow),
-                    Some(t) => {
-                        for (j, &v) in mrow.iter().enumerate() {
-                            drow[t.i0[j] as usize] += v * t.w0[j];
-                            drow[t.i1[j] as usize] += v * t.w1[j];
+                    Some((start, entries)) => {
+                        for (i, d) in drow.iter_mut().enumerate() {
+                            let mut acc = *d;
+                            for &(j, wt) in &entries[start[i]..start[i + 1]] {
+                                acc += mrow[j as usize] * wt;
+                            }
+                            *d = acc;
                         }
                     }
                 }
