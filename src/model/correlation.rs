@@ -67,20 +67,71 @@ pub fn place_logits(
 /// `[1, O, H+2p−kh+1, W+2p−kw+1]`, same as `key.conv2d(kernel, pad, 1, 1, 1)`, differentiable
 /// in both arguments.
 pub fn correlate_fft(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor> {
-    key.contiguous()?
-        .apply_op2(&kernel.contiguous()?, FftCorrelation { pad, f32: false })
+    FftCorrelation::new(key, kernel, pad, false).apply(key, kernel)
 }
 
 /// [`correlate_fft`] through float32 transforms (see [`CorrelationMethod::Fft32`]).
 pub fn correlate_fft32(key: &Tensor, kernel: &Tensor, pad: usize) -> Result<Tensor> {
-    key.contiguous()?
-        .apply_op2(&kernel.contiguous()?, FftCorrelation { pad, f32: true })
+    FftCorrelation::new(key, kernel, pad, true).apply(key, kernel)
 }
+
+/// The input spectra a backward pass needs again, kept from the forward when they are small
+/// enough ([`KEEP_SPECTRA_UP_TO`]): they are half of the backward's transforms.
+const KEEP_SPECTRA_UP_TO: usize = 64 << 20;
 
 struct FftCorrelation {
     pad: usize,
     /// Float32 transforms instead of float64.
     f32: bool,
+    /// Whether a backward pass will follow (gradients are tracked).
+    keep: bool,
+    kept: std::sync::Mutex<Option<KeptSpectra>>,
+}
+
+/// The forward's key and kernel spectra, in the transform's float type.
+enum KeptSpectra {
+    F32(Kept<f32>),
+    F64(Kept<f64>),
+}
+
+struct Kept<T> {
+    /// `C` key spectra.
+    key: Vec<Spec<T>>,
+    /// For each output channel, its `C` kernel spectra.
+    kernels: Vec<Vec<Spec<T>>>,
+}
+
+impl FftCorrelation {
+    fn new(key: &Tensor, kernel: &Tensor, pad: usize, f32: bool) -> Self {
+        let keep = (key.track_op() || kernel.track_op())
+            && match (key.dims4(), kernel.dims4()) {
+                (Ok((_, c, h, w)), Ok((o, ..))) => {
+                    let bytes = if f32 { 8 } else { 16 };
+                    (c + o * c) * (h + 2 * pad) * (w + 2 * pad) * bytes <= KEEP_SPECTRA_UP_TO
+                }
+                _ => false,
+            };
+        Self {
+            pad,
+            f32,
+            keep,
+            kept: std::sync::Mutex::new(None),
+        }
+    }
+
+    fn apply(self, key: &Tensor, kernel: &Tensor) -> Result<Tensor> {
+        key.contiguous()?.apply_op2(&kernel.contiguous()?, self)
+    }
+
+    fn keep(&self, spectra: KeptSpectra) {
+        if let Ok(mut k) = self.kept.lock() {
+            *k = Some(spectra);
+        }
+    }
+
+    fn take_kept(&self) -> Option<KeptSpectra> {
+        self.kept.lock().ok().and_then(|mut k| k.take())
+    }
 }
 
 /// Sizes of one correlation.
@@ -169,9 +220,23 @@ impl CustomOp2 for FftCorrelation {
     ) -> Result<(CpuStorage, Shape)> {
         let d = dims_of(l1.dims(), l2.dims(), self.pad)?;
         let out = if self.f32 {
-            forward::<f32>(&d, &contiguous_as(s1, l1)?, &contiguous_as(s2, l2)?)
+            let (out, kept) = forward::<f32>(
+                &d,
+                &contiguous_as(s1, l1)?,
+                &contiguous_as(s2, l2)?,
+                self.keep,
+            );
+            kept.map(|k| self.keep(KeptSpectra::F32(k)));
+            out
         } else {
-            forward::<f64>(&d, &contiguous_as(s1, l1)?, &contiguous_as(s2, l2)?)
+            let (out, kept) = forward::<f64>(
+                &d,
+                &contiguous_as(s1, l1)?,
+                &contiguous_as(s2, l2)?,
+                self.keep,
+            );
+            kept.map(|k| self.keep(KeptSpectra::F64(k)));
+            out
         };
         Ok((CpuStorage::F32(out), Shape::from((1, d.o, d.ho(), d.wo()))))
     }
@@ -184,10 +249,23 @@ impl CustomOp2 for FftCorrelation {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let d = dims_of(key.dims(), kernel.dims(), self.pad)?;
-        let (gk, gker) = if self.f32 {
-            backward::<f32>(&d, &values_as(key)?, &values_as(kernel)?, &values_as(grad)?)
-        } else {
-            backward::<f64>(&d, &values_as(key)?, &values_as(kernel)?, &values_as(grad)?)
+        let (gk, gker) = match (self.f32, self.take_kept()) {
+            (true, kept) => {
+                let kept = match kept {
+                    Some(KeptSpectra::F32(k)) => Some(k),
+                    _ => None,
+                };
+                let (k, g) = (values_as(key)?, values_as(kernel)?);
+                backward::<f32>(&d, &k, &g, &values_as(grad)?, kept)
+            }
+            (false, kept) => {
+                let kept = match kept {
+                    Some(KeptSpectra::F64(k)) => Some(k),
+                    _ => None,
+                };
+                let (k, g) = (values_as(key)?, values_as(kernel)?);
+                backward::<f64>(&d, &k, &g, &values_as(grad)?, kept)
+            }
         };
         let gk = Tensor::from_vec(gk, key.shape(), key.device())?;
         let gker = Tensor::from_vec(gker, kernel.shape(), kernel.device())?;
@@ -365,7 +443,8 @@ fn over_pairs<T: Send>(o: usize, f: impl Fn(&[usize]) -> T + Sync) -> Vec<T> {
     })
 }
 
-fn forward<T: Real>(d: &Dims, key: &[T], ker: &[T]) -> Vec<f32> {
+/// The correlation, and (with `keep`) the key and kernel spectra for the backward.
+fn forward<T: Real>(d: &Dims, key: &[T], ker: &[T], keep: bool) -> (Vec<f32>, Option<Kept<T>>) {
     let plan = Plan::new(d.n1(), d.n2());
     let (n2, ho, wo) = (d.n2(), d.ho(), d.wo());
     let l = plan.spectra(key_planes(d, key));
@@ -375,6 +454,7 @@ fn forward<T: Real>(d: &Dims, key: &[T], ker: &[T]) -> Vec<f32> {
         for &o0 in pairs {
             let outs: Vec<usize> = (o0..(o0 + 2).min(d.o)).collect();
             let mut acc = vec![Complex::<T>::new(T::zero(), T::zero()); d.n1() * n2];
+            let mut spectra = Vec::new();
             for (slot, &oi) in outs.iter().enumerate() {
                 let k = plan.spectra(kernel_planes(d, ker, oi));
                 let unit = if slot == 0 {
@@ -387,8 +467,12 @@ fn forward<T: Real>(d: &Dims, key: &[T], ker: &[T]) -> Vec<f32> {
                         *a += unit * (kk.conj() * ll);
                     }
                 }
+                if keep {
+                    spectra.push(k);
+                }
             }
             plan.inverse_rows(&mut acc, 0, ho);
+            let mut spectra = spectra.into_iter();
             for (slot, &oi) in outs.iter().enumerate() {
                 let mut plane = vec![0f32; ho * wo];
                 for y in 0..ho {
@@ -397,24 +481,43 @@ fn forward<T: Real>(d: &Dims, key: &[T], ker: &[T]) -> Vec<f32> {
                         plane[y * wo + x] = to_f32((if slot == 0 { v.re } else { v.im }) * scale);
                     }
                 }
-                res.push((oi, plane));
+                res.push((oi, plane, spectra.next()));
             }
         }
         res
     });
     let mut out = vec![0f32; d.o * ho * wo];
-    for (oi, plane) in parts.into_iter().flatten() {
+    let mut kernels: Vec<Option<Vec<Spec<T>>>> = (0..d.o).map(|_| None).collect();
+    for (oi, plane, k) in parts.into_iter().flatten() {
         out[oi * ho * wo..(oi + 1) * ho * wo].copy_from_slice(&plane);
+        kernels[oi] = k;
     }
-    out
+    let kept = if keep {
+        kernels
+            .into_iter()
+            .collect::<Option<Vec<_>>>()
+            .map(|kernels| Kept { key: l, kernels })
+    } else {
+        None
+    };
+    (out, kept)
 }
 
 /// (∂key, ∂kernel) as float32 values in the inputs' layouts.
-fn backward<T: Real>(d: &Dims, key: &[T], ker: &[T], grad: &[T]) -> (Vec<f32>, Vec<f32>) {
+fn backward<T: Real>(
+    d: &Dims,
+    key: &[T],
+    ker: &[T],
+    grad: &[T],
+    kept: Option<Kept<T>>,
+) -> (Vec<f32>, Vec<f32>) {
     let plan = Plan::new(d.n1(), d.n2());
     let (n1, n2, ho, wo) = (d.n1(), d.n2(), d.ho(), d.wo());
     let scale = T::one() / real::<T>((n1 * n2) as f32);
-    let l = plan.spectra(key_planes(d, key));
+    let (l, kept_kernels) = match kept {
+        Some(k) => (k.key, Some(k.kernels)),
+        None => (plan.spectra(key_planes(d, key)), None),
+    };
     let kn = d.kh * d.kw;
     // Each worker: its share of Σ_o Ĝ[o]·K̂[o,c] and its ∂kernel planes.
     let parts = over_pairs(d.o, |pairs| {
@@ -434,7 +537,14 @@ fn backward<T: Real>(d: &Dims, key: &[T], ker: &[T], grad: &[T]) -> (Vec<f32>, V
                 .collect();
             let g = plan.spectra(g_planes);
             for (slot, &oi) in outs.iter().enumerate() {
-                let k = plan.spectra(kernel_planes(d, ker, oi));
+                let computed;
+                let k = match &kept_kernels {
+                    Some(all) => &all[oi],
+                    None => {
+                        computed = plan.spectra(kernel_planes(d, ker, oi));
+                        &computed
+                    }
+                };
                 for c in 0..d.c {
                     for ((a, kk), gg) in dkey_acc[c].iter_mut().zip(&k[c]).zip(&g[slot]) {
                         *a += gg * kk;
@@ -525,6 +635,32 @@ mod tests {
         (0..n as u64)
             .map(|i| crate::checkpoint::formula_value("x", &[3, 3], seed * 7919 + i))
             .collect()
+    }
+
+    #[test]
+    fn a_backward_with_the_kept_spectra_equals_one_that_recomputes_them() {
+        let d = Dims {
+            c: 3,
+            h: 11,
+            w: 9,
+            o: 5,
+            kh: 6,
+            kw: 6,
+            pad: 3,
+        };
+        let key: Vec<f32> = values(d.c * d.h * d.w, 1);
+        let ker: Vec<f32> = values(d.o * d.c * d.kh * d.kw, 2);
+        let grad: Vec<f32> = values(d.o * d.ho() * d.wo(), 3);
+        let as64 = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+        let (key, ker, grad) = (as64(&key), as64(&ker), as64(&grad));
+        let (out_kept, kept) = forward::<f64>(&d, &key, &ker, true);
+        let (out_plain, none) = forward::<f64>(&d, &key, &ker, false);
+        assert!(none.is_none() && out_kept == out_plain);
+        let kept = kept.expect("spectra kept");
+        assert_eq!((kept.key.len(), kept.kernels.len()), (d.c, d.o));
+        let with = backward::<f64>(&d, &key, &ker, &grad, Some(kept));
+        let without = backward::<f64>(&d, &key, &ker, &grad, None);
+        assert_eq!(with, without);
     }
 
     #[test]

@@ -226,7 +226,9 @@ mod tests {
     #[test]
     fn the_gather_pass_equals_the_selections_exactly() {
         let (h, w) = (17, 12);
-        let v: Vec<f32> = (0..2 * 3 * h * w).map(|i| ((i * 29) % 13) as f32 * 0.37).collect();
+        let v: Vec<f32> = (0..2 * 3 * h * w)
+            .map(|i| ((i * 29) % 13) as f32 * 0.37)
+            .collect();
         let x = Tensor::from_vec(v, (2, 3, h, w), &Device::Cpu).unwrap();
         let rots: Vec<Rotation> = [0.0, 45.0, 170.0]
             .iter()
