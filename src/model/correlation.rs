@@ -226,7 +226,9 @@ impl CustomOp2 for FftCorrelation {
                 &contiguous_as(s2, l2)?,
                 self.keep,
             );
-            kept.map(|k| self.keep(KeptSpectra::F32(k)));
+            if let Some(k) = kept {
+                self.keep(KeptSpectra::F32(k));
+            }
             out
         } else {
             let (out, kept) = forward::<f64>(
@@ -235,7 +237,9 @@ impl CustomOp2 for FftCorrelation {
                 &contiguous_as(s2, l2)?,
                 self.keep,
             );
-            kept.map(|k| self.keep(KeptSpectra::F64(k)));
+            if let Some(k) = kept {
+                self.keep(KeptSpectra::F64(k));
+            }
             out
         };
         Ok((CpuStorage::F32(out), Shape::from((1, d.o, d.ho(), d.wo()))))

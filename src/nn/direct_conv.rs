@@ -74,7 +74,7 @@ impl Shape {
     /// Whether the input itself has the padded copy's layout (a 1×1 unpadded layer on rows of
     /// whole register blocks), so that no copy is needed.
     fn reads_in_place(&self) -> bool {
-        self.k == 1 && self.p == 0 && self.w % XB == 0
+        self.k == 1 && self.p == 0 && self.w.is_multiple_of(XB)
     }
 
     /// Output width rounded up to whole register blocks.
@@ -192,7 +192,7 @@ pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
     // Copies only where the layouts differ: x padded, and g with rows padded to whole blocks
     // and the missing channels of the last block zero.
     let nx = if s.reads_in_place() { 0 } else { s.c * hp * wp };
-    let g_in_place = wo % XB == 0 && s.o % OB == 0;
+    let g_in_place = wo.is_multiple_of(XB) && s.o.is_multiple_of(OB);
     let ng = if g_in_place { 0 } else { blocks * OB * ho * wb };
     with_scratch(nx + ng, |buf| {
         let (xbuf, gbuf) = buf.split_at_mut(nx);
