@@ -26,6 +26,12 @@ pub fn kernel_threads() -> usize {
         .clamp(1, 8)
 }
 
+/// The limit [`with_kernel_threads`] set on this thread, if any: work already split across
+/// threads (a training shard), whose own helpers should not add more.
+pub fn narrowed() -> Option<usize> {
+    KERNEL_THREADS.with(|k| k.get())
+}
+
 /// Runs `f` with this thread's kernels limited to `n` threads (for work that is already split
 /// across threads, such as the shards of a training batch).
 pub fn with_kernel_threads<R>(n: usize, f: impl FnOnce() -> R) -> R {

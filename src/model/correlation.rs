@@ -426,11 +426,15 @@ fn kernel_planes<'a, T>(d: &Dims, ker: &'a [T], o: usize) -> Vec<Embed<'a, T>> {
 }
 
 /// Every core, at most 8: the correlation runs alone, after the streams (which run side by
-/// side, each with candle's thread count).
+/// side, each with candle's thread count). Inside a training shard (one per core already),
+/// the shard's own limit.
 fn threads() -> usize {
-    std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
+    crate::threads::narrowed()
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
         .clamp(1, 8)
 }
 
