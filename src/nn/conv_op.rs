@@ -542,11 +542,11 @@ impl CustomOp3 for ConvOp {
             if !third.track_op() {
                 None
             } else if self.residual {
-                Some(Tensor::from_vec(
-                    gy.to_vec(),
-                    third.shape(),
-                    third.device(),
-                )?)
+                // Moved, not copied: the masked gradient, or the upstream gradient itself.
+                Some(match masked {
+                    Some(m) => Tensor::from_vec(m, third.shape(), third.device())?,
+                    None => grad_c.reshape(third.shape())?,
+                })
             } else {
                 Some(Tensor::from_vec(gb, third.shape(), third.device())?)
             },
