@@ -27,6 +27,51 @@ pub fn max_rel_diff(ours: &Tensor, reference: &Tensor) -> Result<f32> {
     Ok(if d == 0.0 { 0.0 } else { d / m })
 }
 
+/// Test inputs: `shape`'s count of formula values ([`crate::checkpoint::formula_value`]),
+/// different for each seed.
+#[cfg(test)]
+pub fn formula_values(shape: &[usize], seed: u64) -> Vec<f32> {
+    let n: usize = shape.iter().product();
+    (0..n as u64)
+        .map(|i| crate::checkpoint::formula_value("t", &[7, 7], seed * 1_000_003 + i))
+        .collect()
+}
+
+/// The check every hand-written training kernel passes: `ours` equals `theirs` (candle's
+/// op-by-op graph) within 1e-5 relative in value, and in the gradient of each of `vars` for a
+/// loss that weights every output differently (weights: [`formula_values`] of `weights_seed`).
+#[cfg(test)]
+pub fn assert_same_value_and_gradients(
+    case: &str,
+    ours: &Tensor,
+    theirs: &Tensor,
+    weights_seed: u64,
+    vars: &[(&str, &candle_core::Var)],
+) {
+    assert_eq!(ours.dims(), theirs.dims(), "{case}");
+    let d = max_rel_diff(ours, theirs).unwrap();
+    assert!(d < 1e-5, "{case}: value {d}");
+    let weights = Tensor::from_vec(
+        formula_values(ours.dims(), weights_seed),
+        ours.dims(),
+        ours.device(),
+    )
+    .unwrap();
+    let grads = |y: &Tensor| {
+        (y * &weights)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap()
+    };
+    let (ga, gb) = (grads(ours), grads(theirs));
+    for (name, v) in vars {
+        let d = max_rel_diff(ga.get(v).unwrap(), gb.get(v).unwrap()).unwrap();
+        assert!(d < 1e-5, "{case}: ∂{name} {d}");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -557,47 +557,8 @@ impl CustomOp3 for ConvOp {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::compare::{assert_same_value_and_gradients, formula_values as values_of};
     use candle_core::{Device, Var};
-
-    fn values_of(shape: &[usize], seed: u64) -> Vec<f32> {
-        let n: usize = shape.iter().product();
-        (0..n as u64)
-            .map(|i| crate::checkpoint::formula_value("t", &[7, 7], seed * 1_000_003 + i))
-            .collect()
-    }
-
-    /// `max|Δ| / max|ref|` ([`crate::nn::compare::max_rel_diff`]).
-    fn rel(a: &Tensor, b: &Tensor) -> f32 {
-        crate::nn::compare::max_rel_diff(a, b).unwrap()
-    }
-
-    /// `ours` equals `theirs` within 1e-5 relative in value, and in the gradient of each of
-    /// `vars` for a loss that weights every output differently.
-    fn assert_same_value_and_gradients(
-        case: &str,
-        ours: &Tensor,
-        theirs: &Tensor,
-        vars: &[(&str, &Var)],
-    ) {
-        assert_eq!(ours.dims(), theirs.dims(), "{case}");
-        let d = rel(ours, theirs);
-        assert!(d < 1e-5, "{case}: value {d}");
-        let weights =
-            Tensor::from_vec(values_of(ours.dims(), 4), ours.dims(), ours.device()).unwrap();
-        let grads = |y: &Tensor| {
-            (y * &weights)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap()
-        };
-        let (ga, gb) = (grads(ours), grads(theirs));
-        for (name, v) in vars {
-            let (a, r) = (ga.get(v).unwrap(), gb.get(v).unwrap());
-            assert!(rel(a, r) < 1e-5, "{case}: ∂{name} {}", rel(a, r));
-        }
-    }
 
     /// Result and gradients (x, w, b) of the fused op against candle's op-by-op graph
     /// (`conv2d` + broadcast bias + ReLU), for a loss that weights every output differently.
@@ -651,6 +612,7 @@ mod tests {
                 &case,
                 &ours,
                 &theirs,
+                4,
                 &[("x", &x), ("w", &wt), ("b", &bias)],
             );
         }
@@ -681,6 +643,7 @@ mod tests {
                 &case,
                 &ours,
                 &theirs,
+                4,
                 &[("x", &x), ("w", &wt), ("r", &r)],
             );
         }

@@ -178,15 +178,8 @@ impl CustomOp3 for ReluCatPointwise {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::compare::max_rel_diff;
+    use crate::nn::compare::{assert_same_value_and_gradients, formula_values as values};
     use candle_core::{Device, Var};
-
-    fn values(shape: &[usize], seed: u64) -> Vec<f32> {
-        let n: usize = shape.iter().product();
-        (0..n as u64)
-            .map(|i| crate::checkpoint::formula_value("t", &[7, 7], seed * 1_000_003 + i))
-            .collect()
-    }
 
     fn var(shape: &[usize], seed: u64) -> Var {
         Var::from_vec(values(shape, seed), shape, &Device::Cpu).unwrap()
@@ -207,24 +200,8 @@ mod tests {
                 .conv2d(wt.as_tensor(), 0, 1, 1, 1)
                 .unwrap();
             let case = format!("n{n} ca{ca} cb{cb} o{o}");
-            assert_eq!(ours.dims(), theirs.dims(), "{case}");
-            let d = max_rel_diff(&ours, &theirs).unwrap();
-            assert!(d < 1e-5, "{case}: value {d}");
-            let weights =
-                Tensor::from_vec(values(ours.dims(), 4), ours.dims(), &Device::Cpu).unwrap();
-            let grads = |y: &Tensor| {
-                (y * &weights)
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .backward()
-                    .unwrap()
-            };
-            let (ga, gb) = (grads(&ours), grads(&theirs));
-            for (name, v) in [("a", &a), ("b", &b), ("w", &wt)] {
-                let d = max_rel_diff(ga.get(v).unwrap(), gb.get(v).unwrap()).unwrap();
-                assert!(d < 1e-5, "{case}: ∂{name} {d}");
-            }
+            let vars = [("a", &a), ("b", &b), ("w", &wt)];
+            assert_same_value_and_gradients(&case, &ours, &theirs, 4, &vars);
         }
     }
 

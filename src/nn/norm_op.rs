@@ -268,7 +268,7 @@ impl CustomOp3 for BatchNormOp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::compare::max_rel_diff;
+    use crate::nn::compare::assert_same_value_and_gradients;
     use crate::nn::norm::{BatchNorm2d, BnMode};
     use candle_core::{Device, Var};
 
@@ -329,23 +329,8 @@ mod tests {
                 .unwrap();
             let theirs = if relu { theirs.relu().unwrap() } else { theirs };
             let case = format!("n{n} c{c} groups {groups} running {running} relu {relu}");
-            let d = max_rel_diff(&ours, &theirs).unwrap();
-            assert!(d < 1e-5, "{case}: value {d}");
-            let weights =
-                Tensor::from_vec(values(n * c * h * w, 6, 0.0), (n, c, h, w), &dev).unwrap();
-            let grads = |y: &Tensor| {
-                (y * &weights)
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .backward()
-                    .unwrap()
-            };
-            let (ga, gb) = (grads(&ours), grads(&theirs));
-            for (name, v) in [("x", &x), ("γ", &gamma), ("β", &beta)] {
-                let d = max_rel_diff(ga.get(v).unwrap(), gb.get(v).unwrap()).unwrap();
-                assert!(d < 1e-5, "{case}: ∂{name} {d}");
-            }
+            let vars = [("x", &x), ("γ", &gamma), ("β", &beta)];
+            assert_same_value_and_gradients(&case, &ours, &theirs, 6, &vars);
         }
     }
 
