@@ -22,9 +22,36 @@ use std::sync::Arc;
 
 /// The float type of a correlation's transforms: f64 (exact to ~1e-12, what acting uses) or
 /// f32 (about twice as fast, ~1e-6 relative: what training uses).
-pub trait Real: FftNum + Float + NumAssign {}
-impl Real for f32 {}
-impl Real for f64 {}
+trait Real: FftNum + Float + NumAssign {
+    /// The forward's spectra in the op's type-erased store.
+    fn store(kept: Kept<Self>) -> KeptSpectra;
+    /// The spectra back, if the store holds this type's.
+    fn load(kept: KeptSpectra) -> Option<Kept<Self>>;
+}
+
+impl Real for f32 {
+    fn store(kept: Kept<f32>) -> KeptSpectra {
+        KeptSpectra::F32(kept)
+    }
+    fn load(kept: KeptSpectra) -> Option<Kept<f32>> {
+        match kept {
+            KeptSpectra::F32(k) => Some(k),
+            KeptSpectra::F64(_) => None,
+        }
+    }
+}
+
+impl Real for f64 {
+    fn store(kept: Kept<f64>) -> KeptSpectra {
+        KeptSpectra::F64(kept)
+    }
+    fn load(kept: KeptSpectra) -> Option<Kept<f64>> {
+        match kept {
+            KeptSpectra::F64(k) => Some(k),
+            KeptSpectra::F32(_) => None,
+        }
+    }
+}
 
 type Spec<T> = Vec<Complex<T>>;
 
@@ -132,6 +159,34 @@ impl FftCorrelation {
     fn take_kept(&self) -> Option<KeptSpectra> {
         self.kept.lock().ok().and_then(|mut k| k.take())
     }
+
+    /// The forward in float type `T`, keeping its spectra when a backward will follow.
+    fn forward_as<T: Real>(
+        &self,
+        d: &Dims,
+        (s1, l1): (&CpuStorage, &Layout),
+        (s2, l2): (&CpuStorage, &Layout),
+    ) -> Result<Vec<f32>> {
+        let (key, ker) = (contiguous_as::<T>(s1, l1)?, contiguous_as::<T>(s2, l2)?);
+        let (out, kept) = forward(d, &key, &ker, self.keep);
+        if let Some(k) = kept {
+            self.keep(T::store(k));
+        }
+        Ok(out)
+    }
+
+    /// The backward in float type `T`, with the forward's spectra when it kept them.
+    fn backward_as<T: Real>(
+        &self,
+        d: &Dims,
+        key: &Tensor,
+        kernel: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Vec<f32>, Vec<f32>)> {
+        let kept = self.take_kept().and_then(T::load);
+        let (k, g) = (values_as::<T>(key)?, values_as::<T>(kernel)?);
+        Ok(backward(d, &k, &g, &values_as::<T>(grad)?, kept))
+    }
 }
 
 /// Sizes of one correlation.
@@ -220,27 +275,9 @@ impl CustomOp2 for FftCorrelation {
     ) -> Result<(CpuStorage, Shape)> {
         let d = dims_of(l1.dims(), l2.dims(), self.pad)?;
         let out = if self.f32 {
-            let (out, kept) = forward::<f32>(
-                &d,
-                &contiguous_as(s1, l1)?,
-                &contiguous_as(s2, l2)?,
-                self.keep,
-            );
-            if let Some(k) = kept {
-                self.keep(KeptSpectra::F32(k));
-            }
-            out
+            self.forward_as::<f32>(&d, (s1, l1), (s2, l2))?
         } else {
-            let (out, kept) = forward::<f64>(
-                &d,
-                &contiguous_as(s1, l1)?,
-                &contiguous_as(s2, l2)?,
-                self.keep,
-            );
-            if let Some(k) = kept {
-                self.keep(KeptSpectra::F64(k));
-            }
-            out
+            self.forward_as::<f64>(&d, (s1, l1), (s2, l2))?
         };
         Ok((CpuStorage::F32(out), Shape::from((1, d.o, d.ho(), d.wo()))))
     }
@@ -253,23 +290,10 @@ impl CustomOp2 for FftCorrelation {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let d = dims_of(key.dims(), kernel.dims(), self.pad)?;
-        let (gk, gker) = match (self.f32, self.take_kept()) {
-            (true, kept) => {
-                let kept = match kept {
-                    Some(KeptSpectra::F32(k)) => Some(k),
-                    _ => None,
-                };
-                let (k, g) = (values_as(key)?, values_as(kernel)?);
-                backward::<f32>(&d, &k, &g, &values_as(grad)?, kept)
-            }
-            (false, kept) => {
-                let kept = match kept {
-                    Some(KeptSpectra::F64(k)) => Some(k),
-                    _ => None,
-                };
-                let (k, g) = (values_as(key)?, values_as(kernel)?);
-                backward::<f64>(&d, &k, &g, &values_as(grad)?, kept)
-            }
+        let (gk, gker) = if self.f32 {
+            self.backward_as::<f32>(&d, key, kernel, grad)?
+        } else {
+            self.backward_as::<f64>(&d, key, kernel, grad)?
         };
         let gk = Tensor::from_vec(gk, key.shape(), key.device())?;
         let gker = Tensor::from_vec(gker, kernel.shape(), kernel.device())?;
