@@ -346,7 +346,8 @@ impl CustomOp3 for ConvOp {
         }
         let mut out = vec![0f32; g.b * g.o * n];
         let wm = Mat::rows(w, g.o, kk);
-        let direct = g.direct();
+        // The direct kernels' weights, packed once for every image.
+        let direct = g.direct().map(|d| (d, direct_conv::pack(&d, w)));
         let side = g.images_per_product();
         let table = g.tap_table();
         if direct.is_none() && side > 1 {
@@ -371,8 +372,8 @@ impl CustomOp3 for ConvOp {
             .zip(out.chunks_mut(g.o * n))
             .enumerate()
         {
-            if let Some(d) = direct {
-                direct_conv::forward(&d, img, w, y);
+            if let Some((d, packed)) = &direct {
+                direct_conv::forward(d, img, packed, y);
             } else if side > 1 {
                 // Computed side by side above.
             } else if g.plain() {
@@ -439,7 +440,9 @@ impl CustomOp3 for ConvOp {
             Vec::new()
         };
         let wm = Mat::rows(wv, g.o, kk);
-        let direct = g.direct();
+        let direct = g
+            .direct()
+            .map(|d| (d, want_x.then(|| direct_conv::pack_for_input_grad(&d, wv))));
         let side = g.images_per_product();
         let table = g.tap_table();
         if direct.is_none() && side > 1 {
@@ -490,11 +493,11 @@ impl CustomOp3 for ConvOp {
             if direct.is_none() && side > 1 {
                 continue; // Products computed side by side above.
             }
-            if let Some(d) = direct {
-                direct_conv::weight_grad(&d, img, gyi, &mut gw);
-                if want_x {
+            if let Some((d, packed)) = &direct {
+                direct_conv::weight_grad(d, img, gyi, &mut gw);
+                if let Some(packed) = packed {
                     let chw = g.c * g.h * g.w;
-                    direct_conv::input_grad(&d, gyi, wv, &mut gx[i * chw..][..chw]);
+                    direct_conv::input_grad(d, gyi, packed, &mut gx[i * chw..][..chw]);
                 }
                 continue;
             }

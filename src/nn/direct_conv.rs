@@ -131,16 +131,51 @@ fn pack_weights(s: &Shape, w: &[f32]) -> Vec<f32> {
     out
 }
 
-/// `out [O, Ho, Wo] = conv(x [C, H, W], w [O, C, k, k])`, stride 1, padding `p` (every value
-/// of `out` written). Only where [`applies`].
-pub fn forward(s: &Shape, x: &[f32], w: &[f32], out: &mut [f32]) {
+/// A layer's weights regrouped for the register loop ([`pack`], [`pack_for_input_grad`]):
+/// made once per layer call and used for every image of the batch.
+pub struct Packed {
+    values: Vec<f32>,
+    /// `(o, c, k)` of the convolution these weights serve.
+    dims: (usize, usize, usize),
+}
+
+/// `w [O, C, k, k]` packed for [`forward`] of a convolution of shape `s`.
+pub fn pack(s: &Shape, w: &[f32]) -> Packed {
+    assert!(
+        w.len() >= s.o * s.c * s.k * s.k,
+        "direct conv: weights too short"
+    );
+    Packed {
+        values: pack_weights(s, w),
+        dims: (s.o, s.c, s.k),
+    }
+}
+
+/// `w [O, C, k, k]` packed for [`input_grad`] of a convolution of shape `s`: transposed and
+/// flipped, `wᵗ[c, o, ky, kx] = w[o, c, k−1−ky, k−1−kx]`, for the transposed convolution.
+pub fn pack_for_input_grad(s: &Shape, w: &[f32]) -> Packed {
+    let kk = s.k * s.k;
+    assert!(w.len() >= s.o * s.c * kk, "direct conv: weights too short");
+    let mut wt = vec![0f32; s.o * s.c * kk];
+    for o in 0..s.o {
+        for ci in 0..s.c {
+            for tap in 0..kk {
+                wt[(ci * s.o + o) * kk + (kk - 1 - tap)] = w[(o * s.c + ci) * kk + tap];
+            }
+        }
+    }
+    pack(&s.transposed(), &wt)
+}
+
+/// `out [O, Ho, Wo] = conv(x [C, H, W], w)`, stride 1, padding `p` (every value of `out`
+/// written), with `w` from [`pack`] for this shape. Only where [`applies`].
+pub fn forward(s: &Shape, x: &[f32], w: &Packed, out: &mut [f32]) {
     assert!(
         has_avx2_fma() && s.p < s.k && x.len() >= s.c * s.h * s.w,
         "direct conv: unsupported call"
     );
-    assert!(w.len() >= s.o * s.c * s.k * s.k && out.len() >= s.o * s.ho() * s.wo());
+    assert!(w.dims == (s.o, s.c, s.k) && out.len() >= s.o * s.ho() * s.wo());
     let t0 = direct_clock();
-    let packed = pack_weights(s, w);
     let (hp, wp) = s.padded();
     let copy = if s.reads_in_place() { 0 } else { s.c * hp * wp };
     with_scratch(copy, |buf| {
@@ -154,27 +189,16 @@ pub fn forward(s: &Shape, x: &[f32], w: &[f32], out: &mut [f32]) {
         // SAFETY: AVX2 and FMA are present (asserted above); every read and write is in bounds
         // by the padded sizes (see `avx2::forward`).
         unsafe {
-            avx2::forward(s, xp, &packed, out)
+            avx2::forward(s, xp, &w.values, out)
         }
     });
     count_direct(t0, s.macs());
 }
 
 /// `gx [C, H, W] = ∂/∂x` of [`forward`] for the output gradient `g [O, Ho, Wo]` (every value
-/// of `gx` written).
-pub fn input_grad(s: &Shape, g: &[f32], w: &[f32], gx: &mut [f32]) {
-    let t = s.transposed();
-    let kk = s.k * s.k;
-    // wᵗ[c, o, ky, kx] = w[o, c, k−1−ky, k−1−kx].
-    let mut wt = vec![0f32; s.o * s.c * kk];
-    for o in 0..s.o {
-        for ci in 0..s.c {
-            for tap in 0..kk {
-                wt[(ci * s.o + o) * kk + (kk - 1 - tap)] = w[(o * s.c + ci) * kk + tap];
-            }
-        }
-    }
-    forward(&t, g, &wt, gx);
+/// of `gx` written), with `w` from [`pack_for_input_grad`] for this shape.
+pub fn input_grad(s: &Shape, g: &[f32], w: &Packed, gx: &mut [f32]) {
+    forward(&s.transposed(), g, w, gx);
 }
 
 /// `gw [O, C, k, k] += ∂/∂w` of [`forward`] for the input `x [C, H, W]` and the output
@@ -435,7 +459,7 @@ mod tests {
             let case = format!("{s:?}");
             let (x, wt) = (values(c * h * w, 1), values(o * c * k * k, 2));
             let mut out = vec![f32::NAN; o * s.ho() * s.wo()];
-            forward(&s, &x, &wt, &mut out);
+            forward(&s, &x, &pack(&s, &wt), &mut out);
             let d = max_rel(&out, &reference(&s, &x, &wt));
             assert!(d < 1e-5, "{case}: forward {d}");
             // Loss Σ g · out: ∂x and ∂w by the plain sums.
@@ -464,7 +488,7 @@ mod tests {
                 }
             }
             let mut gx = vec![f32::NAN; x.len()];
-            input_grad(&s, &g, &wt, &mut gx);
+            input_grad(&s, &g, &pack_for_input_grad(&s, &wt), &mut gx);
             let d = max_rel(&gx, &gx_ref);
             assert!(d < 1e-5, "{case}: ∂x {d}");
             // weight_grad accumulates: start from 1 everywhere.
