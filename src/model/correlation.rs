@@ -184,7 +184,11 @@ impl FftCorrelation {
         grad: &Tensor,
     ) -> Result<(Vec<f32>, Vec<f32>)> {
         let kept = self.take_kept().and_then(T::load);
-        let (k, g) = (values_as::<T>(key)?, values_as::<T>(kernel)?);
+        // The inputs themselves are needed only to redo spectra the forward did not keep.
+        let (k, g) = match kept {
+            Some(_) => (Vec::new(), Vec::new()),
+            None => (values_as::<T>(key)?, values_as::<T>(kernel)?),
+        };
         Ok(backward(d, &k, &g, &values_as::<T>(grad)?, kept))
     }
 }
@@ -535,7 +539,8 @@ fn forward<T: Real>(d: &Dims, key: &[T], ker: &[T], keep: bool) -> (Vec<f32>, Op
     (out, kept)
 }
 
-/// (∂key, ∂kernel) as float32 values in the inputs' layouts.
+/// (∂key, ∂kernel) as float32 values in the inputs' layouts. `key` and `ker` are read only
+/// where `kept` lacks their spectra (so they may be empty when it has them).
 fn backward<T: Real>(
     d: &Dims,
     key: &[T],
