@@ -724,3 +724,42 @@ fn a_batch_change_on_resume_is_recorded_in_the_log() {
     assert_eq!(state["samples"].as_u64(), Some(3));
     assert_eq!(state["settings"]["batch"].as_u64(), Some(2));
 }
+
+/// candle's backward pass, as patched in `vendor/candle-core` (the first gradient reaching a
+/// node is stored, not added into zeros): gradients through fan-in, addition, subtraction,
+/// negation, products, a broadcast, a narrow and a concatenation equal their closed form.
+#[test]
+fn accumulated_gradients_match_the_closed_form() {
+    use candle_core::{Device, Tensor, Var};
+    let dev = Device::Cpu;
+    let (xs, ys, cs) = (
+        [0.5f32, -1.25, 2.0],
+        [1.5f32, 0.75, -0.5],
+        [0.3f32, -0.7, 1.1, 0.9, -0.2],
+    );
+    let x = Var::from_slice(&xs, 3, &dev).unwrap();
+    let y = Var::from_slice(&ys, 3, &dev).unwrap();
+    let k = Var::from_slice(&[0.25f32], 1, &dev).unwrap();
+    let c = Tensor::from_slice(&cs, 5, &dev).unwrap();
+    // w = x + x·y + (−y) − y: x reaches w twice, y three times (one of them negated twice).
+    let w = ((x.as_tensor() + (x.as_tensor() * y.as_tensor()).unwrap()).unwrap()
+        + y.as_tensor().neg().unwrap())
+    .unwrap();
+    let w = (w - y.as_tensor()).unwrap();
+    let z = Tensor::cat(&[&w, &x.as_tensor().narrow(0, 0, 2).unwrap()], 0).unwrap();
+    let loss = ((z * &c).unwrap().sum_all().unwrap()
+        + x.as_tensor().broadcast_mul(k.as_tensor()).unwrap().sum_all().unwrap())
+    .unwrap();
+    let grads = loss.backward().unwrap();
+    let got = |v: &Var| grads.get(v).unwrap().to_vec1::<f32>().unwrap();
+    let gx: Vec<f32> = (0..3)
+        .map(|i| cs[i] * (1.0 + ys[i]) + if i < 2 { cs[3 + i] } else { 0.0 } + 0.25)
+        .collect();
+    let gy: Vec<f32> = (0..3).map(|i| cs[i] * (xs[i] - 2.0)).collect();
+    let gk = vec![xs.iter().sum::<f32>()];
+    for (name, got, want) in [("x", got(&x), gx), ("y", got(&y), gy), ("k", got(&k), gk)] {
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() <= 1e-6, "d/d{name}: {got:?}, want {want:?}");
+        }
+    }
+}
