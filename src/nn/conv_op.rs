@@ -11,7 +11,7 @@
 use super::cpu_data::{f32s, storage_f32s};
 use super::direct_conv;
 use super::gemm::{sgemm, Mat};
-use super::scratch::with_scratch;
+use super::scratch::{output_buffer, with_scratch};
 use crate::threads::kernel_threads;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 
@@ -344,7 +344,8 @@ impl CustomOp3 for ConvOp {
             let what = if self.residual { "residual" } else { "bias" };
             candle_core::bail!("conv: the {what} has {} values, not {want}", third.len());
         }
-        let mut out = vec![0f32; g.b * g.o * n];
+        // Every value is written below: by the direct kernel, a GEMM or the side-by-side copy.
+        let mut out = output_buffer(g.b * g.o * n);
         let wm = Mat::rows(w, g.o, kk);
         // The direct kernels' weights, packed once for every image.
         let direct = g.direct().map(|d| (d, direct_conv::pack(&d, w)));
@@ -373,7 +374,14 @@ impl CustomOp3 for ConvOp {
             .enumerate()
         {
             if let Some((d, packed)) = &direct {
-                direct_conv::forward(d, img, packed, y);
+                // Bias or residual, and the ReLU, in the kernel's store.
+                let epilogue = if self.residual {
+                    direct_conv::Epilogue::Residual(&third[i * g.o * n..][..g.o * n], self.relu)
+                } else {
+                    direct_conv::Epilogue::Bias(third, self.relu)
+                };
+                direct_conv::forward(d, img, packed, epilogue, y);
+                continue;
             } else if side > 1 {
                 // Computed side by side above.
             } else if g.plain() {
@@ -434,15 +442,19 @@ impl CustomOp3 for ConvOp {
         let mut gw = vec![0f32; g.o * kk];
         let mut gb = vec![0f32; g.o];
         let want_x = x.track_op();
-        let mut gx = if want_x {
-            vec![0f32; xv.len()]
-        } else {
-            Vec::new()
-        };
         let wm = Mat::rows(wv, g.o, kk);
         let direct = g
             .direct()
             .map(|d| (d, want_x.then(|| direct_conv::pack_for_input_grad(&d, wv))));
+        // The direct kernel and the plain 1×1 products write every value of ∂x; col2im adds
+        // into it.
+        let mut gx = if !want_x {
+            Vec::new()
+        } else if direct.is_some() || g.plain() {
+            output_buffer(xv.len())
+        } else {
+            vec![0f32; xv.len()]
+        };
         let side = g.images_per_product();
         let table = g.tap_table();
         if direct.is_none() && side > 1 {

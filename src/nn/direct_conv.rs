@@ -167,14 +167,32 @@ pub fn pack_for_input_grad(s: &Shape, w: &[f32]) -> Packed {
     pack(&s.transposed(), &wt)
 }
 
-/// `out [O, Ho, Wo] = conv(x [C, H, W], w)`, stride 1, padding `p` (every value of `out`
-/// written), with `w` from [`pack`] for this shape. Only where [`applies`].
-pub fn forward(s: &Shape, x: &[f32], w: &Packed, out: &mut [f32]) {
+/// What the forward adds to each sum before storing it: `relu?(sum + bias[o])` or
+/// `relu?(sum + residual[o, y, x])`, in that order (the same arithmetic as a separate pass).
+#[derive(Debug, Clone, Copy)]
+pub enum Epilogue<'a> {
+    /// The sums as they are.
+    None,
+    /// `bias [O]`.
+    Bias(&'a [f32], bool),
+    /// `residual [O, Ho, Wo]`.
+    Residual(&'a [f32], bool),
+}
+
+/// `out [O, Ho, Wo] = epilogue(conv(x [C, H, W], w))`, stride 1, padding `p` (every value of
+/// `out` written), with `w` from [`pack`] for this shape. Only where [`applies`].
+pub fn forward(s: &Shape, x: &[f32], w: &Packed, epilogue: Epilogue, out: &mut [f32]) {
     assert!(
         has_avx2_fma() && s.p < s.k && x.len() >= s.c * s.h * s.w,
         "direct conv: unsupported call"
     );
-    assert!(w.dims == (s.o, s.c, s.k) && out.len() >= s.o * s.ho() * s.wo());
+    let n_out = s.o * s.ho() * s.wo();
+    assert!(w.dims == (s.o, s.c, s.k) && out.len() >= n_out);
+    match epilogue {
+        Epilogue::None => {}
+        Epilogue::Bias(b, _) => assert!(b.len() >= s.o, "direct conv: bias too short"),
+        Epilogue::Residual(r, _) => assert!(r.len() >= n_out, "direct conv: residual too short"),
+    }
     let t0 = direct_clock();
     let (hp, wp) = s.padded();
     let copy = if s.reads_in_place() { 0 } else { s.c * hp * wp };
@@ -187,9 +205,9 @@ pub fn forward(s: &Shape, x: &[f32], w: &Packed, out: &mut [f32]) {
         };
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 and FMA are present (asserted above); every read and write is in bounds
-        // by the padded sizes (see `avx2::forward`).
+        // by the padded sizes and the lengths asserted above (see `avx2::forward`).
         unsafe {
-            avx2::forward(s, xp, &w.values, out)
+            avx2::forward(s, xp, &w.values, epilogue, out)
         }
     });
     count_direct(t0, s.macs());
@@ -198,7 +216,7 @@ pub fn forward(s: &Shape, x: &[f32], w: &Packed, out: &mut [f32]) {
 /// `gx [C, H, W] = ∂/∂x` of [`forward`] for the output gradient `g [O, Ho, Wo]` (every value
 /// of `gx` written), with `w` from [`pack_for_input_grad`] for this shape.
 pub fn input_grad(s: &Shape, g: &[f32], w: &Packed, gx: &mut [f32]) {
-    forward(&s.transposed(), g, w, gx);
+    forward(&s.transposed(), g, w, Epilogue::None, gx);
 }
 
 /// `gw [O, C, k, k] += ∂/∂w` of [`forward`] for the input `x [C, H, W]` and the output
@@ -265,14 +283,20 @@ pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Shape, OB, XB};
+    use super::{Epilogue, Shape, OB, XB};
     use std::arch::x86_64::*;
 
     /// The register loop of [`super::forward`] over the padded input `xp [C, Hp, Wp]` and the
     /// packed weights. For output row `y` and block `x0`, the reads are `xp[c, y+ky, x0+kx ..
     /// x0+kx+16]`, inside the row since `Wp = Wo↑16 + k − 1`.
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn forward(s: &Shape, xp: &[f32], packed: &[f32], out: &mut [f32]) {
+    pub unsafe fn forward(
+        s: &Shape,
+        xp: &[f32],
+        packed: &[f32],
+        epilogue: Epilogue,
+        out: &mut [f32],
+    ) {
         let (hp, wp) = s.padded();
         let (ho, wo, kk) = (s.ho(), s.wo(), s.k * s.k);
         debug_assert!(xp.len() >= s.c * hp * wp);
@@ -299,8 +323,32 @@ mod avx2 {
                         }
                     }
                     let n = (wo - x0).min(XB);
-                    for (j, acc) in acc.iter().enumerate().take(live) {
-                        let dst = &mut out[((b * OB + j) * ho + y) * wo + x0..][..n];
+                    for (j, acc) in acc.iter_mut().enumerate().take(live) {
+                        let o = b * OB + j;
+                        let at = (o * ho + y) * wo + x0;
+                        let relu = match epilogue {
+                            Epilogue::None => false,
+                            Epilogue::Bias(bias, relu) => {
+                                let bv = _mm256_set1_ps(bias[o]);
+                                acc[0] = _mm256_add_ps(acc[0], bv);
+                                acc[1] = _mm256_add_ps(acc[1], bv);
+                                relu
+                            }
+                            Epilogue::Residual(r, relu) => {
+                                let r = &r[at..][..n];
+                                let mut rv = [0f32; XB];
+                                rv[..n].copy_from_slice(r);
+                                acc[0] = _mm256_add_ps(acc[0], _mm256_loadu_ps(rv.as_ptr()));
+                                acc[1] = _mm256_add_ps(acc[1], _mm256_loadu_ps(rv.as_ptr().add(8)));
+                                relu
+                            }
+                        };
+                        if relu {
+                            let zero = _mm256_setzero_ps();
+                            acc[0] = _mm256_max_ps(acc[0], zero);
+                            acc[1] = _mm256_max_ps(acc[1], zero);
+                        }
+                        let dst = &mut out[at..][..n];
                         if n == XB {
                             _mm256_storeu_ps(dst.as_mut_ptr(), acc[0]);
                             _mm256_storeu_ps(dst.as_mut_ptr().add(8), acc[1]);
@@ -459,7 +507,7 @@ mod tests {
             let case = format!("{s:?}");
             let (x, wt) = (values(c * h * w, 1), values(o * c * k * k, 2));
             let mut out = vec![f32::NAN; o * s.ho() * s.wo()];
-            forward(&s, &x, &pack(&s, &wt), &mut out);
+            forward(&s, &x, &pack(&s, &wt), Epilogue::None, &mut out);
             let d = max_rel(&out, &reference(&s, &x, &wt));
             assert!(d < 1e-5, "{case}: forward {d}");
             // Loss Σ g · out: ∂x and ∂w by the plain sums.
@@ -498,6 +546,37 @@ mod tests {
             let d = max_rel(&gw, &gw_ref);
             assert!(d < 1e-5, "{case}: ∂w {d}");
         }
+    }
+
+    /// The bias, residual and ReLU applied in the store equal the same arithmetic as a pass
+    /// over the stored sums, bit for bit.
+    #[test]
+    fn epilogues_equal_a_separate_pass() {
+        if !has_avx2_fma() {
+            return;
+        }
+        let mut negative = false;
+        for &(c, h, w, o, k, p) in SHAPES {
+            let s = Shape { c, h, w, o, k, p };
+            let (x, wt) = (values(c * h * w, 1), values(o * c * k * k, 2));
+            let n = s.ho() * s.wo();
+            let packed = pack(&s, &wt);
+            let mut sums = vec![f32::NAN; o * n];
+            forward(&s, &x, &packed, Epilogue::None, &mut sums);
+            let (bias, residual) = (values(o, 4), values(o * n, 5));
+            for relu in [false, true] {
+                let act = |v: f32| if relu { v.max(0.0) } else { v };
+                let mut got = vec![f32::NAN; o * n];
+                forward(&s, &x, &packed, Epilogue::Bias(&bias, relu), &mut got);
+                let want: Vec<f32> = (0..o * n).map(|i| act(sums[i] + bias[i / n])).collect();
+                assert_eq!(got, want, "{s:?} bias relu={relu}");
+                forward(&s, &x, &packed, Epilogue::Residual(&residual, relu), &mut got);
+                let want: Vec<f32> = (0..o * n).map(|i| act(sums[i] + residual[i])).collect();
+                assert_eq!(got, want, "{s:?} residual relu={relu}");
+            }
+            negative |= sums.iter().any(|v| *v < 0.0);
+        }
+        assert!(negative, "no negative sum: the ReLU was not tested");
     }
 
     #[test]

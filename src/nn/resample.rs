@@ -1,6 +1,7 @@
 //! Bilinear resampling with PyTorch's two conventions (spec `model.md` §2 "Resampling operators"),
 //! separable, as index selections and weighted sums (so gradients flow through it).
 
+use super::scratch::{output_buffer, with_scratch};
 use candle_core::{Device, Result, Tensor};
 
 /// For each output index along one axis: the two source indices and their weights.
@@ -194,7 +195,8 @@ impl candle_core::CustomOp1 for ResizeOp {
         let (h, w) = (self.h, self.w);
         let xd = super::cpu_data::f32s(s, l)?;
         let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
-        let mut out = vec![0f32; n * c * h * w];
+        // Every value is written below.
+        let mut out = output_buffer(n * c * h * w);
         // One input row resampled along the columns.
         let row = |src: &[f32], dst: &mut [f32]| match &tw {
             None => dst.copy_from_slice(src),
@@ -215,17 +217,19 @@ impl candle_core::CustomOp1 for ResizeOp {
                 Some(t) => {
                     // Every input row resampled along the columns once, then the rows mixed
                     // (the same products and sums per element as row by row).
-                    let mut mid = vec![0f32; h_in * w];
-                    for (srow, mrow) in src.chunks(w_in).zip(mid.chunks_mut(w)) {
-                        row(srow, mrow);
-                    }
-                    for (i, drow) in dst.chunks_mut(w).enumerate() {
-                        let (i0, i1) = (t.i0[i] as usize, t.i1[i] as usize);
-                        let (r0, r1) = (&mid[i0 * w..(i0 + 1) * w], &mid[i1 * w..(i1 + 1) * w]);
-                        for j in 0..w {
-                            drow[j] = r0[j] * t.w0[i] + r1[j] * t.w1[i];
+                    with_scratch(h_in * w, |mid| {
+                        for (srow, mrow) in src.chunks(w_in).zip(mid.chunks_mut(w)) {
+                            row(srow, mrow);
                         }
-                    }
+                        for (i, drow) in dst.chunks_mut(w).enumerate() {
+                            let (i0, i1) = (t.i0[i] as usize, t.i1[i] as usize);
+                            let (r0, r1) = (&mid[i0 * w..][..w], &mid[i1 * w..][..w]);
+                            let (w0, w1) = (t.w0[i], t.w1[i]);
+                            for ((d, a), b) in drow.iter_mut().zip(r0).zip(r1) {
+                                *d = a * w0 + b * w1;
+                            }
+                        }
+                    });
                 }
             }
         });
@@ -241,40 +245,43 @@ impl candle_core::CustomOp1 for ResizeOp {
         let grad = grad.contiguous()?;
         let (gs, gl) = grad.storage_and_layout();
         let gd = super::cpu_data::storage_f32s(&gs, gl)?;
-        let mut gx = vec![0f32; n * c * h_in * w_in];
+        // Every value is written below.
+        let mut gx = output_buffer(n * c * h_in * w_in);
         let adjoint_w = tw.as_ref().map(|t| t.adjoint(w_in));
         for_planes(&mut gx, h_in * w_in, |p, dst| {
             let g = &gd[p * h * w..(p + 1) * h * w];
-            // Rows: [h, w] → [h_in, w].
-            let mut mid = vec![0f32; h_in * w];
-            match &th {
-                None => mid.copy_from_slice(g),
-                Some(t) => {
-                    for (i, grow) in g.chunks(w).enumerate() {
-                        for (src, wt) in [(t.i0[i], t.w0[i]), (t.i1[i], t.w1[i])] {
-                            let m = &mut mid[src as usize * w..][..w];
-                            for (d, &v) in m.iter_mut().zip(grow) {
-                                *d += v * wt;
+            with_scratch(h_in * w, |mid| {
+                // Rows: [h, w] → [h_in, w].
+                match &th {
+                    None => mid.copy_from_slice(g),
+                    Some(t) => {
+                        mid.fill(0.0);
+                        for (i, grow) in g.chunks(w).enumerate() {
+                            for (src, wt) in [(t.i0[i], t.w0[i]), (t.i1[i], t.w1[i])] {
+                                let m = &mut mid[src as usize * w..][..w];
+                                for (d, &v) in m.iter_mut().zip(grow) {
+                                    *d += v * wt;
+                                }
                             }
                         }
                     }
                 }
-            }
-            // Columns: [h_in, w] → [h_in, w_in].
-            for (mrow, drow) in mid.chunks(w).zip(dst.chunks_mut(w_in)) {
-                match &adjoint_w {
-                    None => drow.copy_from_slice(mrow),
-                    Some((start, entries)) => {
-                        for (i, d) in drow.iter_mut().enumerate() {
-                            let mut acc = *d;
-                            for &(j, wt) in &entries[start[i]..start[i + 1]] {
-                                acc += mrow[j as usize] * wt;
+                // Columns: [h_in, w] → [h_in, w_in].
+                for (mrow, drow) in mid.chunks(w).zip(dst.chunks_mut(w_in)) {
+                    match &adjoint_w {
+                        None => drow.copy_from_slice(mrow),
+                        Some((start, entries)) => {
+                            for (i, d) in drow.iter_mut().enumerate() {
+                                let mut acc = 0f32;
+                                for &(j, wt) in &entries[start[i]..start[i + 1]] {
+                                    acc += mrow[j as usize] * wt;
+                                }
+                                *d = acc;
                             }
-                            *d = acc;
                         }
                     }
                 }
-            }
+            });
         });
         drop(gs);
         Ok(Some(Tensor::from_vec(gx, x.shape(), x.device())?))

@@ -1,6 +1,10 @@
-//! Per-thread scratch memory for the hand-written CPU kernels: the column matrices and partial
-//! products a convolution needs only while it runs. One buffer per thread is kept and grown,
-//! so a kernel does not allocate (and the OS does not fault in and zero) tens of MB per call.
+//! Memory for the hand-written CPU kernels:
+//!
+//! * per-thread scratch: the column matrices and partial products a convolution needs only
+//!   while it runs. One buffer per thread is kept and grown, so a kernel does not allocate
+//!   (and the OS does not fault in and zero) tens of MB per call;
+//! * [`output_buffer`]: a kernel's result vector, not zero-filled first when the kernel writes
+//!   every value of it anyway.
 
 use std::cell::RefCell;
 
@@ -21,6 +25,23 @@ pub fn with_scratch<R>(n: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
         }
         Err(_) => f(&mut vec![0f32; n]),
     })
+}
+
+/// A vector of `n` values for a kernel that writes every one of them before anything reads
+/// it, without the zero fill `vec![0.0; n]` spends a pass over memory on. In debug builds and
+/// unit tests the values start as NaN, so that a value left unwritten shows up in the results.
+pub fn output_buffer(n: usize) -> Vec<f32> {
+    if cfg!(any(test, debug_assertions)) {
+        return vec![f32::NAN; n];
+    }
+    let mut v = Vec::with_capacity(n);
+    // SAFETY: the capacity is `n`, and f32 has no invalid bit patterns; the callers' contract
+    // (every value written before it is read) is the one candle's own `alloc_uninit` has.
+    #[allow(clippy::uninit_vec)]
+    unsafe {
+        v.set_len(n)
+    };
+    v
 }
 
 #[cfg(test)]
