@@ -748,7 +748,11 @@ fn accumulated_gradients_match_the_closed_form() {
     let w = (w - y.as_tensor()).unwrap();
     let z = Tensor::cat(&[&w, &x.as_tensor().narrow(0, 0, 2).unwrap()], 0).unwrap();
     let loss = ((z * &c).unwrap().sum_all().unwrap()
-        + x.as_tensor().broadcast_mul(k.as_tensor()).unwrap().sum_all().unwrap())
+        + x.as_tensor()
+            .broadcast_mul(k.as_tensor())
+            .unwrap()
+            .sum_all()
+            .unwrap())
     .unwrap();
     let grads = loss.backward().unwrap();
     let got = |v: &Var| grads.get(v).unwrap().to_vec1::<f32>().unwrap();

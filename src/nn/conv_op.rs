@@ -322,6 +322,20 @@ impl Geometry {
     }
 }
 
+/// `Σ row`, in 8 interleaved partial sums (which vectorise; a plain left-to-right sum waits
+/// on each add in turn), added up at the end.
+fn lane_sum(row: &[f32]) -> f32 {
+    let mut lanes = [0f32; 8];
+    let chunks = row.chunks_exact(8);
+    let tail: f32 = chunks.remainder().iter().sum();
+    for c in chunks {
+        for (l, v) in lanes.iter_mut().zip(c) {
+            *l += v;
+        }
+    }
+    lanes.iter().sum::<f32>() + tail
+}
+
 impl CustomOp3 for ConvOp {
     fn name(&self) -> &'static str {
         "cliport-conv2d"
@@ -499,7 +513,7 @@ impl CustomOp3 for ConvOp {
         {
             if !self.residual {
                 for (acc, row) in gb.iter_mut().zip(gyi.chunks(n)) {
-                    *acc += row.iter().sum::<f32>();
+                    *acc += lane_sum(row);
                 }
             }
             if direct.is_none() && side > 1 {

@@ -247,11 +247,13 @@ pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
         let gp: &[f32] = if g_in_place {
             g
         } else {
-            gbuf.fill(0.0);
-            for o in 0..s.o {
-                for y in 0..ho {
-                    let src = &g[(o * ho + y) * wo..][..wo];
-                    gbuf[(o * ho + y) * wb..][..wo].copy_from_slice(src);
+            // Row r is output channel r / Ho, row r % Ho: the gradient's values, then zeros.
+            for (r, row) in gbuf.chunks_exact_mut(wb).enumerate() {
+                if r < s.o * ho {
+                    row[..wo].copy_from_slice(&g[r * wo..][..wo]);
+                    row[wo..].fill(0.0);
+                } else {
+                    row.fill(0.0);
                 }
             }
             gbuf
@@ -570,7 +572,13 @@ mod tests {
                 forward(&s, &x, &packed, Epilogue::Bias(&bias, relu), &mut got);
                 let want: Vec<f32> = (0..o * n).map(|i| act(sums[i] + bias[i / n])).collect();
                 assert_eq!(got, want, "{s:?} bias relu={relu}");
-                forward(&s, &x, &packed, Epilogue::Residual(&residual, relu), &mut got);
+                forward(
+                    &s,
+                    &x,
+                    &packed,
+                    Epilogue::Residual(&residual, relu),
+                    &mut got,
+                );
                 let want: Vec<f32> = (0..o * n).map(|i| act(sums[i] + residual[i])).collect();
                 assert_eq!(got, want, "{s:?} residual relu={relu}");
             }

@@ -145,6 +145,12 @@ struct ResizeOp {
 }
 
 impl ResizeOp {
+    /// Whether this is an exact halving with half-pixel centres: every output is the mean of
+    /// a 2×2 block, with weights ½ on both axes ([`halve_plane`]).
+    fn halves(&self, h_in: usize, w_in: usize) -> bool {
+        !self.align_corners && h_in == 2 * self.h && w_in == 2 * self.w
+    }
+
     fn taps(&self, n_in: usize, n_out: usize) -> Option<AxisTaps> {
         if n_in == n_out {
             None
@@ -181,6 +187,38 @@ fn for_planes(out: &mut [f32], plane_len: usize, plane: impl Fn(usize, &mut [f32
     });
 }
 
+/// The exact halving of one plane `src [2h, 2w]` into `dst [h, w]`: `((a + b) + (c + d)) / 4`
+/// for the block `[[a, b], [c, d]]`. It is bit for bit the general path's
+/// `½·(½a + ½b) + ½·(½c + ½d)` (columns first, then rows), since scaling by ½ is exact.
+fn halve_plane(src: &[f32], w: usize, dst: &mut [f32]) {
+    for (pair, drow) in src.chunks_exact(4 * w).zip(dst.chunks_exact_mut(w)) {
+        let (r0, r1) = pair.split_at(2 * w);
+        for ((d, a), c) in drow
+            .iter_mut()
+            .zip(r0.chunks_exact(2))
+            .zip(r1.chunks_exact(2))
+        {
+            *d = ((a[0] + a[1]) + (c[0] + c[1])) * 0.25;
+        }
+    }
+}
+
+/// The adjoint of [`halve_plane`]: each input gets a quarter of its block's output gradient.
+fn unhalve_plane(g: &[f32], w: usize, dst: &mut [f32]) {
+    for (grow, pair) in g.chunks_exact(w).zip(dst.chunks_exact_mut(4 * w)) {
+        let (r0, r1) = pair.split_at_mut(2 * w);
+        for ((&v, a), c) in grow
+            .iter()
+            .zip(r0.chunks_exact_mut(2))
+            .zip(r1.chunks_exact_mut(2))
+        {
+            let q = v * 0.25;
+            a.fill(q);
+            c.fill(q);
+        }
+    }
+}
+
 impl candle_core::CustomOp1 for ResizeOp {
     fn name(&self) -> &'static str {
         "cliport-resize-bilinear"
@@ -197,6 +235,12 @@ impl candle_core::CustomOp1 for ResizeOp {
         let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
         // Every value is written below.
         let mut out = output_buffer(n * c * h * w);
+        if self.halves(h_in, w_in) {
+            for_planes(&mut out, h * w, |p, dst| {
+                halve_plane(&xd[p * h_in * w_in..][..h_in * w_in], w, dst)
+            });
+            return Ok((candle_core::CpuStorage::F32(out), (n, c, h, w).into()));
+        }
         // One input row resampled along the columns.
         let row = |src: &[f32], dst: &mut [f32]| match &tw {
             None => dst.copy_from_slice(src),
@@ -247,6 +291,13 @@ impl candle_core::CustomOp1 for ResizeOp {
         let gd = super::cpu_data::storage_f32s(&gs, gl)?;
         // Every value is written below.
         let mut gx = output_buffer(n * c * h_in * w_in);
+        if self.halves(h_in, w_in) {
+            for_planes(&mut gx, h_in * w_in, |p, dst| {
+                unhalve_plane(&gd[p * h * w..][..h * w], w, dst)
+            });
+            drop(gs);
+            return Ok(Some(Tensor::from_vec(gx, x.shape(), x.device())?));
+        }
         let adjoint_w = tw.as_ref().map(|t| t.adjoint(w_in));
         for_planes(&mut gx, h_in * w_in, |p, dst| {
             let g = &gd[p * h * w..(p + 1) * h * w];
@@ -340,6 +391,28 @@ mod tests {
             let d = crate::nn::compare::max_abs_diff(ga, gb).unwrap();
             assert!(d <= 1e-5 * scale, "{h}x{w} ac={ac}: gradient {d}");
         }
+    }
+
+    /// The exact halving's own loops give the general path's values and gradients, bit for bit.
+    #[test]
+    fn halving_equals_the_general_path_exactly() {
+        let v: Vec<f32> = (0..2 * 3 * 10 * 14)
+            .map(|i| ((i * 37) % 23) as f32 * 0.37 - 3.1)
+            .collect();
+        let x = candle_core::Var::from_vec(v, (2, 3, 10, 14), &Device::Cpu).unwrap();
+        let ours = resize_bilinear(x.as_tensor(), 5, 7, false).unwrap();
+        let theirs = resize_taps(x.as_tensor(), 5, 7, false).unwrap();
+        let vals = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(vals(&ours), vals(&theirs));
+        let wts: Vec<f32> = (0..2 * 3 * 5 * 7)
+            .map(|i| ((i * 13) % 7) as f32 - 2.7)
+            .collect();
+        let wts = Tensor::from_vec(wts, (2, 3, 5, 7), &Device::Cpu).unwrap();
+        let grad = |y: &Tensor| {
+            let g = (y * &wts).unwrap().sum_all().unwrap().backward().unwrap();
+            vals(g.get(&x).unwrap())
+        };
+        assert_eq!(grad(&ours), grad(&theirs));
     }
 
     #[test]
