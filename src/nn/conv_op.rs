@@ -130,6 +130,7 @@ impl Geometry {
                 o: self.o,
                 k: self.k,
                 p: self.p,
+                s: self.s,
             },
         )
     }
@@ -457,14 +458,17 @@ impl CustomOp3 for ConvOp {
         let mut gb = vec![0f32; g.o];
         let want_x = x.track_op();
         let wm = Mat::rows(wv, g.o, kk);
-        let direct = g
-            .direct()
-            .map(|d| (d, want_x.then(|| direct_conv::pack_for_input_grad(&d, wv))));
+        // The direct kernels give ∂w, and ∂x at stride 1 (a convolution of the gradient).
+        let direct = g.direct().map(|d| {
+            let dx = want_x && d.s == 1;
+            (d, dx.then(|| direct_conv::pack_for_input_grad(&d, wv)))
+        });
+        let direct_dx = direct.as_ref().is_some_and(|(_, p)| p.is_some());
         // The direct kernel and the plain 1×1 products write every value of ∂x; col2im adds
         // into it.
         let mut gx = if !want_x {
             Vec::new()
-        } else if direct.is_some() || g.plain() {
+        } else if direct_dx || g.plain() {
             output_buffer(xv.len())
         } else {
             vec![0f32; xv.len()]
@@ -521,9 +525,16 @@ impl CustomOp3 for ConvOp {
             }
             if let Some((d, packed)) = &direct {
                 direct_conv::weight_grad(d, img, gyi, &mut gw);
+                let chw = g.c * g.h * g.w;
                 if let Some(packed) = packed {
-                    let chw = g.c * g.h * g.w;
                     direct_conv::input_grad(d, gyi, packed, &mut gx[i * chw..][..chw]);
+                } else if want_x {
+                    // Stride 2: ∂x = col2im(wᵀ·g), no im2col needed.
+                    with_scratch(kk * n, |cols| {
+                        let gmat = Mat::rows(gyi, g.o, n);
+                        sgemm(cols, wm.t(), gmat, false, kernel_threads());
+                        g.col2im(cols, &mut gx[i * chw..][..chw]);
+                    });
                 }
                 continue;
             }
@@ -609,6 +620,11 @@ mod tests {
             (3, 1, 1, 30, 3, 20, 4, 3, true),
             (1, 1, 0, 25, 4, 17, 3, 4, false),
             (3, 2, 1, 40, 2, 3, 5, 4, true),
+            // The direct kernels: stride 1, and stride 2 (∂x by GEMM and col2im), with and
+            // without ReLU.
+            (3, 1, 1, 2, 3, 4, 5, 20, false),
+            (3, 2, 1, 2, 4, 5, 9, 36, true),
+            (3, 2, 1, 1, 3, 6, 6, 37, false),
         ] {
             let x = Var::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
             let wt = Var::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();

@@ -1,4 +1,5 @@
-//! Direct (im2col-free) stride-1 convolution kernels for narrow layers, forward and backward.
+//! Direct (im2col-free) convolution kernels for narrow layers of stride 1 or 2, forward and
+//! backward.
 //!
 //! A narrow layer (a few channels over a large image, as in the 1/16-width training presets)
 //! does only `C·k²` multiply-adds per output value, so im2col (a `C·k²`-times larger copy of
@@ -12,8 +13,14 @@
 //! * [`weight_grad`]: `∂w[o,c,ky,kx] += Σ_{y,x} g[o,y,x] · x[c, y+ky−p, x+kx−p]`, 4 output
 //!   channels × k shifts at a time.
 //!
-//! They serve only where [`applies`] says so (an x86-64 CPU with AVX2 and FMA, stride 1, and
-//! `p ≤ k − 1`); elsewhere the caller keeps its im2col + GEMM path.
+//! At stride 2 the padded copy is split by column parity (`[C][2][Hp][Wq]`), so that the 16
+//! inputs of a tap for 16 neighbouring outputs are again contiguous: output `x` reads padded
+//! column `2x + kx`, which is column `x + kx/2` of parity `kx mod 2`. The forward and `∂w`
+//! run at stride 2; `∂x` of a stride-2 layer is not a plain convolution, and stays with the
+//! caller's GEMM (`wᵀ·g`, then col2im).
+//!
+//! They serve only where [`applies`] says so (an x86-64 CPU with AVX2 and FMA, stride 1 or 2,
+//! and `p ≤ k − 1`); elsewhere the caller keeps its im2col + GEMM path.
 
 use super::gemm::{count_direct, direct_clock};
 use super::scratch::with_scratch;
@@ -23,14 +30,16 @@ const OB: usize = 4;
 /// Pixels per register block (two 8-lane vectors).
 const XB: usize = 16;
 
-/// Whether the direct kernels serve a convolution with these sizes on this CPU: stride 1,
-/// `k ≤ 3`, `p ≤ k − 1`, rows of at least 16 pixels (one register block), and narrow
-/// enough (`o ≤ 16`, `c·k² ≤ 144`) that im2col + GEMM lose.
+/// Whether the direct kernels serve a convolution with these sizes on this CPU: stride 1 or
+/// 2, `k ≤ 3`, `p ≤ k − 1`, input rows of at least 16 pixels (one register block) and, at
+/// stride 2, output rows of at least 16, and narrow enough (`o ≤ 16`, `c·k² ≤ 144`) that
+/// im2col + GEMM lose.
 pub fn applies(c: usize, o: usize, k: usize, stride: usize, p: usize, w: usize) -> bool {
-    stride == 1
+    (1..=2).contains(&stride)
         && (1..=3).contains(&k)
         && p < k
         && w >= XB
+        && (stride == 1 || (w + 2 * p - k) / 2 + 1 >= XB)
         && o <= 16
         && c * k * k <= 144
         && has_avx2_fma()
@@ -46,7 +55,7 @@ fn has_avx2_fma() -> bool {
     false
 }
 
-/// Sizes of one image's convolution (stride 1).
+/// Sizes of one image's convolution.
 #[derive(Debug, Clone, Copy)]
 pub struct Shape {
     pub c: usize,
@@ -55,15 +64,17 @@ pub struct Shape {
     pub o: usize,
     pub k: usize,
     pub p: usize,
+    /// Stride, 1 or 2.
+    pub s: usize,
 }
 
 impl Shape {
     pub fn ho(&self) -> usize {
-        self.h + 2 * self.p + 1 - self.k
+        (self.h + 2 * self.p - self.k) / self.s + 1
     }
 
     pub fn wo(&self) -> usize {
-        self.w + 2 * self.p + 1 - self.k
+        (self.w + 2 * self.p - self.k) / self.s + 1
     }
 
     /// Multiply-adds of the convolution (and of each of its two gradients).
@@ -74,7 +85,7 @@ impl Shape {
     /// Whether the input itself has the padded copy's layout (a 1×1 unpadded layer on rows of
     /// whole register blocks), so that no copy is needed.
     fn reads_in_place(&self) -> bool {
-        self.k == 1 && self.p == 0 && self.w.is_multiple_of(XB)
+        self.s == 1 && self.k == 1 && self.p == 0 && self.w.is_multiple_of(XB)
     }
 
     /// Output width rounded up to whole register blocks.
@@ -82,13 +93,25 @@ impl Shape {
         self.wo().div_ceil(XB) * XB
     }
 
-    /// Rows and row length of the zero-padded input copy: every read of every block in bounds.
+    /// Rows and row length of each column-parity plane of the zero-padded input copy (one
+    /// plane at stride 1): every read of every block in bounds.
     fn padded(&self) -> (usize, usize) {
-        (self.h + 2 * self.p, self.wo_blocks() + self.k - 1)
+        (
+            self.h + 2 * self.p,
+            self.wo_blocks() + (self.k - 1) / self.s,
+        )
     }
 
-    /// The same convolution's input gradient, as a convolution of the output gradient.
+    /// Values of the padded copy: `C · stride` planes.
+    fn padded_len(&self) -> usize {
+        let (hp, wp) = self.padded();
+        self.c * self.s * hp * wp
+    }
+
+    /// The same convolution's input gradient, as a convolution of the output gradient
+    /// (stride 1 only).
     fn transposed(&self) -> Shape {
+        assert_eq!(self.s, 1, "direct conv: ∂x by convolution needs stride 1");
         Shape {
             c: self.o,
             h: self.ho(),
@@ -96,13 +119,33 @@ impl Shape {
             o: self.c,
             k: self.k,
             p: self.k - 1 - self.p,
+            s: 1,
         }
     }
 }
 
-/// Copies `x [C, H, W]` into `dst [C, Hp, Wp]` at offset `(p, p)`, zeros elsewhere.
+/// Copies `x [C, H, W]` into `dst [C, Hp, Wp]` at offset `(p, p)`, zeros elsewhere; at
+/// stride 2 into `dst [C, 2, Hp, Wq]`, padded column `j` at `[c, j mod 2, ·, j / 2]`. Every
+/// value of `dst[..padded_len]` is written.
 fn pad_into(s: &Shape, x: &[f32], dst: &mut [f32]) {
     let (hp, wp) = s.padded();
+    if s.s == 2 {
+        for (plane, out) in dst[..s.padded_len()].chunks_mut(hp * wp).enumerate() {
+            let (ci, parity) = (plane / 2, plane % 2);
+            for (r, row) in out.chunks_mut(wp).enumerate() {
+                let inside = r >= s.p && r - s.p < s.h;
+                for (j, v) in row.iter_mut().enumerate() {
+                    let col = 2 * j + parity;
+                    *v = if inside && col >= s.p && col - s.p < s.w {
+                        x[(ci * s.h + r - s.p) * s.w + col - s.p]
+                    } else {
+                        0.0
+                    };
+                }
+            }
+        }
+        return;
+    }
     for (ci, plane) in dst[..s.c * hp * wp].chunks_mut(hp * wp).enumerate() {
         let (top, rest) = plane.split_at_mut(s.p * wp);
         top.fill(0.0);
@@ -194,8 +237,11 @@ pub fn forward(s: &Shape, x: &[f32], w: &Packed, epilogue: Epilogue, out: &mut [
         Epilogue::Residual(r, _) => assert!(r.len() >= n_out, "direct conv: residual too short"),
     }
     let t0 = direct_clock();
-    let (hp, wp) = s.padded();
-    let copy = if s.reads_in_place() { 0 } else { s.c * hp * wp };
+    let copy = if s.reads_in_place() {
+        0
+    } else {
+        s.padded_len()
+    };
     with_scratch(copy, |buf| {
         let xp: &[f32] = if copy == 0 {
             x
@@ -207,7 +253,11 @@ pub fn forward(s: &Shape, x: &[f32], w: &Packed, epilogue: Epilogue, out: &mut [
         // SAFETY: AVX2 and FMA are present (asserted above); every read and write is in bounds
         // by the padded sizes and the lengths asserted above (see `avx2::forward`).
         unsafe {
-            avx2::forward(s, xp, &w.values, epilogue, out)
+            if s.s == 1 {
+                avx2::forward::<1>(s, xp, &w.values, epilogue, out)
+            } else {
+                avx2::forward::<2>(s, xp, &w.values, epilogue, out)
+            }
         }
     });
     count_direct(t0, s.macs());
@@ -229,11 +279,14 @@ pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
     let (ho, wo, wb) = (s.ho(), s.wo(), s.wo_blocks());
     assert!(g.len() >= s.o * ho * wo && gw.len() >= s.o * s.c * s.k * s.k);
     let t0 = direct_clock();
-    let (hp, wp) = s.padded();
     let blocks = s.o.div_ceil(OB);
     // Copies only where the layouts differ: x padded, and g with rows padded to whole blocks
     // and the missing channels of the last block zero.
-    let nx = if s.reads_in_place() { 0 } else { s.c * hp * wp };
+    let nx = if s.reads_in_place() {
+        0
+    } else {
+        s.padded_len()
+    };
     let g_in_place = wo.is_multiple_of(XB) && s.o.is_multiple_of(OB);
     let ng = if g_in_place { 0 } else { blocks * OB * ho * wb };
     with_scratch(nx + ng, |buf| {
@@ -288,11 +341,11 @@ mod avx2 {
     use super::{Epilogue, Shape, OB, XB};
     use std::arch::x86_64::*;
 
-    /// The register loop of [`super::forward`] over the padded input `xp [C, Hp, Wp]` and the
-    /// packed weights. For output row `y` and block `x0`, the reads are `xp[c, y+ky, x0+kx ..
-    /// x0+kx+16]`, inside the row since `Wp = Wo↑16 + k − 1`.
+    /// The register loop of [`super::forward`] over the padded input `xp [C, S, Hp, Wp]` and
+    /// the packed weights. For output row `y` and block `x0`, the reads are `xp[c, kx mod S,
+    /// S·y+ky, x0 + kx/S .. +16]`, inside the row since `Wp = Wo↑16 + (k − 1)/S`.
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn forward(
+    pub unsafe fn forward<const S: usize>(
         s: &Shape,
         xp: &[f32],
         packed: &[f32],
@@ -301,7 +354,7 @@ mod avx2 {
     ) {
         let (hp, wp) = s.padded();
         let (ho, wo, kk) = (s.ho(), s.wo(), s.k * s.k);
-        debug_assert!(xp.len() >= s.c * hp * wp);
+        debug_assert!(s.s == S && xp.len() >= s.padded_len());
         let xptr = xp.as_ptr();
         for b in 0..s.o.div_ceil(OB) {
             let wblock = packed.as_ptr().add(b * s.c * kk * OB);
@@ -311,10 +364,12 @@ mod avx2 {
                     let mut acc = [[_mm256_setzero_ps(); 2]; OB];
                     for ci in 0..s.c {
                         for ky in 0..s.k {
-                            let row = xptr.add((ci * hp + y + ky) * wp + x0);
+                            // Row S·y + ky of each parity plane of channel ci.
+                            let row = xptr.add((ci * S * hp + S * y + ky) * wp + x0);
                             for kx in 0..s.k {
-                                let a0 = _mm256_loadu_ps(row.add(kx));
-                                let a1 = _mm256_loadu_ps(row.add(kx + 8));
+                                let at = row.add((kx % S) * hp * wp + kx / S);
+                                let a0 = _mm256_loadu_ps(at);
+                                let a1 = _mm256_loadu_ps(at.add(8));
                                 let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
                                 for (j, acc) in acc.iter_mut().enumerate() {
                                     let wj = _mm256_broadcast_ss(&*wv.add(j));
@@ -389,19 +444,22 @@ mod avx2 {
         ky: usize,
         sums: &mut [[f32; 3]; OB],
     ) {
-        match s.k {
-            1 => weight_sums_k::<1>(s, xp, gp, b, ci, ky, sums),
-            2 => weight_sums_k::<2>(s, xp, gp, b, ci, ky, sums),
-            _ => weight_sums_k::<3>(s, xp, gp, b, ci, ky, sums),
+        match (s.k, s.s) {
+            (1, 1) => weight_sums_k::<1, 1>(s, xp, gp, b, ci, ky, sums),
+            (2, 1) => weight_sums_k::<2, 1>(s, xp, gp, b, ci, ky, sums),
+            (_, 1) => weight_sums_k::<3, 1>(s, xp, gp, b, ci, ky, sums),
+            (1, _) => weight_sums_k::<1, 2>(s, xp, gp, b, ci, ky, sums),
+            (2, _) => weight_sums_k::<2, 2>(s, xp, gp, b, ci, ky, sums),
+            _ => weight_sums_k::<3, 2>(s, xp, gp, b, ci, ky, sums),
         }
     }
 
-    /// [`weight_sums`] for kernels `K` wide: per 8 pixels, `K` input loads, 4 gradient loads
-    /// and `4·K` multiply-adds. Reads `xp[ci, y+ky, x0+kx .. +8]` with `x0 + 8 ≤ Wo↑16` and
-    /// `kx < K`, inside rows of `Wp = Wo↑16 + K − 1`.
+    /// [`weight_sums`] for kernels `K` wide at stride `S`: per 8 pixels, `K` input loads, 4
+    /// gradient loads and `4·K` multiply-adds. Reads `xp[ci, kx mod S, S·y+ky, x0 + kx/S ..
+    /// +8]` with `x0 + 8 ≤ Wo↑16` and `kx < K`, inside rows of `Wp = Wo↑16 + (K − 1)/S`.
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn weight_sums_k<const K: usize>(
+    unsafe fn weight_sums_k<const K: usize, const S: usize>(
         s: &Shape,
         xp: &[f32],
         gp: &[f32],
@@ -412,15 +470,20 @@ mod avx2 {
     ) {
         let (hp, wp) = s.padded();
         let (ho, wb) = (s.ho(), s.wo_blocks());
-        debug_assert!(s.k == K && xp.len() >= s.c * hp * wp && gp.len() >= (b + 1) * OB * ho * wb);
+        debug_assert!(
+            s.k == K
+                && s.s == S
+                && xp.len() >= s.padded_len()
+                && gp.len() >= (b + 1) * OB * ho * wb
+        );
         let mut acc = [[_mm256_setzero_ps(); K]; OB];
         for y in 0..ho {
-            let xrow = xp.as_ptr().add((ci * hp + y + ky) * wp);
+            let xrow = xp.as_ptr().add((ci * S * hp + S * y + ky) * wp);
             let grow = gp.as_ptr().add((b * OB * ho + y) * wb);
             for x0 in (0..wb).step_by(8) {
                 let mut xs = [_mm256_setzero_ps(); K];
                 for (kx, v) in xs.iter_mut().enumerate() {
-                    *v = _mm256_loadu_ps(xrow.add(x0 + kx));
+                    *v = _mm256_loadu_ps(xrow.add((kx % S) * hp * wp + x0 + kx / S));
                 }
                 for (j, acc) in acc.iter_mut().enumerate() {
                     let gv = _mm256_loadu_ps(grow.add(j * ho * wb + x0));
@@ -448,7 +511,7 @@ mod tests {
             .collect()
     }
 
-    /// The plain sum `Σ w · x` of a stride-1 convolution (float64).
+    /// The plain sum `Σ w · x` of the convolution (float64).
     fn reference(s: &Shape, x: &[f32], w: &[f32]) -> Vec<f64> {
         let (ho, wo) = (s.ho(), s.wo());
         let mut out = vec![0f64; s.o * ho * wo];
@@ -459,7 +522,7 @@ mod tests {
                     for ci in 0..s.c {
                         for ky in 0..s.k {
                             for kx in 0..s.k {
-                                let (iy, ix) = (y + ky, xo + kx);
+                                let (iy, ix) = (y * s.s + ky, xo * s.s + kx);
                                 if iy < s.p || ix < s.p || iy - s.p >= s.h || ix - s.p >= s.w {
                                     continue;
                                 }
@@ -483,19 +546,26 @@ mod tests {
             / scale
     }
 
-    const SHAPES: &[(usize, usize, usize, usize, usize, usize)] = &[
-        // (c, h, w, o, k, p)
-        (3, 9, 7, 4, 3, 1),
-        (5, 6, 21, 6, 3, 1),
-        (1, 1, 1, 1, 3, 1),
-        (4, 5, 17, 9, 1, 0),
-        (2, 7, 33, 3, 3, 2),
-        (3, 8, 5, 2, 3, 0),
-        (16, 4, 40, 16, 3, 1),
+    const SHAPES: &[(usize, usize, usize, usize, usize, usize, usize)] = &[
+        // (c, h, w, o, k, p, stride)
+        (3, 9, 7, 4, 3, 1, 1),
+        (5, 6, 21, 6, 3, 1, 1),
+        (1, 1, 1, 1, 3, 1, 1),
+        (4, 5, 17, 9, 1, 0, 1),
+        (2, 7, 33, 3, 3, 2, 1),
+        (3, 8, 5, 2, 3, 0, 1),
+        (16, 4, 40, 16, 3, 1, 1),
         // Read in place: 1×1 on rows of 16 or 32, gradient rows whole blocks, o a multiple of 4.
-        (3, 5, 16, 4, 1, 0),
-        (2, 3, 32, 8, 1, 0),
-        (5, 4, 14, 4, 3, 1),
+        (3, 5, 16, 4, 1, 0, 1),
+        (2, 3, 32, 8, 1, 0, 1),
+        (5, 4, 14, 4, 3, 1, 1),
+        // Stride 2: odd and even sizes, output rows of one block and a part.
+        (3, 9, 40, 4, 3, 1, 2),
+        (8, 12, 37, 8, 3, 1, 2),
+        (2, 7, 34, 5, 1, 0, 2),
+        (16, 5, 33, 16, 3, 1, 2),
+        (4, 6, 35, 3, 2, 1, 2),
+        (3, 4, 64, 4, 3, 2, 2),
     ];
 
     #[test]
@@ -504,8 +574,16 @@ mod tests {
             eprintln!("no AVX2/FMA here: the direct kernels are not used");
             return;
         }
-        for &(c, h, w, o, k, p) in SHAPES {
-            let s = Shape { c, h, w, o, k, p };
+        for &(c, h, w, o, k, p, stride) in SHAPES {
+            let s = Shape {
+                c,
+                h,
+                w,
+                o,
+                k,
+                p,
+                s: stride,
+            };
             let case = format!("{s:?}");
             let (x, wt) = (values(c * h * w, 1), values(o * c * k * k, 2));
             let mut out = vec![f32::NAN; o * s.ho() * s.wo()];
@@ -523,7 +601,7 @@ mod tests {
                         for ci in 0..c {
                             for ky in 0..k {
                                 for kx in 0..k {
-                                    let (iy, ix) = (y + ky, xo + kx);
+                                    let (iy, ix) = (y * stride + ky, xo * stride + kx);
                                     if iy < p || ix < p || iy - p >= h || ix - p >= w {
                                         continue;
                                     }
@@ -537,10 +615,12 @@ mod tests {
                     }
                 }
             }
-            let mut gx = vec![f32::NAN; x.len()];
-            input_grad(&s, &g, &pack_for_input_grad(&s, &wt), &mut gx);
-            let d = max_rel(&gx, &gx_ref);
-            assert!(d < 1e-5, "{case}: ∂x {d}");
+            if stride == 1 {
+                let mut gx = vec![f32::NAN; x.len()];
+                input_grad(&s, &g, &pack_for_input_grad(&s, &wt), &mut gx);
+                let d = max_rel(&gx, &gx_ref);
+                assert!(d < 1e-5, "{case}: ∂x {d}");
+            }
             // weight_grad accumulates: start from 1 everywhere.
             let mut gw = vec![1f32; wt.len()];
             weight_grad(&s, &x, &g, &mut gw);
@@ -558,8 +638,16 @@ mod tests {
             return;
         }
         let mut negative = false;
-        for &(c, h, w, o, k, p) in SHAPES {
-            let s = Shape { c, h, w, o, k, p };
+        for &(c, h, w, o, k, p, stride) in SHAPES {
+            let s = Shape {
+                c,
+                h,
+                w,
+                o,
+                k,
+                p,
+                s: stride,
+            };
             let (x, wt) = (values(c * h * w, 1), values(o * c * k * k, 2));
             let n = s.ho() * s.wo();
             let packed = pack(&s, &wt);
@@ -588,10 +676,16 @@ mod tests {
     }
 
     #[test]
-    fn only_narrow_stride_one_layers_apply() {
+    fn only_narrow_layers_of_stride_one_or_two_apply() {
         let avx = has_avx2_fma();
         assert_eq!(applies(4, 4, 3, 1, 1, 40), avx);
-        assert!(!applies(4, 4, 3, 2, 1, 40), "stride 2");
+        assert_eq!(
+            applies(4, 4, 3, 2, 1, 40),
+            avx,
+            "stride 2, output rows of 20"
+        );
+        assert!(!applies(4, 4, 3, 2, 1, 24), "stride 2, output rows of 12");
+        assert!(!applies(4, 4, 3, 3, 1, 90), "stride 3");
         assert!(!applies(4, 4, 1, 1, 1, 40), "padded 1×1 (p > k − 1)");
         assert!(!applies(64, 64, 3, 1, 1, 40), "wide");
         assert!(!applies(4, 4, 5, 1, 2, 40), "5×5");
