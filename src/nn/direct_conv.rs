@@ -352,70 +352,89 @@ mod avx2 {
         epilogue: Epilogue,
         out: &mut [f32],
     ) {
+        debug_assert!(s.s == S && xp.len() >= s.padded_len());
+        for b in 0..s.o.div_ceil(OB) {
+            // Only the block's live channels are computed (a layer of 1–3 channels, or the
+            // last block of one that is not a multiple of 4).
+            match (s.o - b * OB).min(OB) {
+                1 => block::<S, 1>(s, xp, packed, b, epilogue, out),
+                2 => block::<S, 2>(s, xp, packed, b, epilogue, out),
+                3 => block::<S, 3>(s, xp, packed, b, epilogue, out),
+                _ => block::<S, OB>(s, xp, packed, b, epilogue, out),
+            }
+        }
+    }
+
+    /// [`forward`] for the `L` live output channels of block `b`.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn block<const S: usize, const L: usize>(
+        s: &Shape,
+        xp: &[f32],
+        packed: &[f32],
+        b: usize,
+        epilogue: Epilogue,
+        out: &mut [f32],
+    ) {
         let (hp, wp) = s.padded();
         let (ho, wo, kk) = (s.ho(), s.wo(), s.k * s.k);
-        debug_assert!(s.s == S && xp.len() >= s.padded_len());
         let xptr = xp.as_ptr();
-        for b in 0..s.o.div_ceil(OB) {
-            let wblock = packed.as_ptr().add(b * s.c * kk * OB);
-            let live = (s.o - b * OB).min(OB);
-            for y in 0..ho {
-                for x0 in (0..wo).step_by(XB) {
-                    let mut acc = [[_mm256_setzero_ps(); 2]; OB];
-                    for ci in 0..s.c {
-                        for ky in 0..s.k {
-                            // Row S·y + ky of each parity plane of channel ci.
-                            let row = xptr.add((ci * S * hp + S * y + ky) * wp + x0);
-                            for kx in 0..s.k {
-                                let at = row.add((kx % S) * hp * wp + kx / S);
-                                let a0 = _mm256_loadu_ps(at);
-                                let a1 = _mm256_loadu_ps(at.add(8));
-                                let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
-                                for (j, acc) in acc.iter_mut().enumerate() {
-                                    let wj = _mm256_broadcast_ss(&*wv.add(j));
-                                    acc[0] = _mm256_fmadd_ps(a0, wj, acc[0]);
-                                    acc[1] = _mm256_fmadd_ps(a1, wj, acc[1]);
-                                }
+        let wblock = packed.as_ptr().add(b * s.c * kk * OB);
+        for y in 0..ho {
+            for x0 in (0..wo).step_by(XB) {
+                let mut acc = [[_mm256_setzero_ps(); 2]; L];
+                for ci in 0..s.c {
+                    for ky in 0..s.k {
+                        // Row S·y + ky of each parity plane of channel ci.
+                        let row = xptr.add((ci * S * hp + S * y + ky) * wp + x0);
+                        for kx in 0..s.k {
+                            let at = row.add((kx % S) * hp * wp + kx / S);
+                            let a0 = _mm256_loadu_ps(at);
+                            let a1 = _mm256_loadu_ps(at.add(8));
+                            let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
+                            for (j, acc) in acc.iter_mut().enumerate() {
+                                let wj = _mm256_broadcast_ss(&*wv.add(j));
+                                acc[0] = _mm256_fmadd_ps(a0, wj, acc[0]);
+                                acc[1] = _mm256_fmadd_ps(a1, wj, acc[1]);
                             }
                         }
                     }
-                    let n = (wo - x0).min(XB);
-                    for (j, acc) in acc.iter_mut().enumerate().take(live) {
-                        let o = b * OB + j;
-                        let at = (o * ho + y) * wo + x0;
-                        let relu = match epilogue {
-                            Epilogue::None => false,
-                            Epilogue::Bias(bias, relu) => {
-                                let bv = _mm256_set1_ps(bias[o]);
-                                acc[0] = _mm256_add_ps(acc[0], bv);
-                                acc[1] = _mm256_add_ps(acc[1], bv);
-                                relu
-                            }
-                            Epilogue::Residual(r, relu) => {
-                                let r = &r[at..][..n];
-                                let mut rv = [0f32; XB];
-                                rv[..n].copy_from_slice(r);
-                                acc[0] = _mm256_add_ps(acc[0], _mm256_loadu_ps(rv.as_ptr()));
-                                acc[1] = _mm256_add_ps(acc[1], _mm256_loadu_ps(rv.as_ptr().add(8)));
-                                relu
-                            }
-                        };
-                        if relu {
-                            let zero = _mm256_setzero_ps();
-                            acc[0] = _mm256_max_ps(acc[0], zero);
-                            acc[1] = _mm256_max_ps(acc[1], zero);
+                }
+                let n = (wo - x0).min(XB);
+                for (j, acc) in acc.iter_mut().enumerate() {
+                    let o = b * OB + j;
+                    let at = (o * ho + y) * wo + x0;
+                    let relu = match epilogue {
+                        Epilogue::None => false,
+                        Epilogue::Bias(bias, relu) => {
+                            let bv = _mm256_set1_ps(bias[o]);
+                            acc[0] = _mm256_add_ps(acc[0], bv);
+                            acc[1] = _mm256_add_ps(acc[1], bv);
+                            relu
                         }
-                        let dst = &mut out[at..][..n];
-                        if n == XB {
-                            _mm256_storeu_ps(dst.as_mut_ptr(), acc[0]);
-                            _mm256_storeu_ps(dst.as_mut_ptr().add(8), acc[1]);
-                        } else {
-                            let mut tmp = [0f32; XB];
-                            _mm256_storeu_ps(tmp.as_mut_ptr(), acc[0]);
-                            _mm256_storeu_ps(tmp.as_mut_ptr().add(8), acc[1]);
-                            for (d, t) in dst.iter_mut().zip(tmp) {
-                                *d = t;
-                            }
+                        Epilogue::Residual(r, relu) => {
+                            let r = &r[at..][..n];
+                            let mut rv = [0f32; XB];
+                            rv[..n].copy_from_slice(r);
+                            acc[0] = _mm256_add_ps(acc[0], _mm256_loadu_ps(rv.as_ptr()));
+                            acc[1] = _mm256_add_ps(acc[1], _mm256_loadu_ps(rv.as_ptr().add(8)));
+                            relu
+                        }
+                    };
+                    if relu {
+                        let zero = _mm256_setzero_ps();
+                        acc[0] = _mm256_max_ps(acc[0], zero);
+                        acc[1] = _mm256_max_ps(acc[1], zero);
+                    }
+                    let dst = &mut out[at..][..n];
+                    if n == XB {
+                        _mm256_storeu_ps(dst.as_mut_ptr(), acc[0]);
+                        _mm256_storeu_ps(dst.as_mut_ptr().add(8), acc[1]);
+                    } else {
+                        let mut tmp = [0f32; XB];
+                        _mm256_storeu_ps(tmp.as_mut_ptr(), acc[0]);
+                        _mm256_storeu_ps(tmp.as_mut_ptr().add(8), acc[1]);
+                        for (d, t) in dst.iter_mut().zip(tmp) {
+                            *d = t;
                         }
                     }
                 }
