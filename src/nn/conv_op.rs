@@ -273,6 +273,12 @@ impl Geometry {
         self.col2im_at(gcols, self.npix(), 0, img, self.tap_table().as_deref());
     }
 
+    /// One image's `∂x += col2im(wᵀ·g)`, with `cols [C·k·k, Ho·Wo]` as the product's buffer.
+    fn input_grad_through(&self, cols: &mut [f32], w: Mat, g: Mat, gx: &mut [f32]) {
+        sgemm(cols, w.t(), g, false, kernel_threads());
+        self.col2im(cols, gx);
+    }
+
     /// As [`Self::col2im`] from the columns `off .. off + Ho·Wo` of rows `stride` long.
     fn col2im_at(
         &self,
@@ -529,11 +535,10 @@ impl CustomOp3 for ConvOp {
                 if let Some(packed) = packed {
                     direct_conv::input_grad(d, gyi, packed, &mut gx[i * chw..][..chw]);
                 } else if want_x {
-                    // Stride 2: ∂x = col2im(wᵀ·g), no im2col needed.
+                    // Stride 2: no im2col needed.
                     with_scratch(kk * n, |cols| {
                         let gmat = Mat::rows(gyi, g.o, n);
-                        sgemm(cols, wm.t(), gmat, false, kernel_threads());
-                        g.col2im(cols, &mut gx[i * chw..][..chw]);
+                        g.input_grad_through(cols, wm, gmat, &mut gx[i * chw..][..chw]);
                     });
                 }
                 continue;
@@ -563,9 +568,9 @@ impl CustomOp3 for ConvOp {
                     kernel_threads(),
                 );
                 if want_x {
-                    // The column buffer is free again: it receives wᵀ·g.
-                    sgemm(cols, wm.t(), gmat, false, kernel_threads());
-                    g.col2im(cols, &mut gx[i * g.c * g.h * g.w..][..g.c * g.h * g.w]);
+                    // The column buffer is free again.
+                    let chw = g.c * g.h * g.w;
+                    g.input_grad_through(cols, wm, gmat, &mut gx[i * chw..][..chw]);
                 }
             });
         }

@@ -124,6 +124,27 @@ impl Shape {
     }
 }
 
+/// The input as the kernels read it: `x` itself where it already has the padded layout
+/// ([`Shape::reads_in_place`]), else its padded copy in `buf` (at least
+/// [`padded_input_len`] values).
+fn padded_input<'a>(s: &Shape, x: &'a [f32], buf: &'a mut [f32]) -> &'a [f32] {
+    if s.reads_in_place() {
+        x
+    } else {
+        pad_into(s, x, buf);
+        buf
+    }
+}
+
+/// Scratch values [`padded_input`] needs: none when the input is read in place.
+fn padded_input_len(s: &Shape) -> usize {
+    if s.reads_in_place() {
+        0
+    } else {
+        s.padded_len()
+    }
+}
+
 /// Copies `x [C, H, W]` into `dst [C, Hp, Wp]` at offset `(p, p)`, zeros elsewhere; at
 /// stride 2 into `dst [C, 2, Hp, Wq]`, padded column `j` at `[c, j mod 2, ·, j / 2]`. Every
 /// value of `dst[..padded_len]` is written.
@@ -222,8 +243,8 @@ pub enum Epilogue<'a> {
     Residual(&'a [f32], bool),
 }
 
-/// `out [O, Ho, Wo] = epilogue(conv(x [C, H, W], w))`, stride 1, padding `p` (every value of
-/// `out` written), with `w` from [`pack`] for this shape. Only where [`applies`].
+/// `out [O, Ho, Wo] = epilogue(conv(x [C, H, W], w))`, stride `s.s`, padding `p` (every value
+/// of `out` written), with `w` from [`pack`] for this shape. Only where [`applies`].
 pub fn forward(s: &Shape, x: &[f32], w: &Packed, epilogue: Epilogue, out: &mut [f32]) {
     assert!(
         has_avx2_fma() && s.p < s.k && x.len() >= s.c * s.h * s.w,
@@ -237,18 +258,8 @@ pub fn forward(s: &Shape, x: &[f32], w: &Packed, epilogue: Epilogue, out: &mut [
         Epilogue::Residual(r, _) => assert!(r.len() >= n_out, "direct conv: residual too short"),
     }
     let t0 = direct_clock();
-    let copy = if s.reads_in_place() {
-        0
-    } else {
-        s.padded_len()
-    };
-    with_scratch(copy, |buf| {
-        let xp: &[f32] = if copy == 0 {
-            x
-        } else {
-            pad_into(s, x, buf);
-            buf
-        };
+    with_scratch(padded_input_len(s), |buf| {
+        let xp = padded_input(s, x, buf);
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 and FMA are present (asserted above); every read and write is in bounds
         // by the padded sizes and the lengths asserted above (see `avx2::forward`).
@@ -282,21 +293,12 @@ pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
     let blocks = s.o.div_ceil(OB);
     // Copies only where the layouts differ: x padded, and g with rows padded to whole blocks
     // and the missing channels of the last block zero.
-    let nx = if s.reads_in_place() {
-        0
-    } else {
-        s.padded_len()
-    };
+    let nx = padded_input_len(s);
     let g_in_place = wo.is_multiple_of(XB) && s.o.is_multiple_of(OB);
     let ng = if g_in_place { 0 } else { blocks * OB * ho * wb };
     with_scratch(nx + ng, |buf| {
         let (xbuf, gbuf) = buf.split_at_mut(nx);
-        let xp: &[f32] = if nx == 0 {
-            x
-        } else {
-            pad_into(s, x, xbuf);
-            xbuf
-        };
+        let xp = padded_input(s, x, xbuf);
         let gp: &[f32] = if g_in_place {
             g
         } else {
