@@ -232,7 +232,6 @@ impl candle_core::CustomOp1 for ResizeOp {
         let (n, c, h_in, w_in) = l.shape().dims4()?;
         let (h, w) = (self.h, self.w);
         let xd = super::cpu_data::f32s(s, l)?;
-        let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
         // Every value is written below.
         let mut out = output_buffer(n * c * h * w);
         if self.halves(h_in, w_in) {
@@ -241,6 +240,7 @@ impl candle_core::CustomOp1 for ResizeOp {
             });
             return Ok((candle_core::CpuStorage::F32(out), (n, c, h, w).into()));
         }
+        let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
         // One input row resampled along the columns.
         let row = |src: &[f32], dst: &mut [f32]| match &tw {
             None => dst.copy_from_slice(src),
@@ -285,7 +285,6 @@ impl candle_core::CustomOp1 for ResizeOp {
     fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
         let (n, c, h_in, w_in) = x.dims4()?;
         let (h, w) = (self.h, self.w);
-        let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
         let grad = grad.contiguous()?;
         let (gs, gl) = grad.storage_and_layout();
         let gd = super::cpu_data::storage_f32s(&gs, gl)?;
@@ -298,6 +297,7 @@ impl candle_core::CustomOp1 for ResizeOp {
             drop(gs);
             return Ok(Some(Tensor::from_vec(gx, x.shape(), x.device())?));
         }
+        let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
         let adjoint_w = tw.as_ref().map(|t| t.adjoint(w_in));
         for_planes(&mut gx, h_in * w_in, |p, dst| {
             let g = &gd[p * h * w..(p + 1) * h * w];
