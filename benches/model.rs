@@ -131,5 +131,34 @@ fn main() {
             bch.iter(|| x.conv2d(&w, k / 2, 1, 1, 1).unwrap())
         });
     }
+    correlations(&mut c);
     c.final_summary();
+}
+
+/// The transport's FFT correlation: a `fast` training sample's (float32, forward and
+/// backward) and a full-size act()'s (float64, forward).
+fn correlations(c: &mut Criterion) {
+    use cliport::model::correlation::{correlate_fft, correlate_fft32};
+    let dev = Device::Cpu;
+    let ramp = |n: usize| (0..n).map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5);
+    let var = |dims: &[usize]| {
+        let n = dims.iter().product();
+        candle_core::Var::from_vec(ramp(n).collect(), dims, &dev).unwrap()
+    };
+    let (key, kernel) = (var(&[1, 3, 192, 112]), var(&[12, 3, 32, 32]));
+    c.bench_function("correlation/fast_train_f32_forward_backward", |b| {
+        b.iter(|| {
+            let out = correlate_fft32(key.as_tensor(), kernel.as_tensor(), 16).unwrap();
+            out.sum_all().unwrap().backward().unwrap()
+        })
+    });
+    let key = Tensor::from_iter(ramp(3 * 384 * 224), &dev)
+        .and_then(|t| t.reshape((1, 3, 384, 224)))
+        .unwrap();
+    let kernel = Tensor::from_iter(ramp(36 * 3 * 64 * 64), &dev)
+        .and_then(|t| t.reshape((36, 3, 64, 64)))
+        .unwrap();
+    c.bench_function("correlation/cliport_act_f64_forward", |b| {
+        b.iter(|| correlate_fft(&key, &kernel, 32).unwrap())
+    });
 }

@@ -12,7 +12,10 @@
 //! * `∂kernel[o,c] = IFFT(L̂[c] · conj Ĝ[o])` read in the kernel window.
 //!
 //! The transform size is the padded key, `(H+2p) × (W+2p)`; no product wraps around at that size
-//! because every output and kernel fits inside it. Two real planes share one complex transform.
+//! because every output and kernel fits inside it. Two real planes share one complex transform:
+//! the key's channels are separated from theirs, while a pair of output channels carries its
+//! kernels, gradients and results as `a + i·b` throughout ([`pair_kernels`]). Spectra are
+//! stored transposed, so that both passes of a 2-D transform run over contiguous rows.
 
 use candle_core::{CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
 use rustfft::num_complex::Complex;
@@ -124,7 +127,8 @@ enum KeptSpectra {
 struct Kept<T> {
     /// `C` key spectra.
     key: Vec<Spec<T>>,
-    /// For each output channel, its `C` kernel spectra.
+    /// For each pair of output channels `(2j, 2j+1)`, per input channel `c` the spectrum of
+    /// `kernel[2j, c] + i·kernel[2j+1, c]` ([`pair_kernels`]).
     kernels: Vec<Vec<Spec<T>>>,
 }
 
@@ -306,6 +310,10 @@ impl CustomOp2 for FftCorrelation {
 }
 
 /// 2-D transforms of one size with pruned passes.
+///
+/// A spectrum is stored transposed, `[n2][n1]`: the columns' transforms run as contiguous
+/// rows, all in one call. Spectra only meet each other (products, sums) and the inverse, so
+/// the layout is never seen outside.
 struct Plan<T: Real> {
     n1: usize,
     n2: usize,
@@ -314,6 +322,9 @@ struct Plan<T: Real> {
     row_i: Arc<dyn Fft<T>>,
     col_i: Arc<dyn Fft<T>>,
 }
+
+/// Side of the square tiles the transposes copy through (complex f32: 2 KiB a tile).
+const TILE: usize = 16;
 
 impl<T: Real> Plan<T> {
     fn new(n1: usize, n2: usize) -> Self {
@@ -328,78 +339,116 @@ impl<T: Real> Plan<T> {
         }
     }
 
-    /// Forward transform of `a` whose rows ≥ `rows` are zero.
-    fn forward(&self, a: &mut [Complex<T>], rows: usize) {
-        for r in a.chunks_mut(self.n2).take(rows) {
-            self.row_f.process(r);
-        }
-        let mut col = vec![Complex::<T>::new(T::zero(), T::zero()); self.n1];
-        for x in 0..self.n2 {
-            for y in 0..self.n1 {
-                col[y] = a[y * self.n2 + x];
-            }
-            self.col_f.process(&mut col);
-            for y in 0..self.n1 {
-                a[y * self.n2 + x] = col[y];
-            }
-        }
+    fn zeros(n: usize) -> Spec<T> {
+        vec![Complex::new(T::zero(), T::zero()); n]
     }
 
-    /// Unscaled inverse transform, exact only in rows `r0 .. r0+nr` (the rows read back).
-    fn inverse_rows(&self, a: &mut [Complex<T>], r0: usize, nr: usize) {
-        let mut col = vec![Complex::<T>::new(T::zero(), T::zero()); self.n1];
-        for x in 0..self.n2 {
-            for y in 0..self.n1 {
-                col[y] = a[y * self.n2 + x];
-            }
-            self.col_i.process(&mut col);
-            for y in r0..r0 + nr {
-                a[y * self.n2 + x] = col[y];
+    /// A scratch buffer large enough for any of the four transforms.
+    fn scratch(&self) -> Spec<T> {
+        let n = [&self.row_f, &self.col_f, &self.row_i, &self.col_i]
+            .iter()
+            .map(|f| f.get_inplace_scratch_len())
+            .max()
+            .unwrap_or(0);
+        Self::zeros(n)
+    }
+
+    /// The (transposed) spectrum of the grid `a` (`n1 × n2`, row-major) whose rows ≥ `rows`
+    /// are zero; `a` is overwritten.
+    fn forward(&self, a: &mut [Complex<T>], rows: usize) -> Spec<T> {
+        let (n1, n2) = (self.n1, self.n2);
+        let mut scratch = self.scratch();
+        if rows > 0 {
+            self.row_f
+                .process_with_scratch(&mut a[..rows * n2], &mut scratch);
+        }
+        // Columns of the first `rows` rows; the rest of each column stays zero.
+        let mut t = Self::zeros(n1 * n2);
+        for y0 in (0..rows).step_by(TILE) {
+            for x0 in (0..n2).step_by(TILE) {
+                for y in y0..(y0 + TILE).min(rows) {
+                    let srow = &a[y * n2..][..n2];
+                    for x in x0..(x0 + TILE).min(n2) {
+                        t[x * n1 + y] = srow[x];
+                    }
+                }
             }
         }
-        for r in a.chunks_mut(self.n2).skip(r0).take(nr) {
-            self.row_i.process(r);
+        self.col_f.process_with_scratch(&mut t, &mut scratch);
+        t
+    }
+
+    /// The unscaled inverse of the (transposed) spectrum `s`, rows `r0 .. r0+nr` only, as an
+    /// `nr × n2` row-major grid; `s` is overwritten.
+    fn inverse_rows(&self, s: &mut [Complex<T>], r0: usize, nr: usize) -> Spec<T> {
+        let (n1, n2) = (self.n1, self.n2);
+        let mut scratch = self.scratch();
+        self.col_i.process_with_scratch(s, &mut scratch);
+        let mut out = Self::zeros(nr * n2);
+        for x0 in (0..n2).step_by(TILE) {
+            for y0 in (r0..r0 + nr).step_by(TILE) {
+                for x in x0..(x0 + TILE).min(n2) {
+                    let col = &s[x * n1..][..n1];
+                    for y in y0..(y0 + TILE).min(r0 + nr) {
+                        out[(y - r0) * n2 + x] = col[y];
+                    }
+                }
+            }
         }
+        if nr > 0 {
+            self.row_i.process_with_scratch(&mut out, &mut scratch);
+        }
+        out
     }
 
     /// Spectra of two real planes (`None` = zero) given as `(values, rows, cols, row offset,
     /// col offset)` in an `n1 × n2` grid, through one complex transform.
     fn pair(&self, a: Option<Embed<T>>, b: Option<Embed<T>>) -> (Spec<T>, Spec<T>) {
         let (n1, n2) = (self.n1, self.n2);
-        let mut z = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
-        let mut rows = 0;
-        for (slot, e) in [a, b].into_iter().enumerate() {
+        let mut z = self.transform(a, b);
+        let half = real::<T>(0.5);
+        // P[k] = ½(Z[k] + conj Z[−k]) (indices mod n1, n2; spectra are transposed, so `x`
+        // (mod n2) picks the row and `y` (mod n1) the column), and Q[k] = i·(P[k] − Z[k]),
+        // which is ½(Z[k] − conj Z[−k]) / i.
+        let mut p = Self::zeros(n1 * n2);
+        for x in 0..n2 {
+            let (prow, mrow) = (&mut p[x * n1..][..n1], &z[negated(x, n2) * n1..][..n1]);
+            with_negated(prow, &z[x * n1..][..n1], mrow, |pk, zk, zm| {
+                *pk = (zk + zm.conj()) * half
+            });
+        }
+        for (zk, &pk) in z.iter_mut().zip(&p) {
+            let d = pk - *zk;
+            *zk = Complex::new(-d.im, d.re);
+        }
+        (p, z)
+    }
+
+    /// The spectrum of `a + i·b` for two real planes (`None` = zero) given as `(values,
+    /// rows, cols, row offset, col offset)` in an `n1 × n2` grid.
+    fn transform(&self, a: Option<Embed<T>>, b: Option<Embed<T>>) -> Spec<T> {
+        let n2 = self.n2;
+        let planes = [a, b];
+        // Only the rows the planes reach: the rest of the grid is zero.
+        let rows = planes
+            .iter()
+            .flatten()
+            .map(|e| e.r0 + e.h)
+            .max()
+            .unwrap_or(0);
+        let mut z = Self::zeros(rows * n2);
+        for (slot, e) in planes.into_iter().enumerate() {
             let Some(e) = e else { continue };
-            rows = rows.max(e.r0 + e.h);
-            for y in 0..e.h {
-                for x in 0..e.w {
-                    let v = e.v[y * e.w + x];
-                    let cell = &mut z[(y + e.r0) * n2 + x + e.c0];
-                    if slot == 0 {
-                        cell.re = v;
-                    } else {
-                        cell.im = v;
-                    }
+            for (src, dst) in e.v.chunks(e.w).zip(z[e.r0 * n2..].chunks_mut(n2)) {
+                let cells = dst[e.c0..][..e.w].iter_mut().zip(src);
+                if slot == 0 {
+                    cells.for_each(|(cell, &v)| cell.re = v);
+                } else {
+                    cells.for_each(|(cell, &v)| cell.im = v);
                 }
             }
         }
-        self.forward(&mut z, rows);
-        let mut p = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
-        let mut q = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
-        let half = real::<T>(0.5);
-        // Z[k] and conj Z[−k] (indices mod n1, n2) give the two real planes' spectra.
-        for y in 0..n1 {
-            let ym = if y == 0 { 0 } else { n1 - y };
-            let (zrow, mrow) = (&z[y * n2..][..n2], &z[ym * n2..][..n2]);
-            let (prow, qrow) = (&mut p[y * n2..][..n2], &mut q[y * n2..][..n2]);
-            for x in 0..n2 {
-                let xm = if x == 0 { 0 } else { n2 - x };
-                let (zk, zm) = (zrow[x], mrow[xm].conj());
-                prow[x] = (zk + zm) * half;
-                qrow[x] = (zk - zm) * Complex::new(T::zero(), -half);
-            }
-        }
-        (p, q)
+        self.forward(&mut z, rows)
     }
 
     /// Spectra of many real planes, two per transform.
@@ -428,6 +477,49 @@ struct Embed<'a, T> {
     c0: usize,
 }
 
+/// `−k mod n`.
+fn negated(k: usize, n: usize) -> usize {
+    if k == 0 {
+        0
+    } else {
+        n - k
+    }
+}
+
+/// `f(acc[y], xs[y], neg[−y mod n])` for every `y` of a transposed spectrum's row: `neg`
+/// read at the negated indices (index 0 apart, a plain reversed slice, which vectorises).
+fn with_negated<A, T: Copy>(acc: &mut [A], xs: &[T], neg: &[T], f: impl Fn(&mut A, T, T)) {
+    let (Some((a0, acc)), Some((&x0, xs)), Some((&n0, neg))) =
+        (acc.split_first_mut(), xs.split_first(), neg.split_first())
+    else {
+        return;
+    };
+    f(a0, x0, n0);
+    for ((a, &x), &n) in acc.iter_mut().zip(xs).zip(neg.iter().rev()) {
+        f(a, x, n);
+    }
+}
+
+/// For the output pair `(o0, o0+1)` (or `o0` alone, the last of an odd count), per input
+/// channel `c` the spectrum `Z_c` of `kernel[o0, c] + i·kernel[o0+1, c]`.
+///
+/// For real planes, `Z_c[−k] = conj K̂[o0,c][k] + i·conj K̂[o0+1,c][k]`, so
+/// `Σ_c Z_c[−k]·L̂_c[k]` is the forward's spectrum of `out[o0] + i·out[o0+1]`: the pair needs
+/// no separation of its two kernels' spectra, forward or backward.
+fn pair_kernels<T: Real>(plan: &Plan<T>, d: &Dims, ker: &[T], o0: usize) -> Vec<Spec<T>> {
+    let n = d.kh * d.kw;
+    let plane = |o: usize, c: usize| Embed {
+        v: &ker[(o * d.c + c) * n..][..n],
+        h: d.kh,
+        w: d.kw,
+        r0: 0,
+        c0: 0,
+    };
+    (0..d.c)
+        .map(|c| plan.transform(Some(plane(o0, c)), (o0 + 1 < d.o).then(|| plane(o0 + 1, c))))
+        .collect()
+}
+
 fn key_planes<'a, T>(d: &Dims, key: &'a [T]) -> Vec<Embed<'a, T>> {
     (0..d.c)
         .map(|c| Embed {
@@ -436,19 +528,6 @@ fn key_planes<'a, T>(d: &Dims, key: &'a [T]) -> Vec<Embed<'a, T>> {
             w: d.w,
             r0: d.pad,
             c0: d.pad,
-        })
-        .collect()
-}
-
-fn kernel_planes<'a, T>(d: &Dims, ker: &'a [T], o: usize) -> Vec<Embed<'a, T>> {
-    let n = d.kh * d.kw;
-    (0..d.c)
-        .map(|c| Embed {
-            v: &ker[(o * d.c + c) * n..(o * d.c + c + 1) * n],
-            h: d.kh,
-            w: d.kw,
-            r0: 0,
-            c0: 0,
         })
         .collect()
 }
@@ -482,51 +561,46 @@ fn over_pairs<T: Send>(o: usize, f: impl Fn(&[usize]) -> T + Sync) -> Vec<T> {
 /// The correlation, and (with `keep`) the key and kernel spectra for the backward.
 fn forward<T: Real>(d: &Dims, key: &[T], ker: &[T], keep: bool) -> (Vec<f32>, Option<Kept<T>>) {
     let plan = Plan::new(d.n1(), d.n2());
-    let (n2, ho, wo) = (d.n2(), d.ho(), d.wo());
+    let (n1, n2, ho, wo) = (d.n1(), d.n2(), d.ho(), d.wo());
     let l = plan.spectra(key_planes(d, key));
-    let scale = T::one() / real::<T>((d.n1() * n2) as f32);
+    let scale = T::one() / real::<T>((n1 * n2) as f32);
+    // Per output pair: its first channel, its planes, and (with `keep`) its kernel spectra.
     let parts = over_pairs(d.o, |pairs| {
         let mut res = Vec::new();
         for &o0 in pairs {
-            let outs: Vec<usize> = (o0..(o0 + 2).min(d.o)).collect();
-            let mut acc = vec![Complex::<T>::new(T::zero(), T::zero()); d.n1() * n2];
-            let mut spectra = Vec::new();
-            for (slot, &oi) in outs.iter().enumerate() {
-                let k = plan.spectra(kernel_planes(d, ker, oi));
-                let unit = if slot == 0 {
-                    Complex::new(T::one(), T::zero())
-                } else {
-                    Complex::new(T::zero(), T::one())
-                };
-                for c in 0..d.c {
-                    for ((a, kk), ll) in acc.iter_mut().zip(&k[c]).zip(&l[c]) {
-                        *a += unit * (kk.conj() * ll);
-                    }
-                }
-                if keep {
-                    spectra.push(k);
+            let z = pair_kernels(&plan, d, ker, o0);
+            // Σ_c Z_c[−k]·L̂_c[k]: the spectrum of out[o0] + i·out[o0+1].
+            let mut acc = Plan::<T>::zeros(n1 * n2);
+            for (zc, lc) in z.iter().zip(&l) {
+                for x in 0..n2 {
+                    let arow = &mut acc[x * n1..][..n1];
+                    let (lrow, zneg) = (&lc[x * n1..][..n1], &zc[negated(x, n2) * n1..][..n1]);
+                    with_negated(arow, lrow, zneg, |a, ll, zm| *a += zm * ll);
                 }
             }
-            plan.inverse_rows(&mut acc, 0, ho);
-            let mut spectra = spectra.into_iter();
-            for (slot, &oi) in outs.iter().enumerate() {
-                let mut plane = vec![0f32; ho * wo];
-                for y in 0..ho {
-                    for x in 0..wo {
-                        let v = acc[y * n2 + x];
-                        plane[y * wo + x] = to_f32((if slot == 0 { v.re } else { v.im }) * scale);
+            let acc = plan.inverse_rows(&mut acc, 0, ho);
+            let planes: Vec<Vec<f32>> = (0..(d.o - o0).min(2))
+                .map(|slot| {
+                    let mut plane = vec![0f32; ho * wo];
+                    for (prow, arow) in plane.chunks_mut(wo).zip(acc.chunks(n2)) {
+                        for (p, v) in prow.iter_mut().zip(arow) {
+                            *p = to_f32((if slot == 0 { v.re } else { v.im }) * scale);
+                        }
                     }
-                }
-                res.push((oi, plane, spectra.next()));
-            }
+                    plane
+                })
+                .collect();
+            res.push((o0, planes, keep.then_some(z)));
         }
         res
     });
     let mut out = vec![0f32; d.o * ho * wo];
-    let mut kernels: Vec<Option<Vec<Spec<T>>>> = (0..d.o).map(|_| None).collect();
-    for (oi, plane, k) in parts.into_iter().flatten() {
-        out[oi * ho * wo..(oi + 1) * ho * wo].copy_from_slice(&plane);
-        kernels[oi] = k;
+    let mut kernels: Vec<Option<Vec<Spec<T>>>> = (0..d.o.div_ceil(2)).map(|_| None).collect();
+    for (o0, planes, z) in parts.into_iter().flatten() {
+        for (j, plane) in planes.iter().enumerate() {
+            out[(o0 + j) * ho * wo..][..ho * wo].copy_from_slice(plane);
+        }
+        kernels[o0 / 2] = z;
     }
     let kept = if keep {
         kernels
@@ -541,6 +615,12 @@ fn forward<T: Real>(d: &Dims, key: &[T], ker: &[T], keep: bool) -> (Vec<f32>, Op
 
 /// (∂key, ∂kernel) as float32 values in the inputs' layouts. `key` and `ker` are read only
 /// where `kept` lacks their spectra (so they may be empty when it has them).
+///
+/// Per output pair `(a, b)`, with `W` the spectrum of `grad[a] + i·grad[b]` and `Z_c` the
+/// pair's kernel spectra ([`pair_kernels`]):
+/// * `Ĝ_a·K̂_{a,c} + Ĝ_b·K̂_{b,c} = ½ (Z_c[k]·conj W[−k] + conj Z_c[−k]·W[k])`, the pair's
+///   share of `∂key[c]`'s spectrum;
+/// * `L̂_c[k]·W[−k]` is the spectrum of `∂kernel[a, c] + i·∂kernel[b, c]`.
 fn backward<T: Real>(
     d: &Dims,
     key: &[T],
@@ -556,73 +636,65 @@ fn backward<T: Real>(
         None => (plan.spectra(key_planes(d, key)), None),
     };
     let kn = d.kh * d.kw;
-    // Each worker: its share of Σ_o Ĝ[o]·K̂[o,c] and its ∂kernel planes.
+    let grad_plane = |o: usize| Embed {
+        v: &grad[o * ho * wo..][..ho * wo],
+        h: ho,
+        w: wo,
+        r0: 0,
+        c0: 0,
+    };
+    // Each worker: its share of 2·Σ_o Ĝ[o]·K̂[o,c] and its ∂kernel planes.
     let parts = over_pairs(d.o, |pairs| {
-        let mut dkey_acc = vec![vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2]; d.c];
+        let mut dkey_acc = vec![Plan::<T>::zeros(n1 * n2); d.c];
         let mut dker = Vec::new();
         for &o0 in pairs {
-            let outs: Vec<usize> = (o0..(o0 + 2).min(d.o)).collect();
-            let g_planes: Vec<Embed<T>> = outs
-                .iter()
-                .map(|&oi| Embed {
-                    v: &grad[oi * ho * wo..(oi + 1) * ho * wo],
-                    h: ho,
-                    w: wo,
-                    r0: 0,
-                    c0: 0,
-                })
-                .collect();
-            let g = plan.spectra(g_planes);
-            for (slot, &oi) in outs.iter().enumerate() {
-                let computed;
-                let k = match &kept_kernels {
-                    Some(all) => &all[oi],
-                    None => {
-                        computed = plan.spectra(kernel_planes(d, ker, oi));
-                        &computed
-                    }
-                };
-                for c in 0..d.c {
-                    for ((a, kk), gg) in dkey_acc[c].iter_mut().zip(&k[c]).zip(&g[slot]) {
-                        *a += gg * kk;
-                    }
+            let pair = (d.o - o0).min(2);
+            let w = plan.transform(
+                Some(grad_plane(o0)),
+                (pair == 2).then(|| grad_plane(o0 + 1)),
+            );
+            let redone;
+            let z = match &kept_kernels {
+                Some(all) => &all[o0 / 2],
+                None => {
+                    redone = pair_kernels(&plan, d, ker, o0);
+                    &redone
+                }
+            };
+            for (acc, zc) in dkey_acc.iter_mut().zip(z) {
+                for x in 0..n2 {
+                    let xm = negated(x, n2);
+                    let arow = &mut acc[x * n1..][..n1];
+                    let (zrow, zneg) = (&zc[x * n1..][..n1], &zc[xm * n1..][..n1]);
+                    let (wrow, wneg) = (&w[x * n1..][..n1], &w[xm * n1..][..n1]);
+                    // Z[k]·conj W[−k], then conj Z[−k]·W[k].
+                    with_negated(arow, zrow, wneg, |a, zk, wm| *a += zk * wm.conj());
+                    with_negated(arow, wrow, zneg, |a, wk, zm| *a += zm.conj() * wk);
                 }
             }
-            // ∂kernel[oi, c] for every c, two (o, c) planes per inverse transform.
-            let jobs: Vec<(usize, usize, usize)> = outs
-                .iter()
-                .enumerate()
-                .flat_map(|(slot, &oi)| (0..d.c).map(move |c| (slot, oi, c)))
-                .collect();
-            for job in jobs.chunks(2) {
-                let mut acc = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
-                for (j, &(slot, _, c)) in job.iter().enumerate() {
-                    let unit = if j == 0 {
-                        Complex::new(T::one(), T::zero())
-                    } else {
-                        Complex::new(T::zero(), T::one())
-                    };
-                    for ((a, ll), gg) in acc.iter_mut().zip(&l[c]).zip(&g[slot]) {
-                        *a += unit * (ll * gg.conj());
-                    }
+            // ∂kernel[o0, c] + i·∂kernel[o0+1, c] for every c.
+            for (c, lc) in l.iter().enumerate() {
+                let mut acc = Plan::<T>::zeros(n1 * n2);
+                for x in 0..n2 {
+                    let arow = &mut acc[x * n1..][..n1];
+                    let (lrow, wneg) = (&lc[x * n1..][..n1], &w[negated(x, n2) * n1..][..n1]);
+                    with_negated(arow, lrow, wneg, |a, ll, wm| *a = ll * wm);
                 }
-                plan.inverse_rows(&mut acc, 0, d.kh);
-                for (j, &(_, oi, c)) in job.iter().enumerate() {
+                let acc = plan.inverse_rows(&mut acc, 0, d.kh);
+                for slot in 0..pair {
                     let mut plane = vec![0f32; kn];
-                    for y in 0..d.kh {
-                        for x in 0..d.kw {
-                            let v = acc[y * n2 + x];
-                            plane[y * d.kw + x] =
-                                to_f32((if j == 0 { v.re } else { v.im }) * scale);
+                    for (prow, arow) in plane.chunks_mut(d.kw).zip(acc.chunks(n2)) {
+                        for (p, v) in prow.iter_mut().zip(arow) {
+                            *p = to_f32((if slot == 0 { v.re } else { v.im }) * scale);
                         }
                     }
-                    dker.push((oi * d.c + c, plane));
+                    dker.push(((o0 + slot) * d.c + c, plane));
                 }
             }
         }
         (dkey_acc, dker)
     });
-    let mut dkey_spec = vec![vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2]; d.c];
+    let mut dkey_spec = vec![Plan::<T>::zeros(n1 * n2); d.c];
     let mut dker = vec![0f32; d.o * d.c * kn];
     for (acc, planes) in parts {
         for (total, part) in dkey_spec.iter_mut().zip(acc) {
@@ -634,28 +706,27 @@ fn backward<T: Real>(
             dker[i * kn..(i + 1) * kn].copy_from_slice(&plane);
         }
     }
-    // ∂key: channels two per inverse, read in the un-padded window.
+    // ∂key: channels two per inverse, read in the un-padded window (the accumulated spectra
+    // are twice ∂key's).
+    let half_scale = scale * real::<T>(0.5);
     let mut dkey = vec![0f32; d.c * d.h * d.w];
     let chans: Vec<usize> = (0..d.c).collect();
     for pair in chans.chunks(2) {
-        let mut acc = vec![Complex::<T>::new(T::zero(), T::zero()); n1 * n2];
-        for (j, &c) in pair.iter().enumerate() {
-            let unit = if j == 0 {
-                Complex::new(T::one(), T::zero())
-            } else {
-                Complex::new(T::zero(), T::one())
-            };
-            for (a, s) in acc.iter_mut().zip(&dkey_spec[c]) {
-                *a += unit * s;
+        // ∂key[c0] + i·∂key[c1] (times two).
+        let mut acc = std::mem::take(&mut dkey_spec[pair[0]]);
+        if let Some(&c1) = pair.get(1) {
+            for (a, v) in acc.iter_mut().zip(&dkey_spec[c1]) {
+                a.re -= v.im;
+                a.im += v.re;
             }
         }
-        plan.inverse_rows(&mut acc, d.pad, d.h);
+        let acc = plan.inverse_rows(&mut acc, d.pad, d.h);
         for (j, &c) in pair.iter().enumerate() {
             for y in 0..d.h {
                 for x in 0..d.w {
-                    let v = acc[(y + d.pad) * n2 + x + d.pad];
+                    let v = acc[y * n2 + x + d.pad];
                     dkey[(c * d.h + y) * d.w + x] =
-                        to_f32((if j == 0 { v.re } else { v.im }) * scale);
+                        to_f32((if j == 0 { v.re } else { v.im }) * half_scale);
                 }
             }
         }
@@ -694,7 +765,7 @@ mod tests {
         let (out_plain, none) = forward::<f64>(&d, &key, &ker, false);
         assert!(none.is_none() && out_kept == out_plain);
         let kept = kept.expect("spectra kept");
-        assert_eq!((kept.key.len(), kept.kernels.len()), (d.c, d.o));
+        assert_eq!((kept.key.len(), kept.kernels.len()), (d.c, d.o.div_ceil(2)));
         let with = backward::<f64>(&d, &key, &ker, &grad, Some(kept));
         let without = backward::<f64>(&d, &key, &ker, &grad, None);
         assert_eq!(with, without);
