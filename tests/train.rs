@@ -728,6 +728,22 @@ fn a_batch_change_on_resume_is_recorded_in_the_log() {
 /// candle's backward pass, as patched in `vendor/candle-core` (the first gradient reaching a
 /// node is stored, not added into zeros): gradients through fan-in, addition, subtraction,
 /// negation, products, a broadcast, a narrow and a concatenation equal their closed form.
+/// A concatenation's untracked argument gets no gradient (the patched candle skips it);
+/// the tracked one gets its part.
+#[test]
+fn an_untracked_part_of_a_concatenation_gets_no_gradient() {
+    use candle_core::{Device, Tensor, Var};
+    let dev = Device::Cpu;
+    let u = Tensor::from_slice(&[3.0f32, 4.0], 2, &dev).unwrap();
+    let x = Var::from_slice(&[1.0f32, 2.0], 2, &dev).unwrap();
+    let c = Tensor::from_slice(&[0.5f32, -1.0, 2.0, 0.25], 4, &dev).unwrap();
+    let z = Tensor::cat(&[&u, x.as_tensor()], 0).unwrap();
+    let grads = (z * c).unwrap().sum_all().unwrap().backward().unwrap();
+    assert!(grads.get(&u).is_none());
+    let gx = grads.get(&x).unwrap().to_vec1::<f32>().unwrap();
+    assert_eq!(gx, vec![2.0, 0.25]);
+}
+
 #[test]
 fn accumulated_gradients_match_the_closed_form() {
     use candle_core::{Device, Tensor, Var};

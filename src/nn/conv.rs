@@ -136,6 +136,31 @@ impl Conv2d {
         self.forward(&Tensor::cat(&[a, b], 1)?.relu()?)
     }
 
+    /// `conv(cat[skip, x])` (channels concatenated) for a skip connection `skip` that may need
+    /// no gradient (the frozen CLIP's features): when training, the fused op computes `∂x` for
+    /// `x`'s channels only ([`conv_op::conv2d_fused_after_frozen`]).
+    pub fn forward_cat(&self, skip: &Tensor, x: &Tensor) -> Result<Tensor> {
+        if self.fused(x) && skip.dtype() == DType::F32 {
+            #[cfg(feature = "diagnostics")]
+            {
+                let (n, cs, h, w) = skip.dims4()?;
+                let k = self.weight.dim(D::Minus1)?;
+                let input = (n, cs + x.dim(1)?, h, w);
+                crate::nn::work::count_conv_on(input, self.out_channels(), k, self.stride, self.padding);
+            }
+            return conv_op::conv2d_fused_after_frozen(
+                skip,
+                x,
+                &self.weight,
+                &self.fused_bias,
+                self.stride,
+                self.padding,
+                false,
+            );
+        }
+        self.forward(&Tensor::cat(&[skip, x], 1)?)
+    }
+
     /// `relu(conv(x) + bias)`: one fused op (value and gradient) when training.
     pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
         if self.fused(x) {

@@ -30,9 +30,33 @@ pub fn conv2d_fused(
         padding,
         relu,
         residual: false,
+        frozen: 0,
     };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
+}
+
+/// [`conv2d_fused`] of the channel concatenation `cat[frozen, x]` (a decoder's skip connection
+/// from the frozen CLIP, then its own features). When `frozen` tracks no gradient, the
+/// backward computes `∂x` only for `x`'s channels: the product and col2im of the skip's
+/// channels are skipped, and their part of the concatenation's gradient is zero.
+pub fn conv2d_fused_after_frozen(
+    frozen: &Tensor,
+    x: &Tensor,
+    w: &Tensor,
+    bias: &Tensor,
+    stride: usize,
+    padding: usize,
+    relu: bool,
+) -> Result<Tensor> {
+    let op = ConvOp {
+        stride,
+        padding,
+        relu,
+        residual: false,
+        frozen: if frozen.track_op() { 0 } else { frozen.dim(1)? },
+    };
+    Tensor::cat(&[frozen, x], 1)?.apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
 }
 
 /// `relu?(conv2d(x, w, stride, padding) + r)` for a bias-less convolution closing a residual
@@ -51,6 +75,7 @@ pub fn conv2d_fused_residual(
         padding,
         relu,
         residual: true,
+        frozen: 0,
     };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &r.contiguous()?, op)
@@ -71,6 +96,8 @@ struct ConvOp {
     relu: bool,
     /// The third input is a residual `[B, O, Ho, Wo]` added to the output, not a bias `[O]`.
     residual: bool,
+    /// Leading input channels that need no gradient: their part of `∂x` is left zero.
+    frozen: usize,
 }
 
 /// Sizes of one convolution.
@@ -463,7 +490,17 @@ impl CustomOp3 for ConvOp {
         let mut gw = vec![0f32; g.o * kk];
         let mut gb = vec![0f32; g.o];
         let want_x = x.track_op();
-        let wm = Mat::rows(wv, g.o, kk);
+        // ∂x is computed for the channels c0.. only (the leading `frozen` ones need none):
+        // their own geometry, and their columns of the weight matrix.
+        let (c0, hw) = (self.frozen.min(g.c), g.h * g.w);
+        let gsub = Geometry { c: g.c - c0, ..g };
+        let wsub = Mat {
+            data: &wv[c0 * g.k * g.k..],
+            rows: g.o,
+            cols: gsub.kk(),
+            row_stride: kk,
+            col_stride: 1,
+        };
         // The direct kernels give ∂w, and ∂x at stride 1 (a convolution of the gradient).
         let direct = g.direct().map(|d| {
             let dx = want_x && d.s == 1;
@@ -501,15 +538,16 @@ impl CustomOp3 for ConvOp {
                     sgemm(&mut gw, gmat, cmat, true, kernel_threads());
                     if want_x {
                         // The column matrix is free again: it receives wᵀ·g.
-                        sgemm(cols, wm.t(), gmat, false, kernel_threads());
+                        sgemm(cols, wsub.t(), gmat, false, kernel_threads());
                         for j in 0..imgs {
-                            let gxi = &mut gx[(i0 + j) * chw..][..chw];
+                            let (frozen, gxi) = gx[(i0 + j) * chw..][..chw].split_at_mut(c0 * hw);
                             if g.plain() {
+                                frozen.fill(0.0);
                                 for (r, dst) in gxi.chunks_mut(n).enumerate() {
                                     dst.copy_from_slice(&cols[r * wide + j * n..][..n]);
                                 }
                             } else {
-                                g.col2im_at(cols, wide, j * n, gxi, table.as_deref());
+                                gsub.col2im_at(cols, wide, j * n, gxi, table.as_deref());
                             }
                         }
                     }
@@ -533,12 +571,16 @@ impl CustomOp3 for ConvOp {
                 direct_conv::weight_grad(d, img, gyi, &mut gw);
                 let chw = g.c * g.h * g.w;
                 if let Some(packed) = packed {
-                    direct_conv::input_grad(d, gyi, packed, &mut gx[i * chw..][..chw]);
+                    // Every channel (the kernel's blocks), then the frozen ones cleared.
+                    let gxi = &mut gx[i * chw..][..chw];
+                    direct_conv::input_grad(d, gyi, packed, gxi);
+                    gxi[..c0 * hw].fill(0.0);
                 } else if want_x {
                     // Stride 2: no im2col needed.
                     with_scratch(kk * n, |cols| {
                         let gmat = Mat::rows(gyi, g.o, n);
-                        g.input_grad_through(cols, wm, gmat, &mut gx[i * chw..][..chw]);
+                        let gxi = &mut gx[i * chw + c0 * hw..][..gsub.c * hw];
+                        gsub.input_grad_through(cols, wsub, gmat, gxi);
                     });
                 }
                 continue;
@@ -553,8 +595,9 @@ impl CustomOp3 for ConvOp {
                     kernel_threads(),
                 );
                 if want_x {
-                    let gxi = &mut gx[i * kk * n..][..kk * n];
-                    sgemm(gxi, wm.t(), gmat, false, kernel_threads());
+                    let (frozen, gxi) = gx[i * kk * n..][..kk * n].split_at_mut(c0 * n);
+                    frozen.fill(0.0);
+                    sgemm(gxi, wsub.t(), gmat, false, kernel_threads());
                 }
                 continue;
             }
@@ -570,7 +613,8 @@ impl CustomOp3 for ConvOp {
                 if want_x {
                     // The column buffer is free again.
                     let chw = g.c * g.h * g.w;
-                    g.input_grad_through(cols, wm, gmat, &mut gx[i * chw..][..chw]);
+                    let gxi = &mut gx[i * chw + c0 * hw..][..gsub.c * hw];
+                    gsub.input_grad_through(cols, wsub, gmat, gxi);
                 }
             });
         }
@@ -702,6 +746,59 @@ mod tests {
         let wt = Var::from_vec(values_of(&[2, 2, 1, 1], 2), (2, 2, 1, 1), &dev).unwrap();
         let bad = Tensor::zeros((1, 2, 3, 2), candle_core::DType::F32, &dev).unwrap();
         assert!(conv2d_fused_residual(&x, wt.as_tensor(), &bad, 1, 0, true).is_err());
+    }
+
+    /// `conv(cat[skip, x]) + b` with an untracked skip, against candle's `cat` + `conv2d`: the
+    /// same value and gradients of x, w and b on every path (side by side, per-image GEMM,
+    /// plain 1×1, direct at stride 1 and 2), and no gradient for the skip.
+    #[test]
+    fn a_frozen_skip_gets_no_gradient_and_the_rest_equals_candle() {
+        let dev = Device::Cpu;
+        for &(k, s, p, b, cs, cx, o, h, w) in &[
+            (3, 1, 1, 2, 3, 5, 20, 16, 17),
+            (3, 1, 1, 30, 3, 4, 20, 4, 3),
+            (1, 1, 0, 2, 2, 4, 17, 5, 6),
+            (3, 1, 1, 2, 1, 2, 4, 5, 20),
+            (3, 2, 1, 2, 2, 2, 5, 9, 36),
+        ] {
+            let skip = Tensor::from_vec(values_of(&[b, cs, h, w], 7), (b, cs, h, w), &dev).unwrap();
+            let x = Var::from_vec(values_of(&[b, cx, h, w], 1), (b, cx, h, w), &dev).unwrap();
+            let c = cs + cx;
+            let wt = Var::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();
+            let bias = Var::from_vec(values_of(&[o], 3), o, &dev).unwrap();
+            let ours = conv2d_fused_after_frozen(
+                &skip,
+                x.as_tensor(),
+                wt.as_tensor(),
+                bias.as_tensor(),
+                s,
+                p,
+                false,
+            )
+            .unwrap();
+            let cat = Tensor::cat(&[&skip, x.as_tensor()], 1).unwrap();
+            let full = cat.conv2d(wt.as_tensor(), p, 1, 1, 1).unwrap();
+            // Stride s: every s-th row and column of the stride-1 result.
+            let (_, _, fh, fw) = full.dims4().unwrap();
+            let rows: Vec<u32> = (0..fh as u32).step_by(s).collect();
+            let cols: Vec<u32> = (0..fw as u32).step_by(s).collect();
+            let pick = |t: &Tensor, d: usize, i: &[u32]| {
+                t.index_select(&Tensor::new(i, &dev).unwrap(), d).unwrap()
+            };
+            let theirs = pick(&pick(&full, 2, &rows), 3, &cols)
+                .broadcast_add(&bias.as_tensor().reshape((1, o, 1, 1)).unwrap())
+                .unwrap();
+            let case = format!("k{k} s{s} b{b} skip {cs} of {c}");
+            assert_same_value_and_gradients(
+                &case,
+                &ours,
+                &theirs,
+                4,
+                &[("x", &x), ("w", &wt), ("b", &bias)],
+            );
+            let g = ours.sum_all().unwrap().backward().unwrap();
+            assert!(g.get(&skip).is_none(), "{case}: the skip got a gradient");
+        }
     }
 
     #[test]
