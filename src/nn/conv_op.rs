@@ -14,6 +14,7 @@ use super::gemm::{sgemm, Mat};
 use super::scratch::{output_buffer, with_scratch};
 use crate::threads::kernel_threads;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use std::sync::Mutex;
 
 /// `relu?(conv2d(x, w, stride, padding) + bias)`: `x [B, C, H, W]`, `w [O, C, k, k]`,
 /// `bias [O]` → `[B, O, Ho, Wo]`, differentiable in all three.
@@ -31,6 +32,7 @@ pub fn conv2d_fused(
         relu,
         residual: false,
         frozen: 0,
+        saved: Default::default(),
     };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
@@ -55,6 +57,7 @@ pub fn conv2d_fused_after_frozen(
         relu,
         residual: false,
         frozen: if frozen.track_op() { 0 } else { frozen.dim(1)? },
+        saved: Default::default(),
     };
     Tensor::cat(&[frozen, x], 1)?.apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
 }
@@ -76,6 +79,7 @@ pub fn conv2d_fused_residual(
         relu,
         residual: true,
         frozen: 0,
+        saved: Default::default(),
     };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &r.contiguous()?, op)
@@ -89,7 +93,7 @@ const SIDE_BY_SIDE_BELOW: usize = 256;
 /// table of taps ([`Geometry::tap_table`]).
 const TAP_TABLE_UP_TO: usize = 64;
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug)]
 struct ConvOp {
     stride: usize,
     padding: usize,
@@ -98,6 +102,40 @@ struct ConvOp {
     residual: bool,
     /// Leading input channels that need no gradient: their part of `∂x` is left zero.
     frozen: usize,
+    /// The input as the forward rearranged it, kept for the backward's `∂w` instead of a
+    /// second copy: small images' column matrices (`[C·k·k, G·Ho·Wo]` per product, one
+    /// product after another), or the direct kernels' padded images (one after another, up to
+    /// [`KEEP_UP_TO`] values). Empty until the forward, and after the backward.
+    saved: Mutex<Vec<f32>>,
+}
+
+/// The most values of padded images a direct-kernel layer keeps from its forward for its
+/// backward (64 MB); a larger batch pads its images again in the backward.
+const KEEP_UP_TO: usize = 16 << 20;
+
+impl ConvOp {
+    /// The forward's rearranged input when it holds `len` values (else `None`: built anew).
+    fn take_saved(&self, len: usize) -> Option<Vec<f32>> {
+        let kept = std::mem::take(&mut *self.saved.lock().ok()?);
+        (kept.len() == len && len > 0).then_some(kept)
+    }
+
+    fn keep(&self, values: Vec<f32>) {
+        if let Ok(mut saved) = self.saved.lock() {
+            *saved = values;
+        }
+    }
+}
+
+/// Values of each image's padded copy the direct kernels keep from the forward for the
+/// backward: none without them, when the input is read in place, or above [`KEEP_UP_TO`].
+fn keep_per_image(direct: &Option<direct_conv::Shape>, b: usize) -> usize {
+    match direct {
+        Some(d) if direct_conv::padded_input_len(d) * b <= KEEP_UP_TO => {
+            direct_conv::padded_input_len(d)
+        }
+        _ => 0,
+    }
 }
 
 /// Sizes of one convolution.
@@ -399,12 +437,17 @@ impl CustomOp3 for ConvOp {
         let direct = g.direct().map(|d| (d, direct_conv::pack(&d, w)));
         let side = g.images_per_product();
         let table = g.tap_table();
+        let keep_len = keep_per_image(&direct.as_ref().map(|(d, _)| *d), g.b);
+        // Every value is written by the kernels' copies.
+        let mut kept = output_buffer(keep_len * g.b);
         if direct.is_none() && side > 1 {
+            // Every value is written by the copies into column matrices.
+            let mut all_cols = output_buffer(kk * g.b * n);
             for i0 in (0..g.b).step_by(side) {
                 let imgs = side.min(g.b - i0);
                 let wide = imgs * n;
-                with_scratch(kk * wide + g.o * wide, |buf| {
-                    let (cols, prod) = buf.split_at_mut(kk * wide);
+                let cols = &mut all_cols[kk * i0 * n..][..kk * wide];
+                with_scratch(g.o * wide, |prod| {
                     g.cols_side_by_side(x, (i0, imgs), cols, table.as_deref());
                     sgemm(prod, wm, Mat::rows(cols, kk, wide), false, kernel_threads());
                     for j in 0..imgs {
@@ -415,6 +458,7 @@ impl CustomOp3 for ConvOp {
                     }
                 });
             }
+            self.keep(all_cols);
         }
         for (i, (img, y)) in x
             .chunks(g.c * g.h * g.w)
@@ -428,7 +472,12 @@ impl CustomOp3 for ConvOp {
                 } else {
                     direct_conv::Epilogue::Bias(third, self.relu)
                 };
-                direct_conv::forward(d, img, packed, epilogue, y);
+                if keep_len > 0 {
+                    let kept = &mut kept[i * keep_len..][..keep_len];
+                    direct_conv::forward_keeping(d, img, packed, epilogue, y, kept);
+                } else {
+                    direct_conv::forward(d, img, packed, epilogue, y);
+                }
                 continue;
             } else if side > 1 {
                 // Computed side by side above.
@@ -449,6 +498,9 @@ impl CustomOp3 for ConvOp {
                     row.iter_mut().for_each(|v| *v = relu(*v + b));
                 }
             }
+        }
+        if keep_len > 0 {
+            self.keep(kept);
         }
         Ok((CpuStorage::F32(out), Shape::from((g.b, g.o, g.ho, g.wo))))
     }
@@ -507,6 +559,8 @@ impl CustomOp3 for ConvOp {
             (d, dx.then(|| direct_conv::pack_for_input_grad(&d, wv)))
         });
         let direct_dx = direct.as_ref().is_some_and(|(_, p)| p.is_some());
+        let keep_len = keep_per_image(&direct.as_ref().map(|(d, _)| *d), g.b);
+        let kept = self.take_saved(keep_len * g.b);
         // The direct kernel and the plain 1×1 products write every value of ∂x; col2im adds
         // into it.
         let mut gx = if !want_x {
@@ -520,19 +574,27 @@ impl CustomOp3 for ConvOp {
         let table = g.tap_table();
         if direct.is_none() && side > 1 {
             let chw = g.c * g.h * g.w;
+            let mut saved = self.take_saved(kk * g.b * n);
             for i0 in (0..g.b).step_by(side) {
                 let imgs = side.min(g.b - i0);
                 let wide = imgs * n;
-                with_scratch(kk * wide + g.o * wide, |buf| {
-                    let (cols, gm) = buf.split_at_mut(kk * wide);
+                let own = if saved.is_some() { 0 } else { kk * wide };
+                with_scratch(own + g.o * wide, |buf| {
+                    let (fresh, gm) = buf.split_at_mut(own);
                     let gm = &mut gm[..g.o * wide];
+                    let cols: &mut [f32] = match saved.as_mut() {
+                        Some(all) => &mut all[kk * i0 * n..][..kk * wide],
+                        None => {
+                            g.cols_side_by_side(xv, (i0, imgs), fresh, table.as_deref());
+                            fresh
+                        }
+                    };
                     for j in 0..imgs {
                         let gyi = &gy[(i0 + j) * g.o * n..][..g.o * n];
                         for (oc, row) in gyi.chunks(n).enumerate() {
                             gm[oc * wide + j * n..][..n].copy_from_slice(row);
                         }
                     }
-                    g.cols_side_by_side(xv, (i0, imgs), cols, table.as_deref());
                     let gmat = Mat::rows(gm, g.o, wide);
                     let cmat = Mat::rows(cols, kk, wide).t();
                     sgemm(&mut gw, gmat, cmat, true, kernel_threads());
@@ -568,7 +630,13 @@ impl CustomOp3 for ConvOp {
                 continue; // Products computed side by side above.
             }
             if let Some((d, packed)) = &direct {
-                direct_conv::weight_grad(d, img, gyi, &mut gw);
+                match &kept {
+                    Some(all) => {
+                        let kept = &all[i * keep_len..][..keep_len];
+                        direct_conv::weight_grad_kept(d, img, kept, gyi, &mut gw)
+                    }
+                    None => direct_conv::weight_grad(d, img, gyi, &mut gw),
+                }
                 let chw = g.c * g.h * g.w;
                 if let Some(packed) = packed {
                     // Every channel (the kernel's blocks), then the frozen ones cleared.
@@ -813,5 +881,32 @@ mod tests {
         assert!(g.get(wt.as_tensor()).is_some());
         let bad = Tensor::zeros((1, 3, 4, 4), candle_core::DType::F32, &dev).unwrap();
         assert!(conv2d_fused(&bad, wt.as_tensor(), &bias, 1, 1, false).is_err());
+    }
+
+    /// The backward takes the input the forward rearranged (small images' column matrices,
+    /// the direct kernels' padded images); a second backward of the same graph, which finds
+    /// it taken, builds it anew, with the same gradients.
+    #[test]
+    fn a_second_backward_without_the_kept_input_gives_the_same_gradients() {
+        let dev = Device::Cpu;
+        for &(k, p, b, c, o, h, w) in &[
+            (3, 1, 6, 3, 20, 4, 3),
+            (1, 0, 5, 4, 17, 3, 4),
+            (3, 1, 2, 3, 4, 5, 20),
+            (3, 0, 2, 2, 5, 6, 19),
+        ] {
+            let x = Var::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
+            let wt = Var::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();
+            let bias = Var::from_vec(values_of(&[o], 3), o, &dev).unwrap();
+            let y = conv2d_fused(x.as_tensor(), wt.as_tensor(), &bias, 1, p, true).unwrap();
+            let loss = (y.sqr().unwrap().sum_all().unwrap() * 0.5).unwrap();
+            let first = loss.backward().unwrap();
+            let second = loss.backward().unwrap();
+            for v in [&x, &wt, &bias] {
+                let a: Vec<f32> = first.get(v).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+                let b: Vec<f32> = second.get(v).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+                assert_eq!(a, b);
+            }
+        }
     }
 }

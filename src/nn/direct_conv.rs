@@ -136,8 +136,9 @@ fn padded_input<'a>(s: &Shape, x: &'a [f32], buf: &'a mut [f32]) -> &'a [f32] {
     }
 }
 
-/// Scratch values [`padded_input`] needs: none when the input is read in place.
-fn padded_input_len(s: &Shape) -> usize {
+/// Values of the input as the kernels read it ([`padded_input`]): none when the input is read
+/// in place.
+pub fn padded_input_len(s: &Shape) -> usize {
     if s.reads_in_place() {
         0
     } else {
@@ -246,10 +247,36 @@ pub enum Epilogue<'a> {
 /// `out [O, Ho, Wo] = epilogue(conv(x [C, H, W], w))`, stride `s.s`, padding `p` (every value
 /// of `out` written), with `w` from [`pack`] for this shape. Only where [`applies`].
 pub fn forward(s: &Shape, x: &[f32], w: &Packed, epilogue: Epilogue, out: &mut [f32]) {
+    check_input(s, x);
+    with_scratch(padded_input_len(s), |buf| {
+        forward_padded(s, padded_input(s, x, buf), w, epilogue, out)
+    });
+}
+
+/// As [`forward`], keeping the padded input in `kept` ([`padded_input_len`] values; nothing
+/// is written when the input is read in place), for [`weight_grad_kept`].
+pub fn forward_keeping(
+    s: &Shape,
+    x: &[f32],
+    w: &Packed,
+    epilogue: Epilogue,
+    out: &mut [f32],
+    kept: &mut [f32],
+) {
+    check_input(s, x);
+    assert_eq!(kept.len(), padded_input_len(s), "direct conv: kept input size");
+    forward_padded(s, padded_input(s, x, kept), w, epilogue, out);
+}
+
+fn check_input(s: &Shape, x: &[f32]) {
     assert!(
         has_avx2_fma() && s.p < s.k && x.len() >= s.c * s.h * s.w,
         "direct conv: unsupported call"
     );
+}
+
+/// [`forward`] on the input as the kernels read it ([`padded_input`]).
+fn forward_padded(s: &Shape, xp: &[f32], w: &Packed, epilogue: Epilogue, out: &mut [f32]) {
     let n_out = s.o * s.ho() * s.wo();
     assert!(w.dims == (s.o, s.c, s.k) && out.len() >= n_out);
     match epilogue {
@@ -258,19 +285,16 @@ pub fn forward(s: &Shape, x: &[f32], w: &Packed, epilogue: Epilogue, out: &mut [
         Epilogue::Residual(r, _) => assert!(r.len() >= n_out, "direct conv: residual too short"),
     }
     let t0 = direct_clock();
-    with_scratch(padded_input_len(s), |buf| {
-        let xp = padded_input(s, x, buf);
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: AVX2 and FMA are present (asserted above); every read and write is in bounds
-        // by the padded sizes and the lengths asserted above (see `avx2::forward`).
-        unsafe {
-            if s.s == 1 {
-                avx2::forward::<1>(s, xp, &w.values, epilogue, out)
-            } else {
-                avx2::forward::<2>(s, xp, &w.values, epilogue, out)
-            }
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 and FMA are present (asserted by the callers); every read and write is in
+    // bounds by the padded sizes and the lengths asserted above (see `avx2::forward`).
+    unsafe {
+        if s.s == 1 {
+            avx2::forward::<1>(s, xp, &w.values, epilogue, out)
+        } else {
+            avx2::forward::<2>(s, xp, &w.values, epilogue, out)
         }
-    });
+    }
     count_direct(t0, s.macs());
 }
 
@@ -283,23 +307,43 @@ pub fn input_grad(s: &Shape, g: &[f32], w: &Packed, gx: &mut [f32]) {
 /// `gw [O, C, k, k] += ∂/∂w` of [`forward`] for the input `x [C, H, W]` and the output
 /// gradient `g [O, Ho, Wo]`.
 pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
-    assert!(
-        has_avx2_fma() && s.p < s.k && x.len() >= s.c * s.h * s.w,
-        "direct conv: unsupported call"
-    );
+    check_input(s, x);
+    let nx = padded_input_len(s);
+    with_scratch(nx + gradient_copy_len(s), |buf| {
+        let (xbuf, gbuf) = buf.split_at_mut(nx);
+        weight_grad_padded(s, padded_input(s, x, xbuf), g, gw, gbuf)
+    });
+}
+
+/// [`weight_grad`] with the padded input [`forward_keeping`] kept in `kept` for the same
+/// input `x`.
+pub fn weight_grad_kept(s: &Shape, x: &[f32], kept: &[f32], g: &[f32], gw: &mut [f32]) {
+    check_input(s, x);
+    assert_eq!(kept.len(), padded_input_len(s), "direct conv: kept input size");
+    let xp = if s.reads_in_place() { x } else { kept };
+    with_scratch(gradient_copy_len(s), |gbuf| weight_grad_padded(s, xp, g, gw, gbuf));
+}
+
+/// Values of the output gradient's copy [`weight_grad_padded`] needs: rows padded to whole
+/// register blocks and the last block of channels completed with zeros (none when `g` already
+/// has that layout).
+fn gradient_copy_len(s: &Shape) -> usize {
+    if s.wo().is_multiple_of(XB) && s.o.is_multiple_of(OB) {
+        0
+    } else {
+        s.o.div_ceil(OB) * OB * s.ho() * s.wo_blocks()
+    }
+}
+
+/// [`weight_grad`] on the input as the kernels read it ([`padded_input`]), with `gbuf`
+/// ([`gradient_copy_len`] values) for the gradient's copy.
+fn weight_grad_padded(s: &Shape, xp: &[f32], g: &[f32], gw: &mut [f32], gbuf: &mut [f32]) {
     let (ho, wo, wb) = (s.ho(), s.wo(), s.wo_blocks());
     assert!(g.len() >= s.o * ho * wo && gw.len() >= s.o * s.c * s.k * s.k);
     let t0 = direct_clock();
     let blocks = s.o.div_ceil(OB);
-    // Copies only where the layouts differ: x padded, and g with rows padded to whole blocks
-    // and the missing channels of the last block zero.
-    let nx = padded_input_len(s);
-    let g_in_place = wo.is_multiple_of(XB) && s.o.is_multiple_of(OB);
-    let ng = if g_in_place { 0 } else { blocks * OB * ho * wb };
-    with_scratch(nx + ng, |buf| {
-        let (xbuf, gbuf) = buf.split_at_mut(nx);
-        let xp = padded_input(s, x, xbuf);
-        let gp: &[f32] = if g_in_place {
+    {
+        let gp: &[f32] = if gbuf.is_empty() {
             g
         } else {
             // Row r is output channel r / Ho, row r % Ho: the gradient's values, then zeros.
@@ -318,8 +362,8 @@ pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
                 for ky in 0..s.k {
                     let mut sums = [[0f32; 3]; OB];
                     #[cfg(target_arch = "x86_64")]
-                    // SAFETY: AVX2 and FMA are present (asserted above); reads stay inside the
-                    // padded copies (see `avx2::weight_sums`).
+                    // SAFETY: AVX2 and FMA are present (asserted by the callers); reads stay
+                    // inside the padded copies (see `avx2::weight_sums`).
                     unsafe {
                         avx2::weight_sums(s, xp, gp, b, ci, ky, &mut sums)
                     };
@@ -334,7 +378,7 @@ pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
                 }
             }
         }
-    });
+    }
     count_direct(t0, s.macs());
 }
 
