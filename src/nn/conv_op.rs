@@ -116,8 +116,13 @@ const KEEP_UP_TO: usize = 16 << 20;
 impl ConvOp {
     /// The forward's rearranged input when it holds `len` values (else `None`: built anew).
     fn take_saved(&self, len: usize) -> Option<Vec<f32>> {
-        let kept = std::mem::take(&mut *self.saved.lock().ok()?);
-        (kept.len() == len && len > 0).then_some(kept)
+        let mut saved = self.saved.lock().ok()?;
+        let kept = (saved.len() == len).then(|| std::mem::take(&mut *saved));
+        #[cfg(test)]
+        if kept.is_none() {
+            tests::REBUILT.with(|n| n.set(n.get() + 1));
+        }
+        kept
     }
 
     fn keep(&self, values: Vec<f32>) {
@@ -394,6 +399,49 @@ impl Geometry {
     }
 }
 
+/// The upstream gradient `g` where the ReLU's output `y` is positive, else 0, for rows of `n`
+/// values (image by image, channel by channel); and, when `sums` is not empty (one value per
+/// channel), each row's [`lane_sum`] of the masked values added to its channel's.
+fn masked_gradient(g: &[f32], y: &[f32], n: usize, sums: &mut [f32]) -> Vec<f32> {
+    // Every value is written below.
+    let mut out = output_buffer(g.len());
+    let mask = |d: f32, y: f32| if y > 0.0 { d } else { 0.0 };
+    for (k, ((grow, yrow), orow)) in g
+        .chunks(n)
+        .zip(y.chunks(n))
+        .zip(out.chunks_mut(n))
+        .enumerate()
+    {
+        let mut lanes = [0f32; 8];
+        let (mut gc, mut yc, mut oc) = (
+            grow.chunks_exact(8),
+            yrow.chunks_exact(8),
+            orow.chunks_exact_mut(8),
+        );
+        for ((gs, ys), os) in (&mut gc).zip(&mut yc).zip(&mut oc) {
+            for l in 0..8 {
+                os[l] = mask(gs[l], ys[l]);
+                lanes[l] += os[l];
+            }
+        }
+        let mut tail = 0f32;
+        for ((&d, &v), o) in gc
+            .remainder()
+            .iter()
+            .zip(yc.remainder())
+            .zip(oc.into_remainder())
+        {
+            *o = mask(d, v);
+            tail += *o;
+        }
+        if !sums.is_empty() {
+            let c = k % sums.len();
+            sums[c] += lanes.iter().sum::<f32>() + tail;
+        }
+    }
+    out
+}
+
 /// `Σ row`, in 8 interleaved partial sums (which vectorise; a plain left-to-right sum waits
 /// on each add in turn), added up at the end.
 fn lane_sum(row: &[f32]) -> f32 {
@@ -524,23 +572,23 @@ impl CustomOp3 for ConvOp {
             storage_f32s(&ws, wl)?,
             storage_f32s(&gs, gl)?,
         );
-        // The output is relu(z): no gradient where it is 0.
+        // The output is relu(z): no gradient where it is 0. The bias gradient (a layer with a
+        // trainable bias) is the sum of each channel's masked gradient, in the same pass.
+        let want_bias = !self.residual && third.track_op();
+        let mut gb = vec![0f32; if want_bias { g.o } else { 0 }];
         let masked: Option<Vec<f32>> = if self.relu {
             let res_c = res.contiguous()?;
             let (rs, rl) = res_c.storage_and_layout();
             let rv = storage_f32s(&rs, rl)?;
-            Some(
-                gv.iter()
-                    .zip(rv)
-                    .map(|(&d, &y)| if y > 0.0 { d } else { 0.0 })
-                    .collect(),
-            )
+            Some(masked_gradient(gv, rv, n, &mut gb))
         } else {
+            for (k, row) in gv.chunks(n).enumerate().filter(|_| want_bias) {
+                gb[k % g.o] += lane_sum(row);
+            }
             None
         };
         let gy: &[f32] = masked.as_deref().unwrap_or(gv);
         let mut gw = vec![0f32; g.o * kk];
-        let mut gb = vec![0f32; g.o];
         let want_x = x.track_op();
         // ∂x is computed for the channels c0.. only (the leading `frozen` ones need none):
         // their own geometry, and their columns of the weight matrix.
@@ -560,7 +608,9 @@ impl CustomOp3 for ConvOp {
         });
         let direct_dx = direct.as_ref().is_some_and(|(_, p)| p.is_some());
         let keep_len = keep_per_image(&direct.as_ref().map(|(d, _)| *d), g.b);
-        let kept = self.take_saved(keep_len * g.b);
+        let kept = (keep_len > 0)
+            .then(|| self.take_saved(keep_len * g.b))
+            .flatten();
         // The direct kernel and the plain 1×1 products write every value of ∂x; col2im adds
         // into it.
         let mut gx = if !want_x {
@@ -621,11 +671,6 @@ impl CustomOp3 for ConvOp {
             .zip(gy.chunks(g.o * n))
             .enumerate()
         {
-            if !self.residual {
-                for (acc, row) in gb.iter_mut().zip(gyi.chunks(n)) {
-                    *acc += lane_sum(row);
-                }
-            }
             if direct.is_none() && side > 1 {
                 continue; // Products computed side by side above.
             }
@@ -705,6 +750,7 @@ impl CustomOp3 for ConvOp {
                     None => grad_c.reshape(third.shape())?,
                 })
             } else {
+                // `want_bias`: the sums above.
                 Some(Tensor::from_vec(gb, third.shape(), third.device())?)
             },
         ))
@@ -716,6 +762,11 @@ mod tests {
     use super::*;
     use crate::nn::compare::{assert_same_value_and_gradients, formula_values as values_of};
     use candle_core::{Device, Var};
+
+    thread_local! {
+        /// Backward passes on this thread that found no kept input and built it anew.
+        pub(super) static REBUILT: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+    }
 
     /// Result and gradients (x, w, b) of the fused op against candle's op-by-op graph
     /// (`conv2d` + broadcast bias + ReLU), for a loss that weights every output differently.
@@ -900,8 +951,11 @@ mod tests {
             let bias = Var::from_vec(values_of(&[o], 3), o, &dev).unwrap();
             let y = conv2d_fused(x.as_tensor(), wt.as_tensor(), &bias, 1, p, true).unwrap();
             let loss = (y.sqr().unwrap().sum_all().unwrap() * 0.5).unwrap();
+            REBUILT.with(|n| n.set(0));
             let first = loss.backward().unwrap();
+            assert_eq!(REBUILT.with(|n| n.get()), 0, "the first backward rebuilt its input");
             let second = loss.backward().unwrap();
+            assert_eq!(REBUILT.with(|n| n.get()), 1, "the second backward found an input");
             for v in [&x, &wt, &bias] {
                 let a: Vec<f32> = first.get(v).unwrap().flatten_all().unwrap().to_vec1().unwrap();
                 let b: Vec<f32> = second.get(v).unwrap().flatten_all().unwrap().to_vec1().unwrap();
