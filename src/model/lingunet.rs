@@ -67,9 +67,12 @@ impl Up {
             x
         };
         // The skip (CLIP's features) needs no gradient: the fused op leaves its part out.
-        let x = self
-            .bn_a
-            .forward_grouped_relu(&self.conv_a.forward_cat(skip, &x)?, bn, groups, true)?;
+        let x = self.bn_a.forward_grouped_relu(
+            &self.conv_a.forward_cat(skip, &x)?,
+            bn,
+            groups,
+            true,
+        )?;
         self.bn_b
             .forward_grouped_relu(&self.conv_b.forward(&x)?, bn, groups, true)
     }

@@ -146,7 +146,13 @@ impl Conv2d {
                 let (n, cs, h, w) = skip.dims4()?;
                 let k = self.weight.dim(D::Minus1)?;
                 let input = (n, cs + x.dim(1)?, h, w);
-                crate::nn::work::count_conv_on(input, self.out_channels(), k, self.stride, self.padding);
+                crate::nn::work::count_conv_on(
+                    input,
+                    self.out_channels(),
+                    k,
+                    self.stride,
+                    self.padding,
+                );
             }
             return conv_op::conv2d_fused_after_frozen(
                 skip,

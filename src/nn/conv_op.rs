@@ -12,6 +12,7 @@ use super::cpu_data::{f32s, storage_f32s};
 use super::direct_conv;
 use super::gemm::{sgemm, Mat};
 use super::scratch::{output_buffer, with_scratch};
+use super::shifted_gemm::{self, Stack};
 use crate::threads::kernel_threads;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use std::sync::Mutex;
@@ -236,6 +237,18 @@ impl Geometry {
                 self.im2col_at(img, cols, imgs * n, j * n, table);
             }
         }
+    }
+
+    /// The stacked shifted products' sizes, where they serve this convolution (not one the
+    /// direct kernels take): [`shifted_gemm::applies`].
+    fn stacked(&self, direct: bool) -> Option<Stack> {
+        (!direct && shifted_gemm::applies(self.k, self.s, self.p, self.h, self.w)).then_some(
+            Stack {
+                b: self.b,
+                h: self.h,
+                w: self.w,
+            },
+        )
     }
 
     /// A 1×1, stride-1, unpadded convolution reads the image itself as its column matrix.
@@ -488,7 +501,16 @@ impl CustomOp3 for ConvOp {
         let keep_len = keep_per_image(&direct.as_ref().map(|(d, _)| *d), g.b);
         // Every value is written by the kernels' copies.
         let mut kept = output_buffer(keep_len * g.b);
-        if direct.is_none() && side > 1 {
+        let stacked = g.stacked(direct.is_some());
+        if let Some(st) = stacked {
+            // The sums, for the bias or residual and the ReLU below; the stack is kept for ∂w.
+            let sx = st.stack(x, g.c, 0);
+            with_scratch(g.o * st.n(), |big| {
+                st.products(big, |t| shifted_gemm::tap_weights(w, g.o, g.c, t), &sx);
+                st.unstack(big, g.o, 0, &mut out);
+            });
+            self.keep(sx);
+        } else if direct.is_none() && side > 1 {
             // Every value is written by the copies into column matrices.
             let mut all_cols = output_buffer(kk * g.b * n);
             for i0 in (0..g.b).step_by(side) {
@@ -527,8 +549,8 @@ impl CustomOp3 for ConvOp {
                     direct_conv::forward(d, img, packed, epilogue, y);
                 }
                 continue;
-            } else if side > 1 {
-                // Computed side by side above.
+            } else if stacked.is_some() || side > 1 {
+                // Computed by the stacked or side-by-side products above.
             } else if g.plain() {
                 sgemm(y, wm, Mat::rows(img, kk, n), false, kernel_threads());
             } else {
@@ -613,16 +635,33 @@ impl CustomOp3 for ConvOp {
             .flatten();
         // The direct kernel and the plain 1×1 products write every value of ∂x; col2im adds
         // into it.
+        let stacked = g.stacked(direct.is_some());
         let mut gx = if !want_x {
             Vec::new()
-        } else if direct_dx || g.plain() {
+        } else if direct_dx || g.plain() || stacked.is_some() {
             output_buffer(xv.len())
         } else {
             vec![0f32; xv.len()]
         };
         let side = g.images_per_product();
         let table = g.tap_table();
-        if direct.is_none() && side > 1 {
+        if let Some(st) = stacked {
+            let sx = self
+                .take_saved(g.c * st.plane())
+                .unwrap_or_else(|| st.stack(xv, g.c, 0));
+            let sg = st.stack(gy, g.o, 0);
+            st.weight_grad(&sg, &sx, &mut gw);
+            if want_x {
+                with_scratch((g.c - c0) * st.n(), |big| {
+                    let wt = |t| shifted_gemm::input_grad_weights(wv, g.o, g.c, c0, t);
+                    st.products(big, wt, &sg);
+                    st.unstack(big, g.c, c0, &mut gx);
+                });
+                for img in gx.chunks_mut(g.c * hw) {
+                    img[..c0 * hw].fill(0.0);
+                }
+            }
+        } else if direct.is_none() && side > 1 {
             let chw = g.c * g.h * g.w;
             let mut saved = self.take_saved(kk * g.b * n);
             for i0 in (0..g.b).step_by(side) {
@@ -671,8 +710,8 @@ impl CustomOp3 for ConvOp {
             .zip(gy.chunks(g.o * n))
             .enumerate()
         {
-            if direct.is_none() && side > 1 {
-                continue; // Products computed side by side above.
+            if stacked.is_some() || (direct.is_none() && side > 1) {
+                continue; // Products computed stacked or side by side above.
             }
             if let Some((d, packed)) = &direct {
                 match &kept {
@@ -784,6 +823,9 @@ mod tests {
             // Wider than the direct kernels take: im2col + GEMM, and the plain 1×1 product.
             (3, 1, 1, 2, 3, 20, 5, 6, true),
             (1, 1, 0, 2, 4, 17, 5, 6, false),
+            // Stride-1 3×3 layers on larger images: the stacked shifted products.
+            (3, 1, 1, 2, 3, 20, 16, 18, true),
+            (3, 1, 1, 3, 17, 8, 20, 20, false),
             // Many small images: products side by side, in groups (the last one short).
             (3, 1, 1, 30, 3, 20, 4, 3, true),
             (1, 1, 0, 25, 4, 17, 3, 4, false),
@@ -840,6 +882,7 @@ mod tests {
             (1, 0, 2, 5, 4, 6, 7, true),
             (3, 1, 2, 3, 4, 5, 6, false),
             (1, 0, 1, 4, 4, 3, 3, false),
+            (3, 1, 2, 17, 20, 16, 16, true),
         ] {
             let x = Var::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
             let wt = Var::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();
@@ -945,6 +988,7 @@ mod tests {
             (1, 0, 5, 4, 17, 3, 4),
             (3, 1, 2, 3, 4, 5, 20),
             (3, 0, 2, 2, 5, 6, 19),
+            (3, 1, 2, 3, 20, 16, 16),
         ] {
             let x = Var::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
             let wt = Var::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();
@@ -953,12 +997,32 @@ mod tests {
             let loss = (y.sqr().unwrap().sum_all().unwrap() * 0.5).unwrap();
             REBUILT.with(|n| n.set(0));
             let first = loss.backward().unwrap();
-            assert_eq!(REBUILT.with(|n| n.get()), 0, "the first backward rebuilt its input");
+            assert_eq!(
+                REBUILT.with(|n| n.get()),
+                0,
+                "the first backward rebuilt its input"
+            );
             let second = loss.backward().unwrap();
-            assert_eq!(REBUILT.with(|n| n.get()), 1, "the second backward found an input");
+            assert_eq!(
+                REBUILT.with(|n| n.get()),
+                1,
+                "the second backward found an input"
+            );
             for v in [&x, &wt, &bias] {
-                let a: Vec<f32> = first.get(v).unwrap().flatten_all().unwrap().to_vec1().unwrap();
-                let b: Vec<f32> = second.get(v).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+                let a: Vec<f32> = first
+                    .get(v)
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
+                let b: Vec<f32> = second
+                    .get(v)
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
                 assert_eq!(a, b);
             }
         }

@@ -264,7 +264,11 @@ pub fn forward_keeping(
     kept: &mut [f32],
 ) {
     check_input(s, x);
-    assert_eq!(kept.len(), padded_input_len(s), "direct conv: kept input size");
+    assert_eq!(
+        kept.len(),
+        padded_input_len(s),
+        "direct conv: kept input size"
+    );
     forward_padded(s, padded_input(s, x, kept), w, epilogue, out);
 }
 
@@ -319,9 +323,15 @@ pub fn weight_grad(s: &Shape, x: &[f32], g: &[f32], gw: &mut [f32]) {
 /// input `x`.
 pub fn weight_grad_kept(s: &Shape, x: &[f32], kept: &[f32], g: &[f32], gw: &mut [f32]) {
     check_input(s, x);
-    assert_eq!(kept.len(), padded_input_len(s), "direct conv: kept input size");
+    assert_eq!(
+        kept.len(),
+        padded_input_len(s),
+        "direct conv: kept input size"
+    );
     let xp = if s.reads_in_place() { x } else { kept };
-    with_scratch(gradient_copy_len(s), |gbuf| weight_grad_padded(s, xp, g, gw, gbuf));
+    with_scratch(gradient_copy_len(s), |gbuf| {
+        weight_grad_padded(s, xp, g, gw, gbuf)
+    });
 }
 
 /// Values of the output gradient's copy [`weight_grad_padded`] needs: rows padded to whole

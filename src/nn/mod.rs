@@ -14,6 +14,7 @@ pub mod norm;
 pub mod norm_op;
 pub mod resample;
 pub mod scratch;
+pub mod shifted_gemm;
 pub mod warp;
 
 #[cfg(any(test, feature = "diagnostics"))]
