@@ -7,6 +7,11 @@
 //! a plain 1×1), one GEMM with the weight matrix `[O, C·k·k]`, bias and ReLU in one pass over
 //! the output. Backward, per image, with the upstream gradient masked by the ReLU:
 //! `∂w += g · colsᵀ`, `∂b += Σ g`, `∂x = col2im(wᵀ · g)` (only when `x` needs it).
+//!
+//! Faster paths where they apply: the direct kernels for narrow layers ([`direct_conv`]), the
+//! stacked shifted products for stride-1 3×3 layers ([`shifted_gemm`]), and small images side
+//! by side in one product. What the forward rearranged (column matrices, padded copies, the
+//! stack) is kept for the backward's `∂w`.
 
 use super::cpu_data::{f32s, storage_f32s};
 use super::direct_conv;

@@ -1,7 +1,7 @@
 //! The layers the CLIP encoders and the CLIPort streams share: convolution (with its CPU
-//! fast paths: im2col, GEMM, fused residual, per-thread scratch), BatchNorm, resampling and
-//! the rotation warp. Below `clip` and `model`; it imports only the floor (`checkpoint`'s
-//! formula values, `threads`).
+//! fast paths: im2col, GEMM, direct kernels, shifted products, fused residual, per-thread
+//! scratch), BatchNorm, resampling and the rotation warp. Below `clip` and `model`; it
+//! imports only the floor (`checkpoint`'s formula values, `threads`).
 
 pub mod conv;
 pub mod conv_op;
