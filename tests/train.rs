@@ -725,9 +725,6 @@ fn a_batch_change_on_resume_is_recorded_in_the_log() {
     assert_eq!(state["settings"]["batch"].as_u64(), Some(2));
 }
 
-/// candle's backward pass, as patched in `vendor/candle-core` (the first gradient reaching a
-/// node is stored, not added into zeros): gradients through fan-in, addition, subtraction,
-/// negation, products, a broadcast, a narrow and a concatenation equal their closed form.
 /// A concatenation's untracked argument gets no gradient (the patched candle skips it);
 /// the tracked one gets its part.
 #[test]
@@ -744,6 +741,9 @@ fn an_untracked_part_of_a_concatenation_gets_no_gradient() {
     assert_eq!(gx, vec![2.0, 0.25]);
 }
 
+/// candle's backward pass, as patched in `vendor/candle-core` (the first gradient reaching a
+/// node is stored, not added into zeros): gradients through fan-in, addition, subtraction,
+/// negation, products, a broadcast, a narrow and a concatenation equal their closed form.
 #[test]
 fn accumulated_gradients_match_the_closed_form() {
     use candle_core::{Device, Tensor, Var};

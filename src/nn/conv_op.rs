@@ -32,14 +32,7 @@ pub fn conv2d_fused(
     padding: usize,
     relu: bool,
 ) -> Result<Tensor> {
-    let op = ConvOp {
-        stride,
-        padding,
-        relu,
-        residual: false,
-        frozen: 0,
-        saved: Default::default(),
-    };
+    let op = ConvOp::new(stride, padding, relu);
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
 }
@@ -58,12 +51,8 @@ pub fn conv2d_fused_after_frozen(
     relu: bool,
 ) -> Result<Tensor> {
     let op = ConvOp {
-        stride,
-        padding,
-        relu,
-        residual: false,
         frozen: if frozen.track_op() { 0 } else { frozen.dim(1)? },
-        saved: Default::default(),
+        ..ConvOp::new(stride, padding, relu)
     };
     Tensor::cat(&[frozen, x], 1)?.apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
 }
@@ -80,12 +69,8 @@ pub fn conv2d_fused_residual(
     relu: bool,
 ) -> Result<Tensor> {
     let op = ConvOp {
-        stride,
-        padding,
-        relu,
         residual: true,
-        frozen: 0,
-        saved: Default::default(),
+        ..ConvOp::new(stride, padding, relu)
     };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &r.contiguous()?, op)
@@ -110,8 +95,9 @@ struct ConvOp {
     frozen: usize,
     /// The input as the forward rearranged it, kept for the backward's `∂w` instead of a
     /// second copy: small images' column matrices (`[C·k·k, G·Ho·Wo]` per product, one
-    /// product after another), or the direct kernels' padded images (one after another, up to
-    /// [`KEEP_UP_TO`] values). Empty until the forward, and after the backward.
+    /// product after another), the direct kernels' padded images (one after another, up to
+    /// [`KEEP_UP_TO`] values), or the batch stacked for the shifted products
+    /// ([`Stack::stack`]). Empty until the forward, and after the backward.
     saved: Mutex<Vec<f32>>,
 }
 
@@ -120,6 +106,18 @@ struct ConvOp {
 const KEEP_UP_TO: usize = 16 << 20;
 
 impl ConvOp {
+    /// A convolution with a bias, no frozen channels, nothing kept yet.
+    fn new(stride: usize, padding: usize, relu: bool) -> Self {
+        Self {
+            stride,
+            padding,
+            relu,
+            residual: false,
+            frozen: 0,
+            saved: Mutex::default(),
+        }
+    }
+
     /// The forward's rearranged input when it holds `len` values (else `None`: built anew).
     fn take_saved(&self, len: usize) -> Option<Vec<f32>> {
         let mut saved = self.saved.lock().ok()?;

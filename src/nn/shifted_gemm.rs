@@ -173,6 +173,7 @@ pub fn input_grad_weights(w: &[f32], o: usize, c: usize, c0: usize, tap: usize) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::compare::formula_values;
 
     /// The plain sums of a 3×3, padding-1 convolution.
     fn conv(
@@ -206,20 +207,14 @@ mod tests {
         y
     }
 
-    fn values(n: usize, seed: u64) -> Vec<f32> {
-        (0..n as u64)
-            .map(|i| crate::checkpoint::formula_value("t", &[7, 7], seed * 1_000_003 + i))
-            .collect()
-    }
-
     #[test]
     fn the_stacked_products_are_the_convolution_and_its_gradients() {
         for &(b, c, h, w, o) in &[(2, 3, 5, 7, 4), (3, 2, 6, 6, 5), (1, 4, 9, 4, 2)] {
             let s = Stack { b, h, w };
             let (x, wt, g) = (
-                values(b * c * h * w, 1),
-                values(o * c * 9, 2),
-                values(b * o * h * w, 3),
+                formula_values(&[b, c, h, w], 1),
+                formula_values(&[o, c, 3, 3], 2),
+                formula_values(&[b, o, h, w], 3),
             );
             let sx = s.stack(&x, c, 0);
             let mut big = vec![f32::NAN; o * s.n()];
