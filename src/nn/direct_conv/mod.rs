@@ -5,7 +5,8 @@
 //! does only `C·k²` multiply-adds per output value, so im2col (a `C·k²`-times larger copy of
 //! the input, written, then read and packed by the GEMM) costs more than the arithmetic. These
 //! kernels read a zero-padded copy of the input instead, in cache, and keep 4 output channels ×
-//! 16 pixels of sums in AVX2 registers:
+//! 16 pixels of sums in registers: two 8-lane AVX2 registers ([`avx2`]), or one 16-lane
+//! AVX-512 register with two output rows at a time where the CPU has AVX-512F ([`avx512`]):
 //!
 //! * [`forward`]: `out[o] = Σ_{c,ky,kx} w[o,c,ky,kx] · x[c, y+ky−p, x+kx−p]`;
 //! * [`input_grad`]: the same kernel on the output gradient with the transposed, flipped
@@ -53,6 +54,17 @@ fn has_avx2_fma() -> bool {
 #[cfg(not(target_arch = "x86_64"))]
 fn has_avx2_fma() -> bool {
     false
+}
+
+/// Whether the AVX-512 register loops serve instead of the AVX2 ones: a CPU with AVX-512F
+/// (unit tests can switch them off on their own thread, to check both).
+#[cfg(target_arch = "x86_64")]
+fn has_avx512() -> bool {
+    #[cfg(test)]
+    if tests::AVX2_ONLY.with(|c| c.get()) {
+        return false;
+    }
+    std::is_x86_feature_detected!("avx512f")
 }
 
 /// Sizes of one image's convolution.
@@ -291,12 +303,14 @@ fn forward_padded(s: &Shape, xp: &[f32], w: &Packed, epilogue: Epilogue, out: &m
     let t0 = direct_clock();
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX2 and FMA are present (asserted by the callers); every read and write is in
-    // bounds by the padded sizes and the lengths asserted above (see `avx2::forward`).
+    // bounds by the padded sizes and the lengths asserted above (see `avx2::forward`); AVX-512F
+    // where `has_avx512` says so.
     unsafe {
-        if s.s == 1 {
-            avx2::forward::<1>(s, xp, &w.values, epilogue, out)
-        } else {
-            avx2::forward::<2>(s, xp, &w.values, epilogue, out)
+        match (has_avx512(), s.s) {
+            (true, 1) => avx512::forward::<1>(s, xp, &w.values, epilogue, out),
+            (true, _) => avx512::forward::<2>(s, xp, &w.values, epilogue, out),
+            (false, 1) => avx2::forward::<1>(s, xp, &w.values, epilogue, out),
+            (false, _) => avx2::forward::<2>(s, xp, &w.values, epilogue, out),
         }
     }
     count_direct(t0, s.macs());
@@ -352,6 +366,8 @@ fn weight_grad_padded(s: &Shape, xp: &[f32], g: &[f32], gw: &mut [f32], gbuf: &m
     assert!(g.len() >= s.o * ho * wo && gw.len() >= s.o * s.c * s.k * s.k);
     let t0 = direct_clock();
     let blocks = s.o.div_ceil(OB);
+    #[cfg(target_arch = "x86_64")]
+    let wide = has_avx512();
     {
         let gp: &[f32] = if gbuf.is_empty() {
             g
@@ -373,9 +389,14 @@ fn weight_grad_padded(s: &Shape, xp: &[f32], g: &[f32], gw: &mut [f32], gbuf: &m
                     let mut sums = [[0f32; 3]; OB];
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: AVX2 and FMA are present (asserted by the callers); reads stay
-                    // inside the padded copies (see `avx2::weight_sums`).
+                    // inside the padded copies (see `avx2::weight_sums`); AVX-512F where
+                    // `has_avx512` says so.
                     unsafe {
-                        avx2::weight_sums(s, xp, gp, b, ci, ky, &mut sums)
+                        if wide {
+                            avx512::weight_sums(s, xp, gp, b, ci, ky, &mut sums)
+                        } else {
+                            avx2::weight_sums(s, xp, gp, b, ci, ky, &mut sums)
+                        }
                     };
                     for (j, row) in sums.iter().enumerate() {
                         let o = b * OB + j;
@@ -393,192 +414,30 @@ fn weight_grad_padded(s: &Shape, xp: &[f32], g: &[f32], gw: &mut [f32], gbuf: &m
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use super::{Epilogue, Shape, OB, XB};
-    use std::arch::x86_64::*;
-
-    /// The register loop of [`super::forward`] over the padded input `xp [C, S, Hp, Wp]` and
-    /// the packed weights. For output row `y` and block `x0`, the reads are `xp[c, kx mod S,
-    /// S·y+ky, x0 + kx/S .. +16]`, inside the row since `Wp = Wo↑16 + (k − 1)/S`.
-    #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn forward<const S: usize>(
-        s: &Shape,
-        xp: &[f32],
-        packed: &[f32],
-        epilogue: Epilogue,
-        out: &mut [f32],
-    ) {
-        debug_assert!(s.s == S && xp.len() >= s.padded_len());
-        for b in 0..s.o.div_ceil(OB) {
-            // Only the block's live channels are computed (a layer of 1–3 channels, or the
-            // last block of one that is not a multiple of 4).
-            match (s.o - b * OB).min(OB) {
-                1 => block::<S, 1>(s, xp, packed, b, epilogue, out),
-                2 => block::<S, 2>(s, xp, packed, b, epilogue, out),
-                3 => block::<S, 3>(s, xp, packed, b, epilogue, out),
-                _ => block::<S, OB>(s, xp, packed, b, epilogue, out),
-            }
-        }
-    }
-
-    /// [`forward`] for the `L` live output channels of block `b`.
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn block<const S: usize, const L: usize>(
-        s: &Shape,
-        xp: &[f32],
-        packed: &[f32],
-        b: usize,
-        epilogue: Epilogue,
-        out: &mut [f32],
-    ) {
-        let (hp, wp) = s.padded();
-        let (ho, wo, kk) = (s.ho(), s.wo(), s.k * s.k);
-        let xptr = xp.as_ptr();
-        let wblock = packed.as_ptr().add(b * s.c * kk * OB);
-        for y in 0..ho {
-            for x0 in (0..wo).step_by(XB) {
-                let mut acc = [[_mm256_setzero_ps(); 2]; L];
-                for ci in 0..s.c {
-                    for ky in 0..s.k {
-                        // Row S·y + ky of each parity plane of channel ci.
-                        let row = xptr.add((ci * S * hp + S * y + ky) * wp + x0);
-                        for kx in 0..s.k {
-                            let at = row.add((kx % S) * hp * wp + kx / S);
-                            let a0 = _mm256_loadu_ps(at);
-                            let a1 = _mm256_loadu_ps(at.add(8));
-                            let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
-                            for (j, acc) in acc.iter_mut().enumerate() {
-                                let wj = _mm256_broadcast_ss(&*wv.add(j));
-                                acc[0] = _mm256_fmadd_ps(a0, wj, acc[0]);
-                                acc[1] = _mm256_fmadd_ps(a1, wj, acc[1]);
-                            }
-                        }
-                    }
-                }
-                let n = (wo - x0).min(XB);
-                for (j, acc) in acc.iter_mut().enumerate() {
-                    let o = b * OB + j;
-                    let at = (o * ho + y) * wo + x0;
-                    let relu = match epilogue {
-                        Epilogue::None => false,
-                        Epilogue::Bias(bias, relu) => {
-                            let bv = _mm256_set1_ps(bias[o]);
-                            acc[0] = _mm256_add_ps(acc[0], bv);
-                            acc[1] = _mm256_add_ps(acc[1], bv);
-                            relu
-                        }
-                        Epilogue::Residual(r, relu) => {
-                            let r = &r[at..][..n];
-                            let mut rv = [0f32; XB];
-                            rv[..n].copy_from_slice(r);
-                            acc[0] = _mm256_add_ps(acc[0], _mm256_loadu_ps(rv.as_ptr()));
-                            acc[1] = _mm256_add_ps(acc[1], _mm256_loadu_ps(rv.as_ptr().add(8)));
-                            relu
-                        }
-                    };
-                    if relu {
-                        let zero = _mm256_setzero_ps();
-                        acc[0] = _mm256_max_ps(acc[0], zero);
-                        acc[1] = _mm256_max_ps(acc[1], zero);
-                    }
-                    let dst = &mut out[at..][..n];
-                    if n == XB {
-                        _mm256_storeu_ps(dst.as_mut_ptr(), acc[0]);
-                        _mm256_storeu_ps(dst.as_mut_ptr().add(8), acc[1]);
-                    } else {
-                        let mut tmp = [0f32; XB];
-                        _mm256_storeu_ps(tmp.as_mut_ptr(), acc[0]);
-                        _mm256_storeu_ps(tmp.as_mut_ptr().add(8), acc[1]);
-                        for (d, t) in dst.iter_mut().zip(tmp) {
-                            *d = t;
-                        }
-                    }
-                }
-            }
-        }
-    }
-
-    /// Horizontal sum of 8 lanes.
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn hsum(v: __m256) -> f32 {
-        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
-        let s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
-        _mm_cvtss_f32(s)
-    }
-
-    /// `sums[j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci, y+ky, x+kx]` over the padded output
-    /// gradient `gp [O↑4, Ho, Wo↑16]` (zeros past `Wo`) and the padded input.
-    #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn weight_sums(
-        s: &Shape,
-        xp: &[f32],
-        gp: &[f32],
-        b: usize,
-        ci: usize,
-        ky: usize,
-        sums: &mut [[f32; 3]; OB],
-    ) {
-        match (s.k, s.s) {
-            (1, 1) => weight_sums_k::<1, 1>(s, xp, gp, b, ci, ky, sums),
-            (2, 1) => weight_sums_k::<2, 1>(s, xp, gp, b, ci, ky, sums),
-            (_, 1) => weight_sums_k::<3, 1>(s, xp, gp, b, ci, ky, sums),
-            (1, _) => weight_sums_k::<1, 2>(s, xp, gp, b, ci, ky, sums),
-            (2, _) => weight_sums_k::<2, 2>(s, xp, gp, b, ci, ky, sums),
-            _ => weight_sums_k::<3, 2>(s, xp, gp, b, ci, ky, sums),
-        }
-    }
-
-    /// [`weight_sums`] for kernels `K` wide at stride `S`: per 8 pixels, `K` input loads, 4
-    /// gradient loads and `4·K` multiply-adds. Reads `xp[ci, kx mod S, S·y+ky, x0 + kx/S ..
-    /// +8]` with `x0 + 8 ≤ Wo↑16` and `kx < K`, inside rows of `Wp = Wo↑16 + (K − 1)/S`.
-    #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn weight_sums_k<const K: usize, const S: usize>(
-        s: &Shape,
-        xp: &[f32],
-        gp: &[f32],
-        b: usize,
-        ci: usize,
-        ky: usize,
-        sums: &mut [[f32; 3]; OB],
-    ) {
-        let (hp, wp) = s.padded();
-        let (ho, wb) = (s.ho(), s.wo_blocks());
-        debug_assert!(
-            s.k == K
-                && s.s == S
-                && xp.len() >= s.padded_len()
-                && gp.len() >= (b + 1) * OB * ho * wb
-        );
-        let mut acc = [[_mm256_setzero_ps(); K]; OB];
-        for y in 0..ho {
-            let xrow = xp.as_ptr().add((ci * S * hp + S * y + ky) * wp);
-            let grow = gp.as_ptr().add((b * OB * ho + y) * wb);
-            for x0 in (0..wb).step_by(8) {
-                let mut xs = [_mm256_setzero_ps(); K];
-                for (kx, v) in xs.iter_mut().enumerate() {
-                    *v = _mm256_loadu_ps(xrow.add((kx % S) * hp * wp + x0 + kx / S));
-                }
-                for (j, acc) in acc.iter_mut().enumerate() {
-                    let gv = _mm256_loadu_ps(grow.add(j * ho * wb + x0));
-                    for kx in 0..K {
-                        acc[kx] = _mm256_fmadd_ps(gv, xs[kx], acc[kx]);
-                    }
-                }
-            }
-        }
-        for (j, row) in acc.iter().enumerate() {
-            for kx in 0..K {
-                sums[j][kx] = hsum(row[kx]);
-            }
-        }
-    }
-}
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    thread_local! {
+        /// On this thread, the AVX2 loops serve even on a CPU with AVX-512F.
+        pub(super) static AVX2_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    }
+
+    /// Runs `f` once per register-loop set this CPU has: AVX2, then AVX-512 where present.
+    fn with_each_kernel_set(f: impl Fn(&str)) {
+        AVX2_ONLY.with(|c| c.set(true));
+        f("avx2");
+        AVX2_ONLY.with(|c| c.set(false));
+        if has_avx512() {
+            f("avx512");
+        } else {
+            eprintln!("no AVX-512F here: only the AVX2 loops were checked");
+        }
+    }
 
     fn values(n: usize, seed: u64) -> Vec<f32> {
         (0..n as u64)
@@ -649,6 +508,10 @@ mod tests {
             eprintln!("no AVX2/FMA here: the direct kernels are not used");
             return;
         }
+        with_each_kernel_set(plain_sums_case);
+    }
+
+    fn plain_sums_case(set: &str) {
         for &(c, h, w, o, k, p, stride) in SHAPES {
             let s = Shape {
                 c,
@@ -659,7 +522,7 @@ mod tests {
                 p,
                 s: stride,
             };
-            let case = format!("{s:?}");
+            let case = format!("{set} {s:?}");
             let (x, wt) = (values(c * h * w, 1), values(o * c * k * k, 2));
             let mut out = vec![f32::NAN; o * s.ho() * s.wo()];
             forward(&s, &x, &pack(&s, &wt), Epilogue::None, &mut out);
@@ -712,6 +575,10 @@ mod tests {
         if !has_avx2_fma() {
             return;
         }
+        with_each_kernel_set(epilogue_case);
+    }
+
+    fn epilogue_case(set: &str) {
         let mut negative = false;
         for &(c, h, w, o, k, p, stride) in SHAPES {
             let s = Shape {
@@ -734,7 +601,7 @@ mod tests {
                 let mut got = vec![f32::NAN; o * n];
                 forward(&s, &x, &packed, Epilogue::Bias(&bias, relu), &mut got);
                 let want: Vec<f32> = (0..o * n).map(|i| act(sums[i] + bias[i / n])).collect();
-                assert_eq!(got, want, "{s:?} bias relu={relu}");
+                assert_eq!(got, want, "{set} {s:?} bias relu={relu}");
                 forward(
                     &s,
                     &x,
@@ -743,11 +610,62 @@ mod tests {
                     &mut got,
                 );
                 let want: Vec<f32> = (0..o * n).map(|i| act(sums[i] + residual[i])).collect();
-                assert_eq!(got, want, "{s:?} residual relu={relu}");
+                assert_eq!(got, want, "{set} {s:?} residual relu={relu}");
             }
             negative |= sums.iter().any(|v| *v < 0.0);
         }
         assert!(negative, "no negative sum: the ReLU was not tested");
+    }
+
+    /// The AVX-512 forward and ∂x add each output's terms in the AVX2 loop's order: the same
+    /// bits. Their ∂w agrees within rounding.
+    #[test]
+    fn both_kernel_sets_give_the_same_forward_bits() {
+        if !has_avx2_fma() || !has_avx512() {
+            eprintln!("no AVX-512F here: one kernel set only");
+            return;
+        }
+        for &(c, h, w, o, k, p, stride) in SHAPES {
+            let s = Shape {
+                c,
+                h,
+                w,
+                o,
+                k,
+                p,
+                s: stride,
+            };
+            let (x, wt) = (values(c * h * w, 1), values(o * c * k * k, 2));
+            let g = values(o * s.ho() * s.wo(), 3);
+            let run = |avx2_only: bool| {
+                AVX2_ONLY.with(|c| c.set(avx2_only));
+                let mut out = vec![f32::NAN; o * s.ho() * s.wo()];
+                let res = values(out.len(), 5);
+                forward(
+                    &s,
+                    &x,
+                    &pack(&s, &wt),
+                    Epilogue::Residual(&res, true),
+                    &mut out,
+                );
+                let mut gx = vec![f32::NAN; x.len()];
+                if stride == 1 {
+                    input_grad(&s, &g, &pack_for_input_grad(&s, &wt), &mut gx);
+                }
+                let mut gw = vec![0f32; wt.len()];
+                weight_grad(&s, &x, &g, &mut gw);
+                AVX2_ONLY.with(|c| c.set(false));
+                (out, gx, gw)
+            };
+            let (a, b) = (run(true), run(false));
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a.0), bits(&b.0), "{s:?} forward");
+            assert_eq!(bits(&a.1), bits(&b.1), "{s:?} ∂x");
+            let scale = a.2.iter().fold(1e-30f32, |m, v| m.max(v.abs()));
+            for (u, v) in a.2.iter().zip(&b.2) {
+                assert!((u - v).abs() <= 1e-6 * scale, "{s:?} ∂w {u} {v}");
+            }
+        }
     }
 
     #[test]

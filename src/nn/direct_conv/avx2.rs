@@ -1,0 +1,180 @@
+//! The AVX2 + FMA register loops of the direct kernels: 4 output channels × 16 pixels of sums
+//! in two 8-lane registers.
+
+use super::{Epilogue, Shape, OB, XB};
+use std::arch::x86_64::*;
+
+/// The register loop of [`super::forward`] over the padded input `xp [C, S, Hp, Wp]` and
+/// the packed weights. For output row `y` and block `x0`, the reads are `xp[c, kx mod S,
+/// S·y+ky, x0 + kx/S .. +16]`, inside the row since `Wp = Wo↑16 + (k − 1)/S`.
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn forward<const S: usize>(
+    s: &Shape,
+    xp: &[f32],
+    packed: &[f32],
+    epilogue: Epilogue,
+    out: &mut [f32],
+) {
+    debug_assert!(s.s == S && xp.len() >= s.padded_len());
+    for b in 0..s.o.div_ceil(OB) {
+        // Only the block's live channels are computed (a layer of 1–3 channels, or the
+        // last block of one that is not a multiple of 4).
+        match (s.o - b * OB).min(OB) {
+            1 => block::<S, 1>(s, xp, packed, b, epilogue, out),
+            2 => block::<S, 2>(s, xp, packed, b, epilogue, out),
+            3 => block::<S, 3>(s, xp, packed, b, epilogue, out),
+            _ => block::<S, OB>(s, xp, packed, b, epilogue, out),
+        }
+    }
+}
+
+/// [`forward`] for the `L` live output channels of block `b`.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn block<const S: usize, const L: usize>(
+    s: &Shape,
+    xp: &[f32],
+    packed: &[f32],
+    b: usize,
+    epilogue: Epilogue,
+    out: &mut [f32],
+) {
+    let (hp, wp) = s.padded();
+    let (ho, wo, kk) = (s.ho(), s.wo(), s.k * s.k);
+    let xptr = xp.as_ptr();
+    let wblock = packed.as_ptr().add(b * s.c * kk * OB);
+    for y in 0..ho {
+        for x0 in (0..wo).step_by(XB) {
+            let mut acc = [[_mm256_setzero_ps(); 2]; L];
+            for ci in 0..s.c {
+                for ky in 0..s.k {
+                    // Row S·y + ky of each parity plane of channel ci.
+                    let row = xptr.add((ci * S * hp + S * y + ky) * wp + x0);
+                    for kx in 0..s.k {
+                        let at = row.add((kx % S) * hp * wp + kx / S);
+                        let a0 = _mm256_loadu_ps(at);
+                        let a1 = _mm256_loadu_ps(at.add(8));
+                        let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
+                        for (j, acc) in acc.iter_mut().enumerate() {
+                            let wj = _mm256_broadcast_ss(&*wv.add(j));
+                            acc[0] = _mm256_fmadd_ps(a0, wj, acc[0]);
+                            acc[1] = _mm256_fmadd_ps(a1, wj, acc[1]);
+                        }
+                    }
+                }
+            }
+            let n = (wo - x0).min(XB);
+            for (j, acc) in acc.iter_mut().enumerate() {
+                let o = b * OB + j;
+                let at = (o * ho + y) * wo + x0;
+                let relu = match epilogue {
+                    Epilogue::None => false,
+                    Epilogue::Bias(bias, relu) => {
+                        let bv = _mm256_set1_ps(bias[o]);
+                        acc[0] = _mm256_add_ps(acc[0], bv);
+                        acc[1] = _mm256_add_ps(acc[1], bv);
+                        relu
+                    }
+                    Epilogue::Residual(r, relu) => {
+                        let r = &r[at..][..n];
+                        let mut rv = [0f32; XB];
+                        rv[..n].copy_from_slice(r);
+                        acc[0] = _mm256_add_ps(acc[0], _mm256_loadu_ps(rv.as_ptr()));
+                        acc[1] = _mm256_add_ps(acc[1], _mm256_loadu_ps(rv.as_ptr().add(8)));
+                        relu
+                    }
+                };
+                if relu {
+                    let zero = _mm256_setzero_ps();
+                    acc[0] = _mm256_max_ps(acc[0], zero);
+                    acc[1] = _mm256_max_ps(acc[1], zero);
+                }
+                let dst = &mut out[at..][..n];
+                if n == XB {
+                    _mm256_storeu_ps(dst.as_mut_ptr(), acc[0]);
+                    _mm256_storeu_ps(dst.as_mut_ptr().add(8), acc[1]);
+                } else {
+                    let mut tmp = [0f32; XB];
+                    _mm256_storeu_ps(tmp.as_mut_ptr(), acc[0]);
+                    _mm256_storeu_ps(tmp.as_mut_ptr().add(8), acc[1]);
+                    for (d, t) in dst.iter_mut().zip(tmp) {
+                        *d = t;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Horizontal sum of 8 lanes.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn hsum(v: __m256) -> f32 {
+    let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+    let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+    let s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
+    _mm_cvtss_f32(s)
+}
+
+/// `sums[j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci, y+ky, x+kx]` over the padded output
+/// gradient `gp [O↑4, Ho, Wo↑16]` (zeros past `Wo`) and the padded input.
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn weight_sums(
+    s: &Shape,
+    xp: &[f32],
+    gp: &[f32],
+    b: usize,
+    ci: usize,
+    ky: usize,
+    sums: &mut [[f32; 3]; OB],
+) {
+    match (s.k, s.s) {
+        (1, 1) => weight_sums_k::<1, 1>(s, xp, gp, b, ci, ky, sums),
+        (2, 1) => weight_sums_k::<2, 1>(s, xp, gp, b, ci, ky, sums),
+        (_, 1) => weight_sums_k::<3, 1>(s, xp, gp, b, ci, ky, sums),
+        (1, _) => weight_sums_k::<1, 2>(s, xp, gp, b, ci, ky, sums),
+        (2, _) => weight_sums_k::<2, 2>(s, xp, gp, b, ci, ky, sums),
+        _ => weight_sums_k::<3, 2>(s, xp, gp, b, ci, ky, sums),
+    }
+}
+
+/// [`weight_sums`] for kernels `K` wide at stride `S`: per 8 pixels, `K` input loads, 4
+/// gradient loads and `4·K` multiply-adds. Reads `xp[ci, kx mod S, S·y+ky, x0 + kx/S ..
+/// +8]` with `x0 + 8 ≤ Wo↑16` and `kx < K`, inside rows of `Wp = Wo↑16 + (K − 1)/S`.
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn weight_sums_k<const K: usize, const S: usize>(
+    s: &Shape,
+    xp: &[f32],
+    gp: &[f32],
+    b: usize,
+    ci: usize,
+    ky: usize,
+    sums: &mut [[f32; 3]; OB],
+) {
+    let (hp, wp) = s.padded();
+    let (ho, wb) = (s.ho(), s.wo_blocks());
+    debug_assert!(
+        s.k == K && s.s == S && xp.len() >= s.padded_len() && gp.len() >= (b + 1) * OB * ho * wb
+    );
+    let mut acc = [[_mm256_setzero_ps(); K]; OB];
+    for y in 0..ho {
+        let xrow = xp.as_ptr().add((ci * S * hp + S * y + ky) * wp);
+        let grow = gp.as_ptr().add((b * OB * ho + y) * wb);
+        for x0 in (0..wb).step_by(8) {
+            let mut xs = [_mm256_setzero_ps(); K];
+            for (kx, v) in xs.iter_mut().enumerate() {
+                *v = _mm256_loadu_ps(xrow.add((kx % S) * hp * wp + x0 + kx / S));
+            }
+            for (j, acc) in acc.iter_mut().enumerate() {
+                let gv = _mm256_loadu_ps(grow.add(j * ho * wb + x0));
+                for kx in 0..K {
+                    acc[kx] = _mm256_fmadd_ps(gv, xs[kx], acc[kx]);
+                }
+            }
+        }
+    }
+    for (j, row) in acc.iter().enumerate() {
+        for kx in 0..K {
+            sums[j][kx] = hsum(row[kx]);
+        }
+    }
+}
