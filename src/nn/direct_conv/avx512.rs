@@ -121,7 +121,8 @@ unsafe fn rows<const S: usize, const L: usize, const R: usize>(
 }
 
 /// `sums[j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci, y+ky, x+kx]` over the padded output
-/// gradient `gp [O↑4, Ho, Wo↑16]` (zeros past `Wo`) and the padded input.
+/// gradient `gp [O, Ho, Wo↑16]` (zeros past `Wo`) and the padded input; `sums[j]` for the
+/// block's live channels `j` only.
 #[target_feature(enable = "avx512f")]
 pub unsafe fn weight_sums(
     s: &Shape,
@@ -133,21 +134,42 @@ pub unsafe fn weight_sums(
     sums: &mut [[f32; 3]; OB],
 ) {
     match (s.k, s.s) {
-        (1, 1) => weight_sums_k::<1, 1>(s, xp, gp, b, ci, ky, sums),
-        (2, 1) => weight_sums_k::<2, 1>(s, xp, gp, b, ci, ky, sums),
-        (_, 1) => weight_sums_k::<3, 1>(s, xp, gp, b, ci, ky, sums),
-        (1, _) => weight_sums_k::<1, 2>(s, xp, gp, b, ci, ky, sums),
-        (2, _) => weight_sums_k::<2, 2>(s, xp, gp, b, ci, ky, sums),
-        _ => weight_sums_k::<3, 2>(s, xp, gp, b, ci, ky, sums),
+        (1, 1) => weight_sums_l::<1, 1>(s, xp, gp, b, ci, ky, sums),
+        (2, 1) => weight_sums_l::<2, 1>(s, xp, gp, b, ci, ky, sums),
+        (_, 1) => weight_sums_l::<3, 1>(s, xp, gp, b, ci, ky, sums),
+        (1, _) => weight_sums_l::<1, 2>(s, xp, gp, b, ci, ky, sums),
+        (2, _) => weight_sums_l::<2, 2>(s, xp, gp, b, ci, ky, sums),
+        _ => weight_sums_l::<3, 2>(s, xp, gp, b, ci, ky, sums),
     }
 }
 
-/// [`weight_sums`] for kernels `K` wide at stride `S`: per 16 pixels, `K` input loads, 4
-/// gradient loads and `4·K` multiply-adds. Reads `xp[ci, kx mod S, S·y+ky, x0 + kx/S .. +16]`
+/// [`weight_sums`] for the live output channels of block `b` only (a layer of 1–3
+/// channels, or the last block of one that is not a multiple of 4).
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn weight_sums_l<const K: usize, const S: usize>(
+    s: &Shape,
+    xp: &[f32],
+    gp: &[f32],
+    b: usize,
+    ci: usize,
+    ky: usize,
+    sums: &mut [[f32; 3]; OB],
+) {
+    match (s.o - b * OB).min(OB) {
+        1 => weight_sums_k::<K, S, 1>(s, xp, gp, b, ci, ky, sums),
+        2 => weight_sums_k::<K, S, 2>(s, xp, gp, b, ci, ky, sums),
+        3 => weight_sums_k::<K, S, 3>(s, xp, gp, b, ci, ky, sums),
+        _ => weight_sums_k::<K, S, OB>(s, xp, gp, b, ci, ky, sums),
+    }
+}
+
+/// [`weight_sums`] for kernels `K` wide at stride `S`: per 16 pixels, `K` input loads, `L`
+/// gradient loads and `L·K` multiply-adds. Reads `xp[ci, kx mod S, S·y+ky, x0 + kx/S .. +16]`
 /// with `x0 + 16 ≤ Wo↑16` and `kx < K`, inside rows of `Wp = Wo↑16 + (K − 1)/S`.
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn weight_sums_k<const K: usize, const S: usize>(
+unsafe fn weight_sums_k<const K: usize, const S: usize, const L: usize>(
     s: &Shape,
     xp: &[f32],
     gp: &[f32],
@@ -159,9 +181,9 @@ unsafe fn weight_sums_k<const K: usize, const S: usize>(
     let (hp, wp) = s.padded();
     let (ho, wb) = (s.ho(), s.wo_blocks());
     debug_assert!(
-        s.k == K && s.s == S && xp.len() >= s.padded_len() && gp.len() >= (b + 1) * OB * ho * wb
+        s.k == K && s.s == S && xp.len() >= s.padded_len() && gp.len() >= (b * OB + L) * ho * wb
     );
-    let mut acc = [[_mm512_setzero_ps(); K]; OB];
+    let mut acc = [[_mm512_setzero_ps(); K]; L];
     for y in 0..ho {
         let xrow = xp.as_ptr().add((ci * S * hp + S * y + ky) * wp);
         let grow = gp.as_ptr().add((b * OB * ho + y) * wb);

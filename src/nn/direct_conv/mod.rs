@@ -166,16 +166,30 @@ fn pad_into(s: &Shape, x: &[f32], dst: &mut [f32]) {
     if s.s == 2 {
         for (plane, out) in dst[..s.padded_len()].chunks_mut(hp * wp).enumerate() {
             let (ci, parity) = (plane / 2, plane % 2);
+            // Padded column j of this parity is input column 2j + parity − p: inside the
+            // input for j in lo..hi.
+            let lo = (s.p.saturating_sub(parity).div_ceil(2)).min(wp);
+            let hi = ((s.w + s.p + 1 - parity) / 2).clamp(lo, wp);
+            let first = 2 * lo + parity - s.p;
             for (r, row) in out.chunks_mut(wp).enumerate() {
-                let inside = r >= s.p && r - s.p < s.h;
-                for (j, v) in row.iter_mut().enumerate() {
-                    let col = 2 * j + parity;
-                    *v = if inside && col >= s.p && col - s.p < s.w {
-                        x[(ci * s.h + r - s.p) * s.w + col - s.p]
-                    } else {
-                        0.0
-                    };
+                if r < s.p || r - s.p >= s.h {
+                    row.fill(0.0);
+                    continue;
                 }
+                let src = &x[(ci * s.h + r - s.p) * s.w..][..s.w];
+                row[..lo].fill(0.0);
+                // Every other input value from `first` (pairs, for a loop that vectorizes),
+                // and the last one when it has no partner.
+                let inside = &mut row[lo..hi];
+                let pairs = src[first..].chunks_exact(2);
+                let n = pairs.len();
+                for (d, pair) in inside.iter_mut().zip(pairs) {
+                    *d = pair[0];
+                }
+                if let Some(d) = inside.get_mut(n) {
+                    *d = src[first + 2 * n];
+                }
+                row[hi..].fill(0.0);
             }
         }
         return;
@@ -348,14 +362,14 @@ pub fn weight_grad_kept(s: &Shape, x: &[f32], kept: &[f32], g: &[f32], gw: &mut 
     });
 }
 
-/// Values of the output gradient's copy [`weight_grad_padded`] needs: rows padded to whole
-/// register blocks and the last block of channels completed with zeros (none when `g` already
-/// has that layout).
+/// Values of the output gradient's copy [`weight_grad_padded`] needs: rows padded with zeros
+/// to whole register blocks (none when they are whole already). A block of fewer than 4
+/// channels reads only its live ones.
 fn gradient_copy_len(s: &Shape) -> usize {
-    if s.wo().is_multiple_of(XB) && s.o.is_multiple_of(OB) {
+    if s.wo().is_multiple_of(XB) {
         0
     } else {
-        s.o.div_ceil(OB) * OB * s.ho() * s.wo_blocks()
+        s.o * s.ho() * s.wo_blocks()
     }
 }
 
@@ -374,12 +388,8 @@ fn weight_grad_padded(s: &Shape, xp: &[f32], g: &[f32], gw: &mut [f32], gbuf: &m
         } else {
             // Row r is output channel r / Ho, row r % Ho: the gradient's values, then zeros.
             for (r, row) in gbuf.chunks_exact_mut(wb).enumerate() {
-                if r < s.o * ho {
-                    row[..wo].copy_from_slice(&g[r * wo..][..wo]);
-                    row[wo..].fill(0.0);
-                } else {
-                    row.fill(0.0);
-                }
+                row[..wo].copy_from_slice(&g[r * wo..][..wo]);
+                row[wo..].fill(0.0);
             }
             gbuf
         };
@@ -493,6 +503,9 @@ mod tests {
         (3, 5, 16, 4, 1, 0, 1),
         (2, 3, 32, 8, 1, 0, 1),
         (5, 4, 14, 4, 3, 1, 1),
+        // Whole-block gradient rows (no copy) with a block of 1 or 3 live channels.
+        (2, 4, 32, 3, 3, 1, 1),
+        (1, 6, 16, 1, 1, 0, 1),
         // Stride 2: odd and even sizes, output rows of one block and a part.
         (3, 9, 40, 4, 3, 1, 2),
         (8, 12, 37, 8, 3, 1, 2),
