@@ -139,9 +139,11 @@ impl Stack {
                 row_stride: self.plane(),
                 col_stride: 1,
             };
-            sgemm(&mut part, gm, xt.t(), false, kernel_threads());
-            for (i, v) in part.iter().enumerate() {
-                gw[i * 9 + tap] += v;
+            sgemm(&mut part, xt, gm.t(), false, kernel_threads());
+            for (ci, row) in part.chunks(o).enumerate() {
+                for (oi, v) in row.iter().enumerate() {
+                    gw[(oi * c + ci) * 9 + tap] += v;
+                }
             }
         }
     }
