@@ -39,10 +39,10 @@ pub struct TrainArgs {
     /// runs the network once on all of them (each sample gets its own BatchNorm statistics, so
     /// the gradient is the mean of the B single-sample gradients). With more than one thread
     /// (`--threads`), a batch splits into one shard per thread, each on its own core: on this
-    /// project's 2-core machine the `fast` network trained 18–27 samples/s with `--threads 2
-    /// --batch 4`, and 10–11.6 with `--threads 1 --batch 4`. With --resume: changes the run's
-    /// batch from the resumed step on
-    /// (recorded in log.jsonl); without, the run keeps its own [default: 1].
+    /// project's 2-core machine (AVX-512) the `fast` network trained 22–24 samples/s with
+    /// `--threads 2 --batch 4`, and 13–14 with `--threads 1 --batch 4`. With --resume:
+    /// changes the run's batch from the resumed step on (recorded in log.jsonl); without, the
+    /// run keeps its own [default: 1].
     #[arg(long)]
     batch: Option<usize>,
     /// Pick label: `one-hot` (the cell the expert drew, the original) or `soft` (uniform over

@@ -12,28 +12,140 @@ struct AxisTaps {
     w1: Vec<f32>,
 }
 
-impl AxisTaps {
-    /// The adjoint as a gather: for each source index, the (output index, weight) pairs that
-    /// read it, ordered as the outputs and their two taps are, so that summing them in order
-    /// adds exactly what scattering output by output adds.
-    fn adjoint(&self, n_in: usize) -> (Vec<usize>, Vec<(u32, f32)>) {
-        let mut count = vec![0usize; n_in + 1];
-        for (&a, &b) in self.i0.iter().zip(&self.i1) {
-            count[a as usize + 1] += 1;
-            count[b as usize + 1] += 1;
+/// The outputs `lo..hi` of one axis whose taps are regular ([`AxisTaps::regular`]): output
+/// `lo + r + period·t` reads inputs `phases[r].first + t` and `+ 1` with the weights
+/// `phases[r].w0[t]`, `phases[r].w1[t]`. Loops over them read contiguous inputs and vectorize.
+struct Regular {
+    lo: usize,
+    hi: usize,
+    phases: Vec<Phase>,
+}
+
+struct Phase {
+    first: usize,
+    w0: Vec<f32>,
+    w1: Vec<f32>,
+}
+
+/// One row resampled along the columns: `dst[j] = src[i0[j]]·w0[j] + src[i1[j]]·w1[j]`, the
+/// regular middle in loops that vectorize (the same products and sum per output).
+fn resample_row(t: &AxisTaps, reg: Option<&Regular>, src: &[f32], dst: &mut [f32]) {
+    let one = |j: usize| src[t.i0[j] as usize] * t.w0[j] + src[t.i1[j] as usize] * t.w1[j];
+    let Some(r) = reg else {
+        for (j, d) in dst.iter_mut().enumerate() {
+            *d = one(j);
         }
-        for i in 0..n_in {
-            count[i + 1] += count[i];
-        }
-        let mut next = count.clone();
-        let mut entries = vec![(0u32, 0f32); 2 * self.i0.len()];
-        for j in 0..self.i0.len() {
-            for (src, wt) in [(self.i0[j], self.w0[j]), (self.i1[j], self.w1[j])] {
-                entries[next[src as usize]] = (j as u32, wt);
-                next[src as usize] += 1;
+        return;
+    };
+    for j in (0..r.lo).chain(r.hi..dst.len()) {
+        dst[j] = one(j);
+    }
+    let mid = &mut dst[r.lo..r.hi];
+    match &r.phases[..] {
+        [p] => {
+            let (a, b) = (
+                &src[p.first..][..mid.len()],
+                &src[p.first + 1..][..mid.len()],
+            );
+            for ((((d, a), b), w0), w1) in mid.iter_mut().zip(a).zip(b).zip(&p.w0).zip(&p.w1) {
+                *d = a * w0 + b * w1;
             }
         }
-        (count, entries)
+        [p, q] => {
+            let n = p.w0.len();
+            let (pa, pb) = (&src[p.first..][..n], &src[p.first + 1..][..n]);
+            let (qa, qb) = (&src[q.first..][..n], &src[q.first + 1..][..n]);
+            let ps = pa.iter().zip(pb).zip(p.w0.iter().zip(&p.w1));
+            let qs = qa.iter().zip(qb).zip(q.w0.iter().zip(&q.w1));
+            for ((pair, ((a, b), (w0, w1))), ((c, d), (v0, v1))) in
+                mid.chunks_exact_mut(2).zip(ps).zip(qs)
+            {
+                pair[0] = a * w0 + b * w1;
+                pair[1] = c * v0 + d * v1;
+            }
+        }
+        _ => unreachable!("regular taps have a period of 1 or 2"),
+    }
+}
+
+/// The adjoint of [`resample_row`]: `dst[i] = Σ_j g[j]·(w0[j]·[i0[j] = i] + w1[j]·[i1[j] = i])`
+/// (every value of `dst` written).
+fn unresample_row(t: &AxisTaps, reg: Option<&Regular>, g: &[f32], dst: &mut [f32]) {
+    dst.fill(0.0);
+    let one = |j: usize, dst: &mut [f32]| {
+        dst[t.i0[j] as usize] += g[j] * t.w0[j];
+        dst[t.i1[j] as usize] += g[j] * t.w1[j];
+    };
+    let Some(r) = reg else {
+        for j in 0..g.len() {
+            one(j, dst);
+        }
+        return;
+    };
+    for j in (0..r.lo).chain(r.hi..g.len()) {
+        one(j, dst);
+    }
+    let mid = &g[r.lo..r.hi];
+    match &r.phases[..] {
+        [p] => {
+            for (shift, wts) in [(0, &p.w0), (1, &p.w1)] {
+                let d = &mut dst[p.first + shift..][..wts.len()];
+                for ((d, g), w) in d.iter_mut().zip(mid).zip(wts) {
+                    *d += g * w;
+                }
+            }
+        }
+        [p, q] => {
+            // Phase ph's outputs are the ph-th of each pair of the middle.
+            for (ph, taps) in [(0, p), (1, q)] {
+                for (shift, wts) in [(0, &taps.w0), (1, &taps.w1)] {
+                    let d = &mut dst[taps.first + shift..][..wts.len()];
+                    for ((d, pair), w) in d.iter_mut().zip(mid.chunks_exact(2)).zip(wts) {
+                        *d += pair[ph] * w;
+                    }
+                }
+            }
+        }
+        _ => unreachable!("regular taps have a period of 1 or 2"),
+    }
+}
+
+impl AxisTaps {
+    /// The regular middle of these taps, if they have one ([`Regular`]): outputs `lo..hi`
+    /// that read two neighbouring inputs `i0, i0 + 1`, with `i0` stepping by one every
+    /// `period` outputs (1: a resize by a pixel or two, as 193 → 192; 2: a doubling). The
+    /// first and last two outputs may be irregular (the clamped ends).
+    fn regular(&self) -> Option<Regular> {
+        let n = self.i0.len();
+        for period in [1usize, 2] {
+            for lo in 0..3.min(n) {
+                for hi in (n.saturating_sub(2)..=n).rev() {
+                    let hi = lo + (hi.saturating_sub(lo)) / period * period;
+                    if hi < lo + 4 * period {
+                        continue;
+                    }
+                    let fits = (lo..hi).all(|j| {
+                        let k = j - lo;
+                        self.i1[j] == self.i0[j] + 1
+                            && self.i0[j] == self.i0[lo + k % period] + (k / period) as u32
+                    });
+                    if fits {
+                        let phases = (0..period)
+                            .map(|r| {
+                                let js = (lo + r..hi).step_by(period);
+                                Phase {
+                                    first: self.i0[lo + r] as usize,
+                                    w0: js.clone().map(|j| self.w0[j]).collect(),
+                                    w1: js.map(|j| self.w1[j]).collect(),
+                                }
+                            })
+                            .collect();
+                        return Some(Regular { lo, hi, phases });
+                    }
+                }
+            }
+        }
+        None
     }
 
     fn from_sources(n_in: usize, srcs: impl Iterator<Item = f32>) -> Self {
@@ -241,14 +353,11 @@ impl candle_core::CustomOp1 for ResizeOp {
             return Ok((candle_core::CpuStorage::F32(out), (n, c, h, w).into()));
         }
         let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
+        let reg = tw.as_ref().and_then(AxisTaps::regular);
         // One input row resampled along the columns.
         let row = |src: &[f32], dst: &mut [f32]| match &tw {
             None => dst.copy_from_slice(src),
-            Some(t) => {
-                for (j, d) in dst.iter_mut().enumerate() {
-                    *d = src[t.i0[j] as usize] * t.w0[j] + src[t.i1[j] as usize] * t.w1[j];
-                }
-            }
+            Some(t) => resample_row(t, reg.as_ref(), src, dst),
         };
         for_planes(&mut out, h * w, |p, dst| {
             let src = &xd[p * h_in * w_in..(p + 1) * h_in * w_in];
@@ -298,7 +407,7 @@ impl candle_core::CustomOp1 for ResizeOp {
             return Ok(Some(Tensor::from_vec(gx, x.shape(), x.device())?));
         }
         let (tw, th) = (self.taps(w_in, w), self.taps(h_in, h));
-        let adjoint_w = tw.as_ref().map(|t| t.adjoint(w_in));
+        let reg = tw.as_ref().and_then(AxisTaps::regular);
         for_planes(&mut gx, h_in * w_in, |p, dst| {
             let g = &gd[p * h * w..(p + 1) * h * w];
             with_scratch(h_in * w, |mid| {
@@ -319,17 +428,9 @@ impl candle_core::CustomOp1 for ResizeOp {
                 }
                 // Columns: [h_in, w] → [h_in, w_in].
                 for (mrow, drow) in mid.chunks(w).zip(dst.chunks_mut(w_in)) {
-                    match &adjoint_w {
+                    match &tw {
                         None => drow.copy_from_slice(mrow),
-                        Some((start, entries)) => {
-                            for (i, d) in drow.iter_mut().enumerate() {
-                                let mut acc = 0f32;
-                                for &(j, wt) in &entries[start[i]..start[i + 1]] {
-                                    acc += mrow[j as usize] * wt;
-                                }
-                                *d = acc;
-                            }
-                        }
+                        Some(t) => unresample_row(t, reg.as_ref(), mrow, drow),
                     }
                 }
             });
@@ -389,6 +490,43 @@ mod tests {
             let (ga, gb) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());
             let scale = crate::nn::compare::max_abs(gb).unwrap();
             let d = crate::nn::compare::max_abs_diff(ga, gb).unwrap();
+            assert!(d <= 1e-5 * scale, "{h}x{w} ac={ac}: gradient {d}");
+        }
+    }
+
+    /// Doublings and resizes by a pixel have regular taps (a period of 2 and 1), which take
+    /// the vectorized loops; they agree with the op-by-op graph in value and gradient.
+    #[test]
+    fn regular_taps_take_the_vectorized_loops_and_agree_with_the_graph() {
+        let period = |t: AxisTaps| t.regular().map(|r| (r.lo, r.hi, r.phases.len()));
+        assert_eq!(period(AxisTaps::align_corners(40, 80)), Some((1, 79, 2)));
+        assert_eq!(period(AxisTaps::half_pixel(193, 192)), Some((0, 192, 1)));
+        assert_eq!(period(AxisTaps::half_pixel(40, 41)), Some((1, 40, 1)));
+        assert_eq!(period(AxisTaps::align_corners(7, 20)), None);
+        let v: Vec<f32> = (0..2 * 3 * 6 * 40)
+            .map(|i| ((i * 37) % 23) as f32 * 0.37 - 3.0)
+            .collect();
+        let x = candle_core::Var::from_vec(v, (2, 3, 6, 40), &Device::Cpu).unwrap();
+        for &(h, w, ac) in &[
+            (12, 80, true),
+            (5, 39, false),
+            (6, 41, false),
+            (3, 20, true),
+        ] {
+            let ours = resize_bilinear(x.as_tensor(), h, w, ac).unwrap();
+            let theirs = resize_taps(x.as_tensor(), h, w, ac).unwrap();
+            let d = crate::nn::compare::max_abs_diff(&ours, &theirs).unwrap();
+            assert!(d <= 1e-6, "{h}x{w} ac={ac}: value {d}");
+            let n: usize = ours.dims().iter().product();
+            let wts: Vec<f32> = (0..n).map(|i| ((i * 13) % 7) as f32 - 2.5).collect();
+            let wts = Tensor::from_vec(wts, ours.dims(), &Device::Cpu).unwrap();
+            let grad = |y: &Tensor| {
+                let g = (y * &wts).unwrap().sum_all().unwrap().backward().unwrap();
+                g.get(&x).unwrap().clone()
+            };
+            let (ga, gb) = (grad(&ours), grad(&theirs));
+            let scale = crate::nn::compare::max_abs(&gb).unwrap();
+            let d = crate::nn::compare::max_abs_diff(&ga, &gb).unwrap();
             assert!(d <= 1e-5 * scale, "{h}x{w} ac={ac}: gradient {d}");
         }
     }
