@@ -83,10 +83,13 @@ unsafe fn rows<const S: usize, const L: usize, const R: usize>(
                         *a = _mm512_loadu_ps(row.add((kx % S) * hp * wp + kx / S));
                     }
                     let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
-                    for j in 0..L {
-                        let wj = _mm512_set1_ps(*wv.add(j));
-                        for r in 0..R {
-                            acc[r][j] = _mm512_fmadd_ps(a[r], wj, acc[r][j]);
+                    let mut wj = [_mm512_setzero_ps(); L];
+                    for (j, w) in wj.iter_mut().enumerate() {
+                        *w = _mm512_set1_ps(*wv.add(j));
+                    }
+                    for (acc, a) in acc.iter_mut().zip(&a) {
+                        for (acc, w) in acc.iter_mut().zip(&wj) {
+                            *acc = _mm512_fmadd_ps(*a, *w, *acc);
                         }
                     }
                 }
