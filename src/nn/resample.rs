@@ -454,6 +454,26 @@ mod tests {
         Tensor::from_slice(v, (1, 1, h, w), &Device::Cpu).unwrap()
     }
 
+    /// [`resize_bilinear`] of `x` against the op-by-op graph: the values within 1e-6, the
+    /// gradients of a weighted sum within 1e-5 of their largest.
+    fn assert_matches_graph(x: &candle_core::Var, h: usize, w: usize, ac: bool) {
+        let ours = resize_bilinear(x.as_tensor(), h, w, ac).unwrap();
+        let theirs = resize_taps(x.as_tensor(), h, w, ac).unwrap();
+        let d = crate::nn::compare::max_abs_diff(&ours, &theirs).unwrap();
+        assert!(d <= 1e-6, "{h}x{w} ac={ac}: value {d}");
+        let n: usize = ours.dims().iter().product();
+        let wts: Vec<f32> = (0..n).map(|i| ((i * 13) % 7) as f32 - 2.5).collect();
+        let wts = Tensor::from_vec(wts, ours.dims(), &Device::Cpu).unwrap();
+        let grad = |y: &Tensor| {
+            let g = (y * &wts).unwrap().sum_all().unwrap().backward().unwrap();
+            g.get(x).unwrap().clone()
+        };
+        let (ga, gb) = (grad(&ours), grad(&theirs));
+        let scale = crate::nn::compare::max_abs(&gb).unwrap();
+        let d = crate::nn::compare::max_abs_diff(&ga, &gb).unwrap();
+        assert!(d <= 1e-5 * scale, "{h}x{w} ac={ac}: gradient {d}");
+    }
+
     /// The fused op against the op-by-op graph: the same values, the same gradients.
     #[test]
     fn fused_op_equals_the_op_by_op_graph_in_value_and_gradient() {
@@ -468,29 +488,7 @@ mod tests {
             (11, 7, true),
             (3, 7, false),
         ] {
-            let ours = resize_bilinear(x.as_tensor(), h, w, ac).unwrap();
-            let theirs = resize_taps(x.as_tensor(), h, w, ac).unwrap();
-            let d = crate::nn::compare::max_abs_diff(&ours, &theirs).unwrap();
-            assert!(d <= 1e-6, "{h}x{w} ac={ac}: value {d}");
-            let n: usize = ours.dims().iter().product();
-            let wts: Vec<f32> = (0..n).map(|i| ((i * 13) % 7) as f32 - 2.5).collect();
-            let wts = Tensor::from_vec(wts, ours.dims(), &Device::Cpu).unwrap();
-            let ga = (&ours * &wts)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            let gb = (&theirs * &wts)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            let (ga, gb) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());
-            let scale = crate::nn::compare::max_abs(gb).unwrap();
-            let d = crate::nn::compare::max_abs_diff(ga, gb).unwrap();
-            assert!(d <= 1e-5 * scale, "{h}x{w} ac={ac}: gradient {d}");
+            assert_matches_graph(&x, h, w, ac);
         }
     }
 
@@ -513,21 +511,7 @@ mod tests {
             (6, 41, false),
             (3, 20, true),
         ] {
-            let ours = resize_bilinear(x.as_tensor(), h, w, ac).unwrap();
-            let theirs = resize_taps(x.as_tensor(), h, w, ac).unwrap();
-            let d = crate::nn::compare::max_abs_diff(&ours, &theirs).unwrap();
-            assert!(d <= 1e-6, "{h}x{w} ac={ac}: value {d}");
-            let n: usize = ours.dims().iter().product();
-            let wts: Vec<f32> = (0..n).map(|i| ((i * 13) % 7) as f32 - 2.5).collect();
-            let wts = Tensor::from_vec(wts, ours.dims(), &Device::Cpu).unwrap();
-            let grad = |y: &Tensor| {
-                let g = (y * &wts).unwrap().sum_all().unwrap().backward().unwrap();
-                g.get(&x).unwrap().clone()
-            };
-            let (ga, gb) = (grad(&ours), grad(&theirs));
-            let scale = crate::nn::compare::max_abs(&gb).unwrap();
-            let d = crate::nn::compare::max_abs_diff(&ga, &gb).unwrap();
-            assert!(d <= 1e-5 * scale, "{h}x{w} ac={ac}: gradient {d}");
+            assert_matches_graph(&x, h, w, ac);
         }
     }
 

@@ -9,32 +9,13 @@
 use super::{Epilogue, Shape, OB, XB};
 use std::arch::x86_64::*;
 
-/// The register loop of [`super::forward`] over the padded input `xp [C, S, Hp, Wp]` and the
-/// packed weights. For output row `y` and block `x0`, the reads are `xp[c, kx mod S, S·y+ky,
-/// x0 + kx/S .. +16]`, inside the row since `Wp = Wo↑16 + (k − 1)/S`.
-#[target_feature(enable = "avx512f")]
-pub unsafe fn forward<const S: usize>(
-    s: &Shape,
-    xp: &[f32],
-    packed: &[f32],
-    epilogue: Epilogue,
-    out: &mut [f32],
-) {
-    debug_assert!(s.s == S && xp.len() >= s.padded_len());
-    for b in 0..s.o.div_ceil(OB) {
-        match (s.o - b * OB).min(OB) {
-            1 => block::<S, 1>(s, xp, packed, b, epilogue, out),
-            2 => block::<S, 2>(s, xp, packed, b, epilogue, out),
-            3 => block::<S, 3>(s, xp, packed, b, epilogue, out),
-            _ => block::<S, OB>(s, xp, packed, b, epilogue, out),
-        }
-    }
-}
-
-/// [`forward`] for the `L` live output channels of block `b`: rows two at a time, the last
+/// The register loop of [`super::forward`] for the `L` live output channels of block `b`
+/// over the padded input `xp [C, S, Hp, Wp]` and the packed weights. For output row `y` and
+/// block `x0`, the reads are `xp[c, kx mod S, S·y+ky, x0 + kx/S .. +16]`, inside the row since
+/// `Wp = Wo↑16 + (k − 1)/S`: rows two at a time, the last
 /// one alone when there is an odd number.
 #[target_feature(enable = "avx512f")]
-unsafe fn block<const S: usize, const L: usize>(
+pub unsafe fn block<const S: usize, const L: usize>(
     s: &Shape,
     xp: &[f32],
     packed: &[f32],
@@ -42,6 +23,7 @@ unsafe fn block<const S: usize, const L: usize>(
     epilogue: Epilogue,
     out: &mut [f32],
 ) {
+    debug_assert!(s.s == S && xp.len() >= s.padded_len());
     let ho = s.ho();
     let mut y = 0;
     while y < ho {
@@ -123,56 +105,14 @@ unsafe fn rows<const S: usize, const L: usize, const R: usize>(
     }
 }
 
-/// `sums[j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci, y+ky, x+kx]` over the padded output
-/// gradient `gp [O, Ho, Wo↑16]` (zeros past `Wo`) and the padded input; `sums[j]` for the
-/// block's live channels `j` only.
-#[target_feature(enable = "avx512f")]
-pub unsafe fn weight_sums(
-    s: &Shape,
-    xp: &[f32],
-    gp: &[f32],
-    b: usize,
-    ci: usize,
-    ky: usize,
-    sums: &mut [[f32; 3]; OB],
-) {
-    match (s.k, s.s) {
-        (1, 1) => weight_sums_l::<1, 1>(s, xp, gp, b, ci, ky, sums),
-        (2, 1) => weight_sums_l::<2, 1>(s, xp, gp, b, ci, ky, sums),
-        (_, 1) => weight_sums_l::<3, 1>(s, xp, gp, b, ci, ky, sums),
-        (1, _) => weight_sums_l::<1, 2>(s, xp, gp, b, ci, ky, sums),
-        (2, _) => weight_sums_l::<2, 2>(s, xp, gp, b, ci, ky, sums),
-        _ => weight_sums_l::<3, 2>(s, xp, gp, b, ci, ky, sums),
-    }
-}
-
-/// [`weight_sums`] for the live output channels of block `b` only (a layer of 1–3
-/// channels, or the last block of one that is not a multiple of 4).
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn weight_sums_l<const K: usize, const S: usize>(
-    s: &Shape,
-    xp: &[f32],
-    gp: &[f32],
-    b: usize,
-    ci: usize,
-    ky: usize,
-    sums: &mut [[f32; 3]; OB],
-) {
-    match (s.o - b * OB).min(OB) {
-        1 => weight_sums_k::<K, S, 1>(s, xp, gp, b, ci, ky, sums),
-        2 => weight_sums_k::<K, S, 2>(s, xp, gp, b, ci, ky, sums),
-        3 => weight_sums_k::<K, S, 3>(s, xp, gp, b, ci, ky, sums),
-        _ => weight_sums_k::<K, S, OB>(s, xp, gp, b, ci, ky, sums),
-    }
-}
-
-/// [`weight_sums`] for kernels `K` wide at stride `S`: per 16 pixels, `K` input loads, `L`
+/// `sums[j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci, y+ky, x+kx]` for the `L` live channels `j`
+/// of block `b`, over the padded output gradient `gp [O, Ho, Wo↑16]` (zeros past `Wo`) and
+/// the padded input, for kernels `K` wide at stride `S`: per 16 pixels, `K` input loads, `L`
 /// gradient loads and `L·K` multiply-adds. Reads `xp[ci, kx mod S, S·y+ky, x0 + kx/S .. +16]`
 /// with `x0 + 16 ≤ Wo↑16` and `kx < K`, inside rows of `Wp = Wo↑16 + (K − 1)/S`.
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn weight_sums_k<const K: usize, const S: usize, const L: usize>(
+pub unsafe fn weight_sums_k<const K: usize, const S: usize, const L: usize>(
     s: &Shape,
     xp: &[f32],
     gp: &[f32],

@@ -316,15 +316,14 @@ fn forward_padded(s: &Shape, xp: &[f32], w: &Packed, epilogue: Epilogue, out: &m
     }
     let t0 = direct_clock();
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX2 and FMA are present (asserted by the callers); every read and write is in
-    // bounds by the padded sizes and the lengths asserted above (see `avx2::forward`); AVX-512F
-    // where `has_avx512` says so.
-    unsafe {
-        match (has_avx512(), s.s) {
-            (true, 1) => avx512::forward::<1>(s, xp, &w.values, epilogue, out),
-            (true, _) => avx512::forward::<2>(s, xp, &w.values, epilogue, out),
-            (false, 1) => avx2::forward::<1>(s, xp, &w.values, epilogue, out),
-            (false, _) => avx2::forward::<2>(s, xp, &w.values, epilogue, out),
+    {
+        let wide = has_avx512();
+        for b in 0..s.o.div_ceil(OB) {
+            let block = forward_loop(s.s, (s.o - b * OB).min(OB), wide);
+            // SAFETY: AVX2 and FMA are present (asserted by the callers), AVX-512F where
+            // `has_avx512` says so; every read and write is in bounds by the padded sizes and
+            // the lengths asserted above (see `avx2::block`).
+            unsafe { block(s, xp, &w.values, b, epilogue, out) }
         }
     }
     count_direct(t0, s.macs());
@@ -394,19 +393,17 @@ fn weight_grad_padded(s: &Shape, xp: &[f32], g: &[f32], gw: &mut [f32], gbuf: &m
             gbuf
         };
         for b in 0..blocks {
+            #[cfg(target_arch = "x86_64")]
+            let sums_of = weight_sums_loop(s, (s.o - b * OB).min(OB), wide);
             for ci in 0..s.c {
                 for ky in 0..s.k {
                     let mut sums = [[0f32; 3]; OB];
                     #[cfg(target_arch = "x86_64")]
-                    // SAFETY: AVX2 and FMA are present (asserted by the callers); reads stay
-                    // inside the padded copies (see `avx2::weight_sums`); AVX-512F where
-                    // `has_avx512` says so.
+                    // SAFETY: AVX2 and FMA are present (asserted by the callers), AVX-512F
+                    // where `has_avx512` says so; reads stay inside the padded copies (see
+                    // `avx2::weight_sums_k`).
                     unsafe {
-                        if wide {
-                            avx512::weight_sums(s, xp, gp, b, ci, ky, &mut sums)
-                        } else {
-                            avx2::weight_sums(s, xp, gp, b, ci, ky, &mut sums)
-                        }
+                        sums_of(s, xp, gp, b, ci, ky, &mut sums)
                     };
                     for (j, row) in sums.iter().enumerate() {
                         let o = b * OB + j;
@@ -421,6 +418,66 @@ fn weight_grad_padded(s: &Shape, xp: &[f32], g: &[f32], gw: &mut [f32], gbuf: &m
         }
     }
     count_direct(t0, s.macs());
+}
+
+/// One block's forward: [`avx2::block`] or [`avx512::block`] for one stride and number of
+/// live channels.
+#[cfg(target_arch = "x86_64")]
+type ForwardBlock = unsafe fn(&Shape, &[f32], &[f32], usize, Epilogue, &mut [f32]);
+
+/// The forward register loop at stride `stride` for a block of `live` output channels (only
+/// those are computed), from the AVX-512 set when `wide`.
+#[cfg(target_arch = "x86_64")]
+fn forward_loop(stride: usize, live: usize, wide: bool) -> ForwardBlock {
+    fn by_live<const S: usize>(live: usize, wide: bool) -> ForwardBlock {
+        match (live, wide) {
+            (1, false) => avx2::block::<S, 1>,
+            (2, false) => avx2::block::<S, 2>,
+            (3, false) => avx2::block::<S, 3>,
+            (_, false) => avx2::block::<S, OB>,
+            (1, true) => avx512::block::<S, 1>,
+            (2, true) => avx512::block::<S, 2>,
+            (3, true) => avx512::block::<S, 3>,
+            (_, true) => avx512::block::<S, OB>,
+        }
+    }
+    if stride == 1 {
+        by_live::<1>(live, wide)
+    } else {
+        by_live::<2>(live, wide)
+    }
+}
+
+/// One block's `∂w` sums: [`avx2::weight_sums_k`] or [`avx512::weight_sums_k`] for one
+/// kernel size, stride and number of live channels.
+#[cfg(target_arch = "x86_64")]
+type WeightSums = unsafe fn(&Shape, &[f32], &[f32], usize, usize, usize, &mut [[f32; 3]; OB]);
+
+/// The `∂w` register loop for kernels `s.k` wide at stride `s.s` and a block of `live`
+/// output channels (a layer of 1–3 channels, or the last block of one that is not a multiple
+/// of 4, reads only those), from the AVX-512 set when `wide`.
+#[cfg(target_arch = "x86_64")]
+fn weight_sums_loop(s: &Shape, live: usize, wide: bool) -> WeightSums {
+    fn by_live<const K: usize, const S: usize>(live: usize, wide: bool) -> WeightSums {
+        match (live, wide) {
+            (1, false) => avx2::weight_sums_k::<K, S, 1>,
+            (2, false) => avx2::weight_sums_k::<K, S, 2>,
+            (3, false) => avx2::weight_sums_k::<K, S, 3>,
+            (_, false) => avx2::weight_sums_k::<K, S, OB>,
+            (1, true) => avx512::weight_sums_k::<K, S, 1>,
+            (2, true) => avx512::weight_sums_k::<K, S, 2>,
+            (3, true) => avx512::weight_sums_k::<K, S, 3>,
+            (_, true) => avx512::weight_sums_k::<K, S, OB>,
+        }
+    }
+    match (s.k, s.s) {
+        (1, 1) => by_live::<1, 1>(live, wide),
+        (2, 1) => by_live::<2, 1>(live, wide),
+        (_, 1) => by_live::<3, 1>(live, wide),
+        (1, _) => by_live::<1, 2>(live, wide),
+        (2, _) => by_live::<2, 2>(live, wide),
+        _ => by_live::<3, 2>(live, wide),
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
