@@ -104,6 +104,22 @@ impl Conv2d {
         Ok(())
     }
 
+    /// [`Self::count`] for the channel concatenation `cat[a, b]`, which the fused ops never
+    /// build.
+    #[cfg(feature = "diagnostics")]
+    fn count_cat(&self, a: &Tensor, b: &Tensor) -> Result<()> {
+        let (o, _, k, _) = self.weight.dims4()?;
+        let (n, ca, h, w) = a.dims4()?;
+        let input = (n, ca + b.dim(1)?, h, w);
+        crate::nn::work::count_conv_on(input, o, k, self.stride, self.padding);
+        Ok(())
+    }
+
+    #[cfg(not(feature = "diagnostics"))]
+    fn count_cat(&self, _: &Tensor, _: &Tensor) -> Result<()> {
+        Ok(())
+    }
+
     fn fused_forward(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
         self.count(x)?;
         conv_op::conv2d_fused(
@@ -125,12 +141,7 @@ impl Conv2d {
             && (self.fused(a) || b.track_op())
             && b.dtype() == DType::F32
         {
-            #[cfg(feature = "diagnostics")]
-            {
-                let (n, ca, h, w) = a.dims4()?;
-                let cb = b.dim(1)?;
-                crate::nn::work::count_conv_on((n, ca + cb, h, w), self.out_channels(), 1, 1, 0);
-            }
+            self.count_cat(a, b)?;
             return super::fusion_op::relu_cat_pointwise(a, b, &self.weight);
         }
         self.forward(&Tensor::cat(&[a, b], 1)?.relu()?)
@@ -141,19 +152,7 @@ impl Conv2d {
     /// `x`'s channels only ([`conv_op::conv2d_fused_after_frozen`]).
     pub fn forward_cat(&self, skip: &Tensor, x: &Tensor) -> Result<Tensor> {
         if self.fused(x) && skip.dtype() == DType::F32 {
-            #[cfg(feature = "diagnostics")]
-            {
-                let (n, cs, h, w) = skip.dims4()?;
-                let k = self.weight.dim(D::Minus1)?;
-                let input = (n, cs + x.dim(1)?, h, w);
-                crate::nn::work::count_conv_on(
-                    input,
-                    self.out_channels(),
-                    k,
-                    self.stride,
-                    self.padding,
-                );
-            }
+            self.count_cat(skip, x)?;
             return conv_op::conv2d_fused_after_frozen(
                 skip,
                 x,

@@ -32,9 +32,13 @@ pub fn conv2d_fused(
     padding: usize,
     relu: bool,
 ) -> Result<Tensor> {
-    let op = ConvOp::new(stride, padding, relu);
+    apply(x, w, bias, ConvOp::new(stride, padding, relu))
+}
+
+/// `op` on contiguous copies (where needed) of its three inputs.
+fn apply(x: &Tensor, w: &Tensor, third: &Tensor, op: ConvOp) -> Result<Tensor> {
     x.contiguous()?
-        .apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
+        .apply_op3(&w.contiguous()?, &third.contiguous()?, op)
 }
 
 /// [`conv2d_fused`] of the channel concatenation `cat[frozen, x]` (a decoder's skip connection
@@ -54,7 +58,7 @@ pub fn conv2d_fused_after_frozen(
         frozen: if frozen.track_op() { 0 } else { frozen.dim(1)? },
         ..ConvOp::new(stride, padding, relu)
     };
-    Tensor::cat(&[frozen, x], 1)?.apply_op3(&w.contiguous()?, &bias.contiguous()?, op)
+    apply(&Tensor::cat(&[frozen, x], 1)?, w, bias, op)
 }
 
 /// `relu?(conv2d(x, w, stride, padding) + r)` for a bias-less convolution closing a residual
@@ -72,8 +76,7 @@ pub fn conv2d_fused_residual(
         residual: true,
         ..ConvOp::new(stride, padding, relu)
     };
-    x.contiguous()?
-        .apply_op3(&w.contiguous()?, &r.contiguous()?, op)
+    apply(x, w, r, op)
 }
 
 /// Images with fewer output pixels than this share matrix products
