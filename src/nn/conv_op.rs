@@ -8,7 +8,8 @@
 //! the output. Backward, per image, with the upstream gradient masked by the ReLU:
 //! `∂w += g · colsᵀ`, `∂b += Σ g`, `∂x = col2im(wᵀ · g)` (only when `x` needs it).
 //!
-//! Faster paths where they apply: the direct kernels for narrow layers ([`direct_conv`]), the
+//! Faster paths where they apply: the direct kernels for narrow layers ([`direct_conv`]; a
+//! 1×1 layer of a few channels has its whole backward in one pass of them), the
 //! stacked shifted products for stride-1 3×3 layers ([`shifted_gemm`]), and small images side
 //! by side in one product. What the forward rearranged (column matrices, padded copies, the
 //! stack) is kept for the backward's `∂w`.
@@ -255,6 +256,14 @@ impl Geometry {
                 w: self.w,
             },
         )
+    }
+
+    /// Whether the backward is [`direct_conv::pointwise_backward`]: a 1×1 layer of a few
+    /// channels over images the direct kernels take (smaller ones go side by side through
+    /// one product instead of a call per image).
+    fn pointwise(&self) -> bool {
+        self.direct().is_some()
+            && direct_conv::pointwise_applies(self.c, self.o, self.k, self.s, self.p)
     }
 
     /// A 1×1, stride-1, unpadded convolution reads the image itself as its column matrix.
@@ -504,7 +513,12 @@ impl CustomOp3 for ConvOp {
         let direct = g.direct().map(|d| (d, direct_conv::pack(&d, w)));
         let side = g.images_per_product();
         let table = g.tap_table();
-        let keep_len = keep_per_image(&direct.as_ref().map(|(d, _)| *d), g.b);
+        // The one-pass 1×1 backward reads the input itself.
+        let keep_len = if g.pointwise() {
+            0
+        } else {
+            keep_per_image(&direct.as_ref().map(|(d, _)| *d), g.b)
+        };
         // Every value is written by the kernels' copies.
         let mut kept = output_buffer(keep_len * g.b);
         let stacked = g.stacked(direct.is_some());
@@ -604,6 +618,57 @@ impl CustomOp3 for ConvOp {
         // trainable bias) is the sum of each channel's masked gradient, in the same pass.
         let want_bias = !self.residual && third.track_op();
         let mut gb = vec![0f32; if want_bias { g.o } else { 0 }];
+        let want_x = x.track_op();
+        if g.pointwise() {
+            let res_c = res.contiguous()?;
+            let (rs, rl) = res_c.storage_and_layout();
+            let relu_out = if self.relu {
+                Some(storage_f32s(&rs, rl)?)
+            } else {
+                None
+            };
+            let want_masked = self.residual && third.track_op();
+            // Every value is written by the pass (the frozen channels' ∂x cleared after it).
+            let mut gx = output_buffer(if want_x { xv.len() } else { 0 });
+            let mut masked = output_buffer(if want_masked { gv.len() } else { 0 });
+            let mut gw = vec![0f32; g.o * kk];
+            let (c0, cn, on) = (self.frozen.min(g.c), g.c * n, g.o * n);
+            for i in 0..g.b {
+                let gxi = want_x.then(|| &mut gx[i * cn..][..cn]);
+                direct_conv::pointwise_backward(
+                    g.c,
+                    g.o,
+                    direct_conv::PointwiseImage {
+                        n,
+                        x: &xv[i * cn..][..cn],
+                        w: wv,
+                        g: &gv[i * on..][..on],
+                        relu_out: relu_out.map(|y| &y[i * on..][..on]),
+                        gx: gxi,
+                        masked: want_masked.then(|| &mut masked[i * on..][..on]),
+                        gw: &mut gw,
+                        gb: &mut gb,
+                    },
+                );
+                if want_x {
+                    gx[i * cn..][..c0 * n].fill(0.0);
+                }
+            }
+            let third_grad = if !third.track_op() {
+                None
+            } else if self.residual {
+                Some(Tensor::from_vec(masked, third.shape(), third.device())?)
+            } else {
+                Some(Tensor::from_vec(gb, third.shape(), third.device())?)
+            };
+            return Ok((
+                want_x
+                    .then(|| Tensor::from_vec(gx, x.shape(), x.device()))
+                    .transpose()?,
+                Some(Tensor::from_vec(gw, w.shape(), w.device())?),
+                third_grad,
+            ));
+        }
         let masked: Option<Vec<f32>> = if self.relu {
             let res_c = res.contiguous()?;
             let (rs, rl) = res_c.storage_and_layout();
@@ -617,7 +682,6 @@ impl CustomOp3 for ConvOp {
         };
         let gy: &[f32] = masked.as_deref().unwrap_or(gv);
         let mut gw = vec![0f32; g.o * kk];
-        let want_x = x.track_op();
         // ∂x is computed for the channels c0.. only (the leading `frozen` ones need none):
         // their own geometry, and their columns of the weight matrix.
         let (c0, hw) = (self.frozen.min(g.c), g.h * g.w);
@@ -826,6 +890,12 @@ mod tests {
             (1, 2, 0, 2, 5, 3, 9, 7, true),
             (3, 1, 1, 1, 1, 2, 3, 2, false),
             (1, 1, 1, 1, 3, 2, 4, 4, true),
+            // 1×1 layers of at most 4 channels: the one-pass backward (where the CPU has
+            // AVX-512F), planes of whole 16-pixel blocks and with a tail, with and without
+            // ReLU.
+            (1, 1, 0, 2, 3, 4, 6, 16, true),
+            (1, 1, 0, 3, 1, 1, 5, 7, true),
+            (1, 1, 0, 2, 4, 2, 3, 17, false),
             // Wider than the direct kernels take: im2col + GEMM, and the plain 1×1 product.
             (3, 1, 1, 2, 3, 20, 5, 6, true),
             (1, 1, 0, 2, 4, 17, 5, 6, false),
@@ -888,6 +958,8 @@ mod tests {
             (1, 0, 2, 5, 4, 6, 7, true),
             (3, 1, 2, 3, 4, 5, 6, false),
             (1, 0, 1, 4, 4, 3, 3, false),
+            (1, 0, 2, 3, 2, 4, 20, true),
+            (1, 0, 2, 4, 4, 5, 5, false),
             (3, 1, 2, 17, 20, 16, 16, true),
         ] {
             let x = Var::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
@@ -926,6 +998,7 @@ mod tests {
             (3, 1, 1, 2, 3, 5, 20, 16, 17),
             (3, 1, 1, 30, 3, 4, 20, 4, 3),
             (1, 1, 0, 2, 2, 4, 17, 5, 6),
+            (1, 1, 0, 2, 1, 3, 4, 5, 20),
             (3, 1, 1, 2, 1, 2, 4, 5, 20),
             (3, 2, 1, 2, 2, 2, 5, 9, 36),
         ] {

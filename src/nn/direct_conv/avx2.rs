@@ -1,7 +1,7 @@
 //! The AVX2 + FMA register loops of the direct kernels: 4 output channels × 16 pixels of sums
 //! in two 8-lane registers.
 
-use super::{Epilogue, Shape, OB, XB};
+use super::{ChannelSums, Epilogue, Shape, OB, XB};
 use std::arch::x86_64::*;
 
 /// The register loop of [`super::forward`] for the `L` live output channels of block `b`
@@ -94,47 +94,58 @@ unsafe fn hsum(v: __m256) -> f32 {
     _mm_cvtss_f32(s)
 }
 
-/// `sums[j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci, y+ky, x+kx]` for the `L` live channels `j`
-/// of block `b`, over the padded output gradient `gp [O, Ho, Wo↑16]` (zeros past `Wo`) and
-/// the padded input, for kernels `K` wide at stride `S`: per 8 pixels, `K` input loads, `L`
-/// gradient loads and `L·K` multiply-adds. Reads `xp[ci, kx mod S, S·y+ky, x0 + kx/S ..
-/// +8]` with `x0 + 8 ≤ Wo↑16` and `kx < K`, inside rows of `Wp = Wo↑16 + (K − 1)/S`.
+/// `sums[c][j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci + c, y+ky, x+kx]` for the `L` live
+/// channels `j` of block `b` and the `G` input channels `ci .. ci + G`, over the padded output
+/// gradient `gp [O, Ho, Wo↑16]` (zeros past `Wo`) and the padded input, for kernels `K` wide
+/// at stride `S`: per 8 pixels, `L` gradient loads (shared by the `G` channels), `G·K` input
+/// loads and `G·L·K` multiply-adds. Each sum adds its products in the same order whatever
+/// `G`. Reads `xp[ci + c, kx mod S, S·y+ky, x0 + kx/S .. +8]` with `x0 + 8 ≤ Wo↑16` and
+/// `kx < K`, inside rows of `Wp = Wo↑16 + (K − 1)/S`.
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn weight_sums_k<const K: usize, const S: usize, const L: usize>(
+pub unsafe fn weight_sums_k<const K: usize, const S: usize, const L: usize, const G: usize>(
     s: &Shape,
     xp: &[f32],
     gp: &[f32],
     b: usize,
     ci: usize,
     ky: usize,
-    sums: &mut [[f32; 3]; OB],
+    sums: &mut ChannelSums,
 ) {
     let (hp, wp) = s.padded();
     let (ho, wb) = (s.ho(), s.wo_blocks());
     debug_assert!(
-        s.k == K && s.s == S && xp.len() >= s.padded_len() && gp.len() >= (b * OB + L) * ho * wb
+        s.k == K
+            && s.s == S
+            && ci + G <= s.c
+            && G <= sums.len()
+            && xp.len() >= s.padded_len()
+            && gp.len() >= (b * OB + L) * ho * wb
     );
-    let mut acc = [[_mm256_setzero_ps(); K]; L];
+    let mut acc = [[[_mm256_setzero_ps(); K]; L]; G];
     for y in 0..ho {
-        let xrow = xp.as_ptr().add((ci * S * hp + S * y + ky) * wp);
         let grow = gp.as_ptr().add((b * OB * ho + y) * wb);
         for x0 in (0..wb).step_by(8) {
-            let mut xs = [_mm256_setzero_ps(); K];
-            for (kx, v) in xs.iter_mut().enumerate() {
-                *v = _mm256_loadu_ps(xrow.add((kx % S) * hp * wp + x0 + kx / S));
+            let mut gv = [_mm256_setzero_ps(); L];
+            for (j, v) in gv.iter_mut().enumerate() {
+                *v = _mm256_loadu_ps(grow.add(j * ho * wb + x0));
             }
-            for (j, acc) in acc.iter_mut().enumerate() {
-                let gv = _mm256_loadu_ps(grow.add(j * ho * wb + x0));
+            for (c, acc) in acc.iter_mut().enumerate() {
+                let xrow = xp.as_ptr().add(((ci + c) * S * hp + S * y + ky) * wp);
                 for kx in 0..K {
-                    acc[kx] = _mm256_fmadd_ps(gv, xs[kx], acc[kx]);
+                    let xv = _mm256_loadu_ps(xrow.add((kx % S) * hp * wp + x0 + kx / S));
+                    for (acc, g) in acc.iter_mut().zip(&gv) {
+                        acc[kx] = _mm256_fmadd_ps(*g, xv, acc[kx]);
+                    }
                 }
             }
         }
     }
-    for (j, row) in acc.iter().enumerate() {
-        for kx in 0..K {
-            sums[j][kx] = hsum(row[kx]);
+    for (acc, sums) in acc.iter().zip(sums.iter_mut()) {
+        for (row, sums) in acc.iter().zip(sums.iter_mut()) {
+            for kx in 0..K {
+                sums[kx] = hsum(row[kx]);
+            }
         }
     }
 }

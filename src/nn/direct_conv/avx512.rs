@@ -6,7 +6,7 @@
 //! multiply-add at a time, so the forward and `∂x` give the same bits on both; `∂w`'s sums are
 //! split over 16 lanes instead of 8 before they are added up, and may differ in the last bits.
 
-use super::{Epilogue, Shape, OB, XB};
+use super::{ChannelSums, Epilogue, PointwiseImage, Shape, OB, XB};
 use std::arch::x86_64::*;
 
 /// The register loop of [`super::forward`] for the `L` live output channels of block `b`
@@ -105,47 +105,143 @@ unsafe fn rows<const S: usize, const L: usize, const R: usize>(
     }
 }
 
-/// `sums[j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci, y+ky, x+kx]` for the `L` live channels `j`
-/// of block `b`, over the padded output gradient `gp [O, Ho, Wo↑16]` (zeros past `Wo`) and
-/// the padded input, for kernels `K` wide at stride `S`: per 16 pixels, `K` input loads, `L`
-/// gradient loads and `L·K` multiply-adds. Reads `xp[ci, kx mod S, S·y+ky, x0 + kx/S .. +16]`
-/// with `x0 + 16 ≤ Wo↑16` and `kx < K`, inside rows of `Wp = Wo↑16 + (K − 1)/S`.
+/// `sums[c][j][kx] = Σ_{y,x} gp[b·OB+j, y, x] · xp[ci + c, y+ky, x+kx]` for the `L` live
+/// channels `j` of block `b` and the `G` input channels `ci .. ci + G`, over the padded output
+/// gradient `gp [O, Ho, Wo↑16]` (zeros past `Wo`) and the padded input, for kernels `K` wide
+/// at stride `S`: per 16 pixels, `L` gradient loads (shared by the `G` channels), `G·K` input
+/// loads and `G·L·K` multiply-adds. Each sum adds its products in the same order whatever
+/// `G`. Reads `xp[ci + c, kx mod S, S·y+ky, x0 + kx/S .. +16]` with `x0 + 16 ≤ Wo↑16` and
+/// `kx < K`, inside rows of `Wp = Wo↑16 + (K − 1)/S`.
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn weight_sums_k<const K: usize, const S: usize, const L: usize>(
+pub unsafe fn weight_sums_k<const K: usize, const S: usize, const L: usize, const G: usize>(
     s: &Shape,
     xp: &[f32],
     gp: &[f32],
     b: usize,
     ci: usize,
     ky: usize,
-    sums: &mut [[f32; 3]; OB],
+    sums: &mut ChannelSums,
 ) {
     let (hp, wp) = s.padded();
     let (ho, wb) = (s.ho(), s.wo_blocks());
     debug_assert!(
-        s.k == K && s.s == S && xp.len() >= s.padded_len() && gp.len() >= (b * OB + L) * ho * wb
+        s.k == K
+            && s.s == S
+            && ci + G <= s.c
+            && G <= sums.len()
+            && xp.len() >= s.padded_len()
+            && gp.len() >= (b * OB + L) * ho * wb
     );
-    let mut acc = [[_mm512_setzero_ps(); K]; L];
+    let mut acc = [[[_mm512_setzero_ps(); K]; L]; G];
     for y in 0..ho {
-        let xrow = xp.as_ptr().add((ci * S * hp + S * y + ky) * wp);
         let grow = gp.as_ptr().add((b * OB * ho + y) * wb);
         for x0 in (0..wb).step_by(XB) {
-            let mut xs = [_mm512_setzero_ps(); K];
-            for (kx, v) in xs.iter_mut().enumerate() {
-                *v = _mm512_loadu_ps(xrow.add((kx % S) * hp * wp + x0 + kx / S));
+            let mut gv = [_mm512_setzero_ps(); L];
+            for (j, v) in gv.iter_mut().enumerate() {
+                *v = _mm512_loadu_ps(grow.add(j * ho * wb + x0));
             }
-            for (j, acc) in acc.iter_mut().enumerate() {
-                let gv = _mm512_loadu_ps(grow.add(j * ho * wb + x0));
+            for (c, acc) in acc.iter_mut().enumerate() {
+                let xrow = xp.as_ptr().add(((ci + c) * S * hp + S * y + ky) * wp);
                 for kx in 0..K {
-                    acc[kx] = _mm512_fmadd_ps(gv, xs[kx], acc[kx]);
+                    let xv = _mm512_loadu_ps(xrow.add((kx % S) * hp * wp + x0 + kx / S));
+                    for (acc, g) in acc.iter_mut().zip(&gv) {
+                        acc[kx] = _mm512_fmadd_ps(*g, xv, acc[kx]);
+                    }
                 }
             }
         }
     }
-    for (j, row) in acc.iter().enumerate() {
-        for kx in 0..K {
-            sums[j][kx] = _mm512_reduce_add_ps(row[kx]);
+    for (acc, sums) in acc.iter().zip(sums.iter_mut()) {
+        for (row, sums) in acc.iter().zip(sums.iter_mut()) {
+            for kx in 0..K {
+                sums[kx] = _mm512_reduce_add_ps(row[kx]);
+            }
+        }
+    }
+}
+
+/// [`super::pointwise_backward`] for `C` input and `O` output channels, with or without the
+/// ReLU's mask (`RELU`), `∂x` (`GX`) and the masked gradient's copy (`MASKED`), each a
+/// constant so that the loop has no branch and its sums stay in registers: per 16 pixels,
+/// the `O` gradient vectors are loaded (and masked) once, then serve the `O·C` sums of `∂w`,
+/// the `O` sums of `∂b` and the `C` values of `∂x`. Each `∂x` value adds its `O` products in
+/// the order of the transposed convolution's loop.
+#[target_feature(enable = "avx512f")]
+pub unsafe fn pointwise_backward<
+    const C: usize,
+    const O: usize,
+    const RELU: bool,
+    const GX: bool,
+    const MASKED: bool,
+>(
+    p: &mut PointwiseImage,
+) {
+    let n = p.n;
+    debug_assert!(
+        p.x.len() >= C * n
+            && p.g.len() >= O * n
+            && p.w.len() >= O * C
+            && (!RELU || p.relu_out.is_some())
+            && (!GX || p.gx.is_some())
+            && (!MASKED || p.masked.is_some())
+    );
+    let mut w = [[0f32; C]; O];
+    for (o, row) in w.iter_mut().enumerate() {
+        row.copy_from_slice(&p.w[o * C..][..C]);
+    }
+    let (x, g) = (p.x.as_ptr(), p.g.as_ptr());
+    let y = p.relu_out.map_or(g, |y| y.as_ptr());
+    let gx =
+        p.gx.as_deref_mut()
+            .map_or(std::ptr::null_mut(), |v| v.as_mut_ptr());
+    let masked = p
+        .masked
+        .as_deref_mut()
+        .map_or(std::ptr::null_mut(), |v| v.as_mut_ptr());
+    let mut acc = [[_mm512_setzero_ps(); C]; O];
+    let mut bias = [_mm512_setzero_ps(); O];
+    let mut x0 = 0;
+    while x0 < n {
+        let left = n - x0;
+        let m: __mmask16 = if left >= XB { !0 } else { (1u16 << left) - 1 };
+        let mut gv = [_mm512_setzero_ps(); O];
+        for o in 0..O {
+            let mut v = _mm512_maskz_loadu_ps(m, g.add(o * n + x0));
+            if RELU {
+                let yv = _mm512_maskz_loadu_ps(m, y.add(o * n + x0));
+                let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(yv, _mm512_setzero_ps());
+                v = _mm512_maskz_mov_ps(positive, v);
+            }
+            if MASKED {
+                _mm512_mask_storeu_ps(masked.add(o * n + x0), m, v);
+            }
+            bias[o] = _mm512_add_ps(bias[o], v);
+            gv[o] = v;
+        }
+        for c in 0..C {
+            let xv = _mm512_maskz_loadu_ps(m, x.add(c * n + x0));
+            for o in 0..O {
+                acc[o][c] = _mm512_fmadd_ps(gv[o], xv, acc[o][c]);
+            }
+            if GX {
+                let mut s = _mm512_mul_ps(gv[0], _mm512_set1_ps(w[0][c]));
+                for o in 1..O {
+                    s = _mm512_fmadd_ps(gv[o], _mm512_set1_ps(w[o][c]), s);
+                }
+                _mm512_mask_storeu_ps(gx.add(c * n + x0), m, s);
+            }
+        }
+        x0 += XB;
+    }
+    for (o, acc) in acc.iter().enumerate() {
+        for (c, v) in acc.iter().enumerate() {
+            p.gw[o * C + c] += _mm512_reduce_add_ps(*v);
+        }
+    }
+    if !p.gb.is_empty() {
+        for (sum, v) in p.gb.iter_mut().zip(&bias) {
+            *sum += _mm512_reduce_add_ps(*v);
         }
     }
 }

@@ -12,7 +12,11 @@
 //! * [`input_grad`]: the same kernel on the output gradient with the transposed, flipped
 //!   weights (`∂x` of a stride-1 convolution is a convolution with padding `k−1−p`);
 //! * [`weight_grad`]: `∂w[o,c,ky,kx] += Σ_{y,x} g[o,y,x] · x[c, y+ky−p, x+kx−p]`, 4 output
-//!   channels × k shifts at a time.
+//!   channels × k shifts at a time (for a 1×1 layer, of 2 or 4 input channels at once, which
+//!   share the gradient's loads);
+//! * [`pointwise_backward`] (AVX-512F): the whole backward of a 1×1 layer of at most 4 × 4
+//!   channels in one pass (ReLU mask, `∂b`, `∂w`, `∂x`), which such a layer over a large image
+//!   needs, being bound by memory traffic.
 //!
 //! At stride 2 the padded copy is split by column parity (`[C][2][Hp][Wq]`), so that the 16
 //! inputs of a tap for 16 neighbouring outputs are again contiguous: output `x` reads padded
@@ -65,6 +69,11 @@ fn has_avx512() -> bool {
         return false;
     }
     std::is_x86_feature_detected!("avx512f")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn has_avx512() -> bool {
+    false
 }
 
 /// Sizes of one image's convolution.
@@ -361,6 +370,99 @@ pub fn weight_grad_kept(s: &Shape, x: &[f32], kept: &[f32], g: &[f32], gw: &mut 
     });
 }
 
+/// Whether [`pointwise_backward`] serves a convolution: 1×1, stride 1, unpadded, at most 4
+/// input and 4 output channels, on a CPU with AVX-512F.
+pub fn pointwise_applies(c: usize, o: usize, k: usize, stride: usize, p: usize) -> bool {
+    k == 1
+        && stride == 1
+        && p == 0
+        && (1..=MAX_POINTWISE).contains(&c)
+        && (1..=MAX_POINTWISE).contains(&o)
+        && has_avx2_fma()
+        && has_avx512()
+}
+
+/// Most input and output channels of the one-pass 1×1 backward.
+const MAX_POINTWISE: usize = 4;
+
+/// One image of a 1×1 layer's backward ([`pointwise_backward`]): its input, weights and
+/// upstream gradient, and where the gradients go.
+pub struct PointwiseImage<'a> {
+    /// Pixels of each plane.
+    pub n: usize,
+    /// The input `[C, n]`.
+    pub x: &'a [f32],
+    /// The weights `[O, C]`.
+    pub w: &'a [f32],
+    /// The gradient of the output `[O, n]`.
+    pub g: &'a [f32],
+    /// The output of the layer's ReLU `[O, n]`, where it has one: the gradient passes only
+    /// where it is positive.
+    pub relu_out: Option<&'a [f32]>,
+    /// `∂x [C, n]` (every value written), where wanted.
+    pub gx: Option<&'a mut [f32]>,
+    /// The masked gradient `[O, n]` (every value written), where wanted (a residual's).
+    pub masked: Option<&'a mut [f32]>,
+    /// `∂w [O, C]`, added to.
+    pub gw: &'a mut [f32],
+    /// `∂b [O]`, added to; empty where no bias gradient is wanted.
+    pub gb: &'a mut [f32],
+}
+
+/// The backward of a narrow 1×1 layer for one image in one pass over its pixels: the ReLU's
+/// mask, `∂b`, `∂w` and `∂x` together (as separate passes, mask, `∂w` and `∂x` read and write
+/// `5·O + 2·C` planes, which is what a layer of a few channels over a large image costs; here
+/// `2·O + 2·C`). Only where [`pointwise_applies`].
+pub fn pointwise_backward(c: usize, o: usize, mut p: PointwiseImage) {
+    let n = p.n;
+    assert!(
+        pointwise_applies(c, o, 1, 1, 0)
+            && p.x.len() == c * n
+            && p.w.len() >= o * c
+            && p.g.len() == o * n
+            && p.relu_out.is_none_or(|y| y.len() == o * n)
+            && p.gx.as_ref().is_none_or(|v| v.len() == c * n)
+            && p.masked.as_ref().is_none_or(|v| v.len() == o * n)
+            && p.gw.len() >= o * c
+            && (p.gb.is_empty() || p.gb.len() >= o),
+        "direct conv: pointwise backward sizes"
+    );
+    let t0 = direct_clock();
+    #[cfg(target_arch = "x86_64")]
+    {
+        type Run = unsafe fn(&mut PointwiseImage);
+        fn by_flags<const C: usize, const O: usize>(flags: (bool, bool, bool)) -> Run {
+            match flags {
+                (false, false, false) => avx512::pointwise_backward::<C, O, false, false, false>,
+                (false, false, true) => avx512::pointwise_backward::<C, O, false, false, true>,
+                (false, true, false) => avx512::pointwise_backward::<C, O, false, true, false>,
+                (false, true, true) => avx512::pointwise_backward::<C, O, false, true, true>,
+                (true, false, false) => avx512::pointwise_backward::<C, O, true, false, false>,
+                (true, false, true) => avx512::pointwise_backward::<C, O, true, false, true>,
+                (true, true, false) => avx512::pointwise_backward::<C, O, true, true, false>,
+                (true, true, true) => avx512::pointwise_backward::<C, O, true, true, true>,
+            }
+        }
+        fn by_o<const C: usize>(o: usize, flags: (bool, bool, bool)) -> Run {
+            match o {
+                1 => by_flags::<C, 1>(flags),
+                2 => by_flags::<C, 2>(flags),
+                3 => by_flags::<C, 3>(flags),
+                _ => by_flags::<C, 4>(flags),
+            }
+        }
+        let flags = (p.relu_out.is_some(), p.gx.is_some(), p.masked.is_some());
+        let run = match c {
+            1 => by_o::<1>(o, flags),
+            2 => by_o::<2>(o, flags),
+            3 => by_o::<3>(o, flags),
+            _ => by_o::<4>(o, flags),
+        };
+        unsafe { run(&mut p) };
+    }
+    count_direct(t0, 2 * o * c * n);
+}
+
 /// Values of the output gradient's copy [`weight_grad_padded`] needs: rows padded with zeros
 /// to whole register blocks (none when they are whole already). A block of fewer than 4
 /// channels reads only its live ones.
@@ -393,27 +495,40 @@ fn weight_grad_padded(s: &Shape, xp: &[f32], g: &[f32], gw: &mut [f32], gbuf: &m
             gbuf
         };
         for b in 0..blocks {
+            let live = (s.o - b * OB).min(OB);
+            // Groups of input channels, then one at a time for the rest.
             #[cfg(target_arch = "x86_64")]
-            let sums_of = weight_sums_loop(s, (s.o - b * OB).min(OB), wide);
-            for ci in 0..s.c {
+            let group = channel_group(s.k, wide);
+            #[cfg(not(target_arch = "x86_64"))]
+            let group = 1;
+            #[cfg(target_arch = "x86_64")]
+            let (grouped, single) = (
+                weight_sums_loop(s, live, wide, group),
+                weight_sums_loop(s, live, wide, 1),
+            );
+            let mut ci = 0;
+            while ci < s.c {
+                let n = if ci + group <= s.c { group } else { 1 };
                 for ky in 0..s.k {
-                    let mut sums = [[0f32; 3]; OB];
+                    let mut sums: ChannelSums = [[[0f32; 3]; OB]; MAX_GROUP];
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: AVX2 and FMA are present (asserted by the callers), AVX-512F
                     // where `has_avx512` says so; reads stay inside the padded copies (see
-                    // `avx2::weight_sums_k`).
+                    // `avx2::weight_sums_k`), and `ci + n ≤ C`.
                     unsafe {
+                        let sums_of = if n == group { grouped } else { single };
                         sums_of(s, xp, gp, b, ci, ky, &mut sums)
                     };
-                    for (j, row) in sums.iter().enumerate() {
-                        let o = b * OB + j;
-                        if o < s.o {
+                    for (c, sums) in sums.iter().enumerate().take(n) {
+                        for (j, row) in sums.iter().enumerate().take(live) {
+                            let o = b * OB + j;
                             for (kx, v) in row.iter().enumerate().take(s.k) {
-                                gw[((o * s.c + ci) * s.k + ky) * s.k + kx] += v;
+                                gw[((o * s.c + ci + c) * s.k + ky) * s.k + kx] += v;
                             }
                         }
                     }
                 }
+                ci += n;
             }
         }
     }
@@ -451,32 +566,60 @@ fn forward_loop(stride: usize, live: usize, wide: bool) -> ForwardBlock {
 /// One block's `∂w` sums: [`avx2::weight_sums_k`] or [`avx512::weight_sums_k`] for one
 /// kernel size, stride and number of live channels.
 #[cfg(target_arch = "x86_64")]
-type WeightSums = unsafe fn(&Shape, &[f32], &[f32], usize, usize, usize, &mut [[f32; 3]; OB]);
+type WeightSums = unsafe fn(&Shape, &[f32], &[f32], usize, usize, usize, &mut ChannelSums);
+
+/// Most input channels one `∂w` loop serves at once (sharing its gradient loads).
+const MAX_GROUP: usize = 4;
+
+/// One `∂w` loop's sums: `[input channel of the group][output channel of the block][kx]`.
+type ChannelSums = [[[f32; 3]; OB]; MAX_GROUP];
+
+/// Input channels per `∂w` loop for kernels `k` wide: for a 1×1 layer as many as keep the
+/// `G·L` sums and the `L` gradient vectors in registers (32 with AVX-512, 16 with AVX2). A
+/// wider kernel has `K` sums per channel already, and grouping its channels measured slower.
+fn channel_group(k: usize, wide: bool) -> usize {
+    match (k, wide) {
+        (1, true) => 4,
+        (1, false) => 2,
+        _ => 1,
+    }
+}
 
 /// The `∂w` register loop for kernels `s.k` wide at stride `s.s` and a block of `live`
 /// output channels (a layer of 1–3 channels, or the last block of one that is not a multiple
 /// of 4, reads only those), from the AVX-512 set when `wide`.
 #[cfg(target_arch = "x86_64")]
-fn weight_sums_loop(s: &Shape, live: usize, wide: bool) -> WeightSums {
-    fn by_live<const K: usize, const S: usize>(live: usize, wide: bool) -> WeightSums {
-        match (live, wide) {
-            (1, false) => avx2::weight_sums_k::<K, S, 1>,
-            (2, false) => avx2::weight_sums_k::<K, S, 2>,
-            (3, false) => avx2::weight_sums_k::<K, S, 3>,
-            (_, false) => avx2::weight_sums_k::<K, S, OB>,
-            (1, true) => avx512::weight_sums_k::<K, S, 1>,
-            (2, true) => avx512::weight_sums_k::<K, S, 2>,
-            (3, true) => avx512::weight_sums_k::<K, S, 3>,
-            (_, true) => avx512::weight_sums_k::<K, S, OB>,
+fn weight_sums_loop(s: &Shape, live: usize, wide: bool, group: usize) -> WeightSums {
+    fn by_group<const K: usize, const S: usize, const L: usize>(
+        wide: bool,
+        group: usize,
+    ) -> WeightSums {
+        match (wide, group) {
+            (false, 1) => avx2::weight_sums_k::<K, S, L, 1>,
+            (false, _) => avx2::weight_sums_k::<K, S, L, 2>,
+            (true, 1) => avx512::weight_sums_k::<K, S, L, 1>,
+            (true, _) => avx512::weight_sums_k::<K, S, L, 4>,
+        }
+    }
+    fn by_live<const K: usize, const S: usize>(
+        live: usize,
+        wide: bool,
+        group: usize,
+    ) -> WeightSums {
+        match live {
+            1 => by_group::<K, S, 1>(wide, group),
+            2 => by_group::<K, S, 2>(wide, group),
+            3 => by_group::<K, S, 3>(wide, group),
+            _ => by_group::<K, S, OB>(wide, group),
         }
     }
     match (s.k, s.s) {
-        (1, 1) => by_live::<1, 1>(live, wide),
-        (2, 1) => by_live::<2, 1>(live, wide),
-        (_, 1) => by_live::<3, 1>(live, wide),
-        (1, _) => by_live::<1, 2>(live, wide),
-        (2, _) => by_live::<2, 2>(live, wide),
-        _ => by_live::<3, 2>(live, wide),
+        (1, 1) => by_live::<1, 1>(live, wide, group),
+        (2, 1) => by_live::<2, 1>(live, wide, group),
+        (_, 1) => by_live::<3, 1>(live, wide, group),
+        (1, _) => by_live::<1, 2>(live, wide, group),
+        (2, _) => by_live::<2, 2>(live, wide, group),
+        _ => by_live::<3, 2>(live, wide, group),
     }
 }
 
@@ -563,6 +706,9 @@ mod tests {
         // Whole-block gradient rows (no copy) with a block of 1 or 3 live channels.
         (2, 4, 32, 3, 3, 1, 1),
         (1, 6, 16, 1, 1, 0, 1),
+        // 1×1 ∂w over groups of input channels and the rest one at a time.
+        (7, 3, 20, 6, 1, 0, 1),
+        (5, 6, 36, 3, 1, 0, 2),
         // Stride 2: odd and even sizes, output rows of one block and a part.
         (3, 9, 40, 4, 3, 1, 2),
         (8, 12, 37, 8, 3, 1, 2),
