@@ -2,7 +2,8 @@
 //! continues with the same moments. With `weight_decay = 0` it is the original's Adam.
 
 use candle_core::backprop::GradStore;
-use candle_core::{Result, Tensor, Var};
+use candle_core::{CpuStorage, InplaceOp2, Layout, Result, Tensor, Var};
+use std::cell::RefCell;
 use std::collections::HashMap;
 
 /// Hyper-parameters.
@@ -88,43 +89,44 @@ impl AdamW {
     pub fn step_sum(&mut self, stores: &[&GradStore]) -> Result<()> {
         self.t += 1;
         let p = self.params;
-        let bc1 = (1.0 - p.beta1.powi(self.t as i32)) as f32;
-        let bc2 = (1.0 - p.beta2.powi(self.t as i32)) as f32;
-        let (b1, b2) = (p.beta1 as f32, p.beta2 as f32);
-        let (c1, c2) = ((1.0 - p.beta1) as f32, (1.0 - p.beta2) as f32);
-        let (lr, eps) = (p.lr as f32, p.eps as f32);
-        let decay = (1.0 - p.lr * p.weight_decay) as f32;
+        let k = Coefficients {
+            bc1: (1.0 - p.beta1.powi(self.t as i32)) as f32,
+            bc2: (1.0 - p.beta2.powi(self.t as i32)) as f32,
+            b1: p.beta1 as f32,
+            b2: p.beta2 as f32,
+            c1: (1.0 - p.beta1) as f32,
+            c2: (1.0 - p.beta2) as f32,
+            lr: p.lr as f32,
+            eps: p.eps as f32,
+            decay: (1.0 - p.lr * p.weight_decay) as f32,
+        };
         for s in &mut self.slots {
             let mut parts = stores.iter().filter_map(|g| g.get(s.var.as_tensor()));
             let Some(first) = parts.next() else {
                 continue;
             };
-            let mut g = first.flatten_all()?.to_vec1::<f32>()?;
+            // The shards' gradients summed (one shard: the gradient itself, not a copy).
+            let mut g = first.clone();
             for part in parts {
-                let part = part.flatten_all()?.to_vec1::<f32>()?;
-                if part.len() != g.len() {
+                if part.dims() != g.dims() {
                     candle_core::bail!("gradients of `{}` disagree in size", s.name);
                 }
-                g.iter_mut().zip(&part).for_each(|(a, b)| *a += b);
+                g = (g + part)?;
             }
-            let mut theta = s.var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
-            if g.len() != theta.len() {
+            if g.elem_count() != s.m.len() {
                 candle_core::bail!(
                     "gradient of `{}` has {} values for {}",
                     s.name,
-                    g.len(),
-                    theta.len()
+                    g.elem_count(),
+                    s.m.len()
                 );
             }
-            for (((x, m), v), g) in theta.iter_mut().zip(&mut s.m).zip(&mut s.v).zip(&g) {
-                *m = *m * b1 + *g * c1;
-                *v = *v * b2 + (*g * *g) * c2;
-                let update = (*m / bc1) / ((*v / bc2).sqrt() + eps);
-                *x = *x * decay - update * lr;
-            }
-            let shape = s.var.as_tensor().shape().clone();
-            s.var
-                .set(&Tensor::from_vec(theta, shape, s.var.as_tensor().device())?)?;
+            let update = Update {
+                m: RefCell::new(&mut s.m),
+                v: RefCell::new(&mut s.v),
+                k,
+            };
+            s.var.as_tensor().inplace_op2(&g.contiguous()?, &update)?;
         }
         Ok(())
     }
@@ -168,6 +170,66 @@ impl AdamW {
             }
         }
         self.t = t;
+        Ok(())
+    }
+}
+
+/// The scalars of one step's update.
+#[derive(Debug, Clone, Copy)]
+struct Coefficients {
+    /// Bias corrections `1 − β₁ᵗ`, `1 − β₂ᵗ`.
+    bc1: f32,
+    bc2: f32,
+    b1: f32,
+    b2: f32,
+    /// `1 − β₁`, `1 − β₂`.
+    c1: f32,
+    c2: f32,
+    lr: f32,
+    eps: f32,
+    /// `1 − lr · weight_decay`.
+    decay: f32,
+}
+
+/// One variable's update, in its own storage (no copy of the parameters or the gradient):
+/// the moments from the gradient, then `θ ← θ·decay − lr · m̂ / (√v̂ + ε)`.
+struct Update<'a> {
+    m: RefCell<&'a mut Vec<f32>>,
+    v: RefCell<&'a mut Vec<f32>>,
+    k: Coefficients,
+}
+
+impl InplaceOp2 for Update<'_> {
+    fn name(&self) -> &'static str {
+        "cliport-adamw"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<()> {
+        let (CpuStorage::F32(theta), CpuStorage::F32(g)) = (s1, s2) else {
+            candle_core::bail!("adamw: parameters and gradients must be f32");
+        };
+        let (Some((t0, t1)), Some((g0, g1))) = (l1.contiguous_offsets(), l2.contiguous_offsets())
+        else {
+            candle_core::bail!("adamw: parameters and gradients must be contiguous");
+        };
+        let (theta, g) = (&mut theta[t0..t1], &g[g0..g1]);
+        let (mut m, mut v) = (self.m.borrow_mut(), self.v.borrow_mut());
+        if g.len() != theta.len() || m.len() != theta.len() || v.len() != theta.len() {
+            candle_core::bail!("adamw: {} gradient values for {}", g.len(), theta.len());
+        }
+        let k = self.k;
+        for (((x, m), v), g) in theta.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+            *m = *m * k.b1 + *g * k.c1;
+            *v = *v * k.b2 + (*g * *g) * k.c2;
+            let update = (*m / k.bc1) / ((*v / k.bc2).sqrt() + k.eps);
+            *x = *x * k.decay - update * k.lr;
+        }
         Ok(())
     }
 }
