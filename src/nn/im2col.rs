@@ -6,12 +6,17 @@
 //! - [`conv2d_pointwise`]: a plain 1×1 convolution as matrix products, the batch folded into
 //!   the columns when its images are small.
 //!
+//! Narrow layers (the small presets' CLIP and streams: a few channels over a large image) go
+//! to the direct kernels of [`super::direct_conv`] instead, which read a padded copy of each
+//! image rather than a `C·k²`-times larger column matrix.
+//!
 //! Column matrices and partial products live in per-thread scratch memory
 //! ([`super::scratch`]), so a call allocates its output only.
 
 use super::cpu_data::with_f32s;
+use super::direct_conv;
 use super::gemm::{sgemm, Mat};
-use super::scratch::with_scratch;
+use super::scratch::{output_buffer, with_scratch};
 use crate::threads::kernel_threads;
 use candle_core::{DType, Device, Result, Tensor};
 use rayon::prelude::*;
@@ -31,6 +36,58 @@ fn bias_values(bias: Option<&Tensor>, o: usize) -> Result<Option<Vec<f32>>> {
         candle_core::bail!("conv: bias has {} values for {o} channels", v.len());
     }
     Ok(Some(v))
+}
+
+/// The convolution by the direct kernels, where they serve it ([`direct_conv::applies`]) and
+/// the images can share the threads (one thread, or one image per thread): `None` elsewhere.
+#[allow(clippy::too_many_arguments)]
+fn conv2d_direct(
+    x: &Tensor,
+    w_mat: &Tensor,
+    bias: Option<&[f32]>,
+    (b, c, h, w): (usize, usize, usize, usize),
+    o: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+) -> Option<Result<Tensor>> {
+    let threads = kernel_threads();
+    if !direct_conv::applies(c, o, k, s, p, w) || (threads > 1 && b < threads) {
+        return None;
+    }
+    let d = direct_conv::Shape {
+        c,
+        h,
+        w,
+        o,
+        k,
+        p,
+        s,
+    };
+    let n_out = o * d.ho() * d.wo();
+    let zeros = vec![0f32; o];
+    let epilogue = direct_conv::Epilogue::Bias(bias.unwrap_or(&zeros), false);
+    // Every value is written by the kernel.
+    let mut out = output_buffer(b * n_out);
+    let done = with_f32s(x, |xd| {
+        with_f32s(w_mat, |wd| {
+            let packed = direct_conv::pack(&d, wd);
+            let run = |(img, y): (&[f32], &mut [f32])| {
+                direct_conv::forward(&d, img, &packed, epilogue, y)
+            };
+            if threads > 1 {
+                xd.par_chunks(c * h * w)
+                    .zip(out.par_chunks_mut(n_out))
+                    .for_each(run);
+            } else {
+                xd.chunks(c * h * w)
+                    .zip(out.chunks_mut(n_out))
+                    .for_each(run);
+            }
+            Ok(())
+        })
+    });
+    Some(done.and_then(|()| Tensor::from_vec(out, (b, o, d.ho(), d.wo()), &Device::Cpu)))
 }
 
 /// Copies `src` into `dst`, adding `b`.
@@ -63,6 +120,9 @@ pub fn conv2d_im2col(
         );
     }
     let bias = bias_values(bias, o)?;
+    if let Some(y) = conv2d_direct(&x, &w_mat, bias.as_deref(), (b, c, h, w), o, k, s, p) {
+        return y;
+    }
     let ho = (h + 2 * p - k) / s + 1;
     let wo = (w + 2 * p - k) / s + 1;
     let vrows = b * ho; // virtual rows: (image, output row)
@@ -158,6 +218,9 @@ pub fn conv2d_pointwise(x: &Tensor, w_mat: &Tensor, bias: Option<&Tensor>) -> Re
         candle_core::bail!("conv: a 1×1 weight for {ci} channels given {c}");
     }
     let bias = bias_values(bias, o)?;
+    if let Some(y) = conv2d_direct(&x, &w_mat, bias.as_deref(), (b, c, h, w), o, 1, 1, 0) {
+        return y;
+    }
     let n = h * w;
     let mut out = vec![0f32; b * o * n];
     let threads = kernel_threads();
@@ -217,5 +280,52 @@ mod tests {
             y.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
             (0..12).map(|v| v as f32).collect::<Vec<_>>()
         );
+    }
+
+    /// Both convolutions against candle's `conv2d` (+ bias): narrow layers over rows of 16 or
+    /// more (the direct kernels), wide ones and small images (im2col or the 1×1 products),
+    /// with and without a bias, one image and several.
+    #[test]
+    fn both_paths_equal_candle() {
+        use crate::nn::compare::formula_values as values_of;
+        let dev = Device::Cpu;
+        for &(b, c, h, w, o, k, s, p, with_bias) in &[
+            (3, 4, 9, 20, 5, 3, 1, 1, true),
+            (2, 3, 11, 40, 8, 3, 2, 1, false),
+            (1, 2, 5, 17, 3, 3, 1, 1, true),
+            (2, 4, 6, 16, 4, 1, 1, 0, true),
+            (2, 5, 4, 33, 3, 1, 2, 0, false),
+            (2, 20, 6, 18, 24, 3, 1, 1, true),
+            (2, 3, 5, 6, 4, 3, 1, 1, true),
+            (3, 6, 4, 5, 7, 1, 1, 0, false),
+        ] {
+            let x = Tensor::from_vec(values_of(&[b, c, h, w], 1), (b, c, h, w), &dev).unwrap();
+            let wt = Tensor::from_vec(values_of(&[o, c, k, k], 2), (o, c, k, k), &dev).unwrap();
+            let bias = Tensor::from_vec(values_of(&[o], 3), o, &dev).unwrap();
+            let bias = with_bias.then_some(&bias);
+            let wm = wt.reshape((o, c * k * k)).unwrap();
+            let ours = if k == 1 && s == 1 {
+                conv2d_pointwise(&x, &wm, bias).unwrap()
+            } else {
+                conv2d_im2col(&x, &wm, bias, k, s, p).unwrap()
+            };
+            let mut theirs = x.conv2d(&wt, p, s, 1, 1).unwrap();
+            if let Some(bias) = bias {
+                theirs = theirs
+                    .broadcast_add(&bias.reshape((1, o, 1, 1)).unwrap())
+                    .unwrap();
+            }
+            assert_eq!(
+                ours.dims(),
+                theirs.dims(),
+                "b{b} c{c} {h}x{w} o{o} k{k} s{s}"
+            );
+            let d = crate::nn::compare::max_abs_diff(&ours, &theirs).unwrap();
+            let scale = crate::nn::compare::max_abs(&theirs).unwrap().max(1e-3);
+            assert!(
+                d <= 1e-5 * scale,
+                "b{b} c{c} {h}x{w} o{o} k{k} s{s}: {d} against {scale}"
+            );
+        }
     }
 }
