@@ -693,10 +693,19 @@ impl CustomOp3 for ConvOp {
             row_stride: kk,
             col_stride: 1,
         };
-        // The direct kernels give ∂w, and ∂x at stride 1 (a convolution of the gradient).
+        // The direct kernels give ∂w, and ∂x at stride 1 (a convolution of the gradient) and
+        // at stride 2 (3×3, padding 1, with AVX-512F: each pixel gathers its parity's taps).
         let direct = g.direct().map(|d| {
-            let dx = want_x && d.s == 1;
-            (d, dx.then(|| direct_conv::pack_for_input_grad(&d, wv)))
+            let packed = if !want_x {
+                None
+            } else if d.s == 1 {
+                Some(direct_conv::pack_for_input_grad(&d, wv))
+            } else if direct_conv::input_grad_stride2_applies(&d) {
+                Some(direct_conv::pack_for_input_grad_stride2(&d, wv))
+            } else {
+                None
+            };
+            (d, packed)
         });
         let direct_dx = direct.as_ref().is_some_and(|(_, p)| p.is_some());
         let keep_len = keep_per_image(&direct.as_ref().map(|(d, _)| *d), g.b);
@@ -795,10 +804,14 @@ impl CustomOp3 for ConvOp {
                 if let Some(packed) = packed {
                     // Every channel (the kernel's blocks), then the frozen ones cleared.
                     let gxi = &mut gx[i * chw..][..chw];
-                    direct_conv::input_grad(d, gyi, packed, gxi);
+                    if d.s == 1 {
+                        direct_conv::input_grad(d, gyi, packed, gxi);
+                    } else {
+                        direct_conv::input_grad_stride2(d, gyi, packed, gxi);
+                    }
                     gxi[..c0 * hw].fill(0.0);
                 } else if want_x {
-                    // Stride 2: no im2col needed.
+                    // Stride 2 where the direct kernel does not serve: no im2col needed.
                     with_scratch(kk * n, |cols| {
                         let gmat = Mat::rows(gyi, g.o, n);
                         let gxi = &mut gx[i * chw + c0 * hw..][..gsub.c * hw];

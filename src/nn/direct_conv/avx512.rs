@@ -245,3 +245,73 @@ pub unsafe fn pointwise_backward<
         }
     }
 }
+
+/// [`super::input_grad_stride2`] for the `L` live input channels of block `b`: output row
+/// `iy` and 16 even columns `2u` with their 16 odd neighbours `2u + 1` at a time. An even row
+/// takes tap row 1 of gradient row `iy/2`, an odd one tap row 0 of row `(iy+1)/2` and tap row
+/// 2 of row `(iy−1)/2`; an even column takes tap column 1 at gradient column `u`, an odd one
+/// tap column 0 at `u + 1` and tap column 2 at `u`. `gp [O, Ho+1, Wr]` is the gradient with a
+/// zero row below and zeros past `Wo` (`Wr ≥ U↑16 + 1`, `U = ⌈W/2⌉`); the two sums are
+/// interleaved into the row of `gx [C, H, W]` as they are stored.
+#[target_feature(enable = "avx512f")]
+pub unsafe fn input_grad_stride2<const L: usize>(
+    s: &Shape,
+    gp: &[f32],
+    (rows, wr): (usize, usize),
+    packed: &[f32],
+    b: usize,
+    gx: &mut [f32],
+) {
+    let (h, w) = (s.h, s.w);
+    let u_count = w.div_ceil(2);
+    debug_assert!(
+        s.s == 2
+            && s.k == 3
+            && s.p == 1
+            && gp.len() >= s.o * rows * wr
+            && wr > u_count.div_ceil(XB) * XB
+            && gx.len() >= (b * OB + L) * h * w
+    );
+    let wblock = packed.as_ptr().add(b * s.o * 9 * OB);
+    // Lanes 2k ← even sum k, 2k + 1 ← odd sum k: the first 8 pairs, then the last 8.
+    let first = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+    let last = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
+    for iy in 0..h {
+        let v = iy / 2;
+        let taps: &[(usize, usize)] = if iy % 2 == 0 {
+            &[(v, 1)]
+        } else {
+            &[(v + 1, 0), (v, 2)]
+        };
+        for u0 in (0..u_count).step_by(XB) {
+            let mut even = [_mm512_setzero_ps(); L];
+            let mut odd = [_mm512_setzero_ps(); L];
+            for o in 0..s.o {
+                for &(y, ky) in taps {
+                    let row = gp.as_ptr().add((o * rows + y) * wr + u0);
+                    let (at, next) = (_mm512_loadu_ps(row), _mm512_loadu_ps(row.add(1)));
+                    let wv = wblock.add((o * 9 + ky * 3) * OB);
+                    for j in 0..L {
+                        even[j] = _mm512_fmadd_ps(at, _mm512_set1_ps(*wv.add(OB + j)), even[j]);
+                        odd[j] = _mm512_fmadd_ps(next, _mm512_set1_ps(*wv.add(j)), odd[j]);
+                        odd[j] = _mm512_fmadd_ps(at, _mm512_set1_ps(*wv.add(2 * OB + j)), odd[j]);
+                    }
+                }
+            }
+            let x0 = 2 * u0;
+            for j in 0..L {
+                let row = gx.as_mut_ptr().add(((b * OB + j) * h + iy) * w);
+                for (half, idx) in [first, last].into_iter().enumerate() {
+                    let at = x0 + half * XB;
+                    if at >= w {
+                        break;
+                    }
+                    let n = (w - at).min(XB);
+                    let mask: __mmask16 = if n == XB { !0 } else { (1u16 << n) - 1 };
+                    let v = _mm512_permutex2var_ps(even[j], idx, odd[j]);
+                    _mm512_mask_storeu_ps(row.add(at), mask, v);
+                }
+            }
+        }
+    }
+}

@@ -370,6 +370,73 @@ pub fn weight_grad_kept(s: &Shape, x: &[f32], kept: &[f32], g: &[f32], gw: &mut 
     });
 }
 
+/// Whether [`input_grad_stride2`] serves a convolution: 3×3, stride 2, padding 1, on a CPU
+/// with AVX-512F (elsewhere `∂x` of a stride-2 layer stays with the caller's GEMM).
+pub fn input_grad_stride2_applies(s: &Shape) -> bool {
+    s.s == 2 && s.k == 3 && s.p == 1 && has_avx2_fma() && has_avx512()
+}
+
+/// `w [O, C, 3, 3]` regrouped for [`input_grad_stride2`] as blocks of `OB` input channels:
+/// `[C/OB↑][O][3][3][OB]` (zeros for the missing channels of the last block).
+pub fn pack_for_input_grad_stride2(s: &Shape, w: &[f32]) -> Packed {
+    assert!(w.len() >= s.o * s.c * 9, "direct conv: weights too short");
+    let mut out = vec![0f32; s.c.div_ceil(OB) * s.o * 9 * OB];
+    for o in 0..s.o {
+        for ci in 0..s.c {
+            for t in 0..9 {
+                out[((ci / OB * s.o + o) * 9 + t) * OB + ci % OB] = w[(o * s.c + ci) * 9 + t];
+            }
+        }
+    }
+    Packed {
+        values: out,
+        dims: (s.o, s.c, 3),
+    }
+}
+
+/// `gx [C, H, W] = ∂/∂x` of [`forward`] at stride 2 (3×3, padding 1) for the output gradient
+/// `g [O, Ho, Wo]` (every value of `gx` written), with `w` from
+/// [`pack_for_input_grad_stride2`]: each input pixel gathers the 1, 2 or 4 taps of its row
+/// and column parity, so no product of a zero is computed. Only where
+/// [`input_grad_stride2_applies`].
+pub fn input_grad_stride2(s: &Shape, g: &[f32], w: &Packed, gx: &mut [f32]) {
+    let (ho, wo) = (s.ho(), s.wo());
+    assert!(
+        input_grad_stride2_applies(s)
+            && w.dims == (s.o, s.c, 3)
+            && g.len() >= s.o * ho * wo
+            && gx.len() >= s.c * s.h * s.w,
+        "direct conv: stride-2 ∂x sizes"
+    );
+    // The gradient's rows with a zero row below and zeros past Wo, for reads of 17 columns.
+    let (rows, wr) = (ho + 1, s.w.div_ceil(2).div_ceil(XB) * XB + 1);
+    let t0 = direct_clock();
+    with_scratch(s.o * rows * wr, |gp| {
+        for (r, row) in gp.chunks_exact_mut(wr).enumerate() {
+            let (o, y) = (r / rows, r % rows);
+            if y < ho {
+                row[..wo].copy_from_slice(&g[(o * ho + y) * wo..][..wo]);
+                row[wo..].fill(0.0);
+            } else {
+                row.fill(0.0);
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        for b in 0..s.c.div_ceil(OB) {
+            let run = match (s.c - b * OB).min(OB) {
+                1 => avx512::input_grad_stride2::<1>,
+                2 => avx512::input_grad_stride2::<2>,
+                3 => avx512::input_grad_stride2::<3>,
+                _ => avx512::input_grad_stride2::<OB>,
+            };
+            // SAFETY: AVX-512F is present (asserted above); the reads stay inside `gp`'s
+            // rows (`Wr > ⌈W/2⌉↑16`) and the stores inside `gx`'s rows (masked at `W`).
+            unsafe { run(s, gp, (rows, wr), &w.values, b, gx) };
+        }
+    });
+    count_direct(t0, s.macs());
+}
+
 /// Whether [`pointwise_backward`] serves a convolution: 1×1, stride 1, unpadded, at most 4
 /// input and 4 output channels, on a CPU with AVX-512F.
 pub fn pointwise_applies(c: usize, o: usize, k: usize, stride: usize, p: usize) -> bool {
@@ -774,6 +841,11 @@ mod tests {
                 input_grad(&s, &g, &pack_for_input_grad(&s, &wt), &mut gx);
                 let d = max_rel(&gx, &gx_ref);
                 assert!(d < 1e-5, "{case}: ∂x {d}");
+            } else if input_grad_stride2_applies(&s) {
+                let mut gx = vec![f32::NAN; x.len()];
+                input_grad_stride2(&s, &g, &pack_for_input_grad_stride2(&s, &wt), &mut gx);
+                let d = max_rel(&gx, &gx_ref);
+                assert!(d < 1e-5, "{case}: stride-2 ∂x {d}");
             }
             // weight_grad accumulates: start from 1 everywhere.
             let mut gw = vec![1f32; wt.len()];
