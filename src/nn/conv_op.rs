@@ -620,54 +620,7 @@ impl CustomOp3 for ConvOp {
         let mut gb = vec![0f32; if want_bias { g.o } else { 0 }];
         let want_x = x.track_op();
         if g.pointwise() {
-            let res_c = res.contiguous()?;
-            let (rs, rl) = res_c.storage_and_layout();
-            let relu_out = if self.relu {
-                Some(storage_f32s(&rs, rl)?)
-            } else {
-                None
-            };
-            let want_masked = self.residual && third.track_op();
-            // Every value is written by the pass (the frozen channels' ∂x cleared after it).
-            let mut gx = output_buffer(if want_x { xv.len() } else { 0 });
-            let mut masked = output_buffer(if want_masked { gv.len() } else { 0 });
-            let mut gw = vec![0f32; g.o * kk];
-            let (c0, cn, on) = (self.frozen.min(g.c), g.c * n, g.o * n);
-            for i in 0..g.b {
-                let gxi = want_x.then(|| &mut gx[i * cn..][..cn]);
-                direct_conv::pointwise_backward(
-                    g.c,
-                    g.o,
-                    direct_conv::PointwiseImage {
-                        n,
-                        x: &xv[i * cn..][..cn],
-                        w: wv,
-                        g: &gv[i * on..][..on],
-                        relu_out: relu_out.map(|y| &y[i * on..][..on]),
-                        gx: gxi,
-                        masked: want_masked.then(|| &mut masked[i * on..][..on]),
-                        gw: &mut gw,
-                        gb: &mut gb,
-                    },
-                );
-                if want_x {
-                    gx[i * cn..][..c0 * n].fill(0.0);
-                }
-            }
-            let third_grad = if !third.track_op() {
-                None
-            } else if self.residual {
-                Some(Tensor::from_vec(masked, third.shape(), third.device())?)
-            } else {
-                Some(Tensor::from_vec(gb, third.shape(), third.device())?)
-            };
-            return Ok((
-                want_x
-                    .then(|| Tensor::from_vec(gx, x.shape(), x.device()))
-                    .transpose()?,
-                Some(Tensor::from_vec(gw, w.shape(), w.device())?),
-                third_grad,
-            ));
+            return self.pointwise_bwd(&g, (x, xv), (w, wv), third, res, gv, gb);
         }
         let masked: Option<Vec<f32>> = if self.relu {
             let res_c = res.contiguous()?;
@@ -875,6 +828,71 @@ impl CustomOp3 for ConvOp {
                 // `want_bias`: the sums above.
                 Some(Tensor::from_vec(gb, third.shape(), third.device())?)
             },
+        ))
+    }
+}
+
+impl ConvOp {
+    /// The backward of a narrow 1×1 layer ([`Geometry::pointwise`]): one pass per image of
+    /// [`direct_conv::pointwise_backward`] (mask, `∂b` into `gb`, `∂w`, `∂x`).
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    fn pointwise_bwd(
+        &self,
+        g: &Geometry,
+        (x, xv): (&Tensor, &[f32]),
+        (w, wv): (&Tensor, &[f32]),
+        third: &Tensor,
+        res: &Tensor,
+        gv: &[f32],
+        mut gb: Vec<f32>,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (n, want_x) = (g.npix(), x.track_op());
+        let res_c = res.contiguous()?;
+        let (rs, rl) = res_c.storage_and_layout();
+        let relu_out = if self.relu {
+            Some(storage_f32s(&rs, rl)?)
+        } else {
+            None
+        };
+        let want_masked = self.residual && third.track_op();
+        // Every value is written by the pass (the frozen channels' ∂x cleared after it).
+        let mut gx = output_buffer(if want_x { xv.len() } else { 0 });
+        let mut masked = output_buffer(if want_masked { gv.len() } else { 0 });
+        let mut gw = vec![0f32; g.o * g.kk()];
+        let (c0, cn, on) = (self.frozen.min(g.c), g.c * n, g.o * n);
+        for i in 0..g.b {
+            direct_conv::pointwise_backward(
+                g.c,
+                g.o,
+                direct_conv::PointwiseImage {
+                    n,
+                    x: &xv[i * cn..][..cn],
+                    w: wv,
+                    g: &gv[i * on..][..on],
+                    relu_out: relu_out.map(|y| &y[i * on..][..on]),
+                    gx: want_x.then(|| &mut gx[i * cn..][..cn]),
+                    masked: want_masked.then(|| &mut masked[i * on..][..on]),
+                    gw: &mut gw,
+                    gb: &mut gb,
+                },
+            );
+            if want_x {
+                gx[i * cn..][..c0 * n].fill(0.0);
+            }
+        }
+        let third_grad = if !third.track_op() {
+            None
+        } else if self.residual {
+            Some(Tensor::from_vec(masked, third.shape(), third.device())?)
+        } else {
+            Some(Tensor::from_vec(gb, third.shape(), third.device())?)
+        };
+        Ok((
+            want_x
+                .then(|| Tensor::from_vec(gx, x.shape(), x.device()))
+                .transpose()?,
+            Some(Tensor::from_vec(gw, w.shape(), w.device())?),
+            third_grad,
         ))
     }
 }
