@@ -65,8 +65,9 @@ fn conv2d_direct(
         s,
     };
     let n_out = o * d.ho() * d.wo();
-    let zeros = vec![0f32; o];
-    let epilogue = direct_conv::Epilogue::Bias(bias.unwrap_or(&zeros), false);
+    let epilogue = bias.map_or(direct_conv::Epilogue::None, |b| {
+        direct_conv::Epilogue::Bias(b, false)
+    });
     // Every value is written by the kernel.
     let mut out = output_buffer(b * n_out);
     let done = with_f32s(x, |xd| {

@@ -251,20 +251,27 @@ pub fn pack(s: &Shape, w: &[f32]) -> Packed {
     }
 }
 
-/// `w [O, C, k, k]` packed for [`input_grad`] of a convolution of shape `s`: transposed and
-/// flipped, `wᵗ[c, o, ky, kx] = w[o, c, k−1−ky, k−1−kx]`, for the transposed convolution.
-pub fn pack_for_input_grad(s: &Shape, w: &[f32]) -> Packed {
+/// `w [O, C, k, k]` as `wᵗ [C, O, k, k]`, each kernel flipped (`wᵗ[c, o, ky, kx] =
+/// w[o, c, k−1−ky, k−1−kx]`) when `flip`.
+fn transposed_weights(s: &Shape, w: &[f32], flip: bool) -> Vec<f32> {
     let kk = s.k * s.k;
     assert!(w.len() >= s.o * s.c * kk, "direct conv: weights too short");
     let mut wt = vec![0f32; s.o * s.c * kk];
     for o in 0..s.o {
         for ci in 0..s.c {
             for tap in 0..kk {
-                wt[(ci * s.o + o) * kk + (kk - 1 - tap)] = w[(o * s.c + ci) * kk + tap];
+                let to = if flip { kk - 1 - tap } else { tap };
+                wt[(ci * s.o + o) * kk + to] = w[(o * s.c + ci) * kk + tap];
             }
         }
     }
-    pack(&s.transposed(), &wt)
+    wt
+}
+
+/// `w [O, C, k, k]` packed for [`input_grad`] of a convolution of shape `s`: transposed and
+/// flipped, `wᵗ[c, o, ky, kx] = w[o, c, k−1−ky, k−1−kx]`, for the transposed convolution.
+pub fn pack_for_input_grad(s: &Shape, w: &[f32]) -> Packed {
+    pack(&s.transposed(), &transposed_weights(s, w, true))
 }
 
 /// What the forward adds to each sum before storing it: `relu?(sum + bias[o])` or
@@ -377,20 +384,17 @@ pub fn input_grad_stride2_applies(s: &Shape) -> bool {
 }
 
 /// `w [O, C, 3, 3]` regrouped for [`input_grad_stride2`] as blocks of `OB` input channels:
-/// `[C/OB↑][O][3][3][OB]` (zeros for the missing channels of the last block).
+/// `[C/OB↑][O][3][3][OB]` (zeros for the missing channels of the last block), i.e. the
+/// forward's packing of the transposed (unflipped) weights.
 pub fn pack_for_input_grad_stride2(s: &Shape, w: &[f32]) -> Packed {
-    assert!(w.len() >= s.o * s.c * 9, "direct conv: weights too short");
-    let mut out = vec![0f32; s.c.div_ceil(OB) * s.o * 9 * OB];
-    for o in 0..s.o {
-        for ci in 0..s.c {
-            for t in 0..9 {
-                out[((ci / OB * s.o + o) * 9 + t) * OB + ci % OB] = w[(o * s.c + ci) * 9 + t];
-            }
-        }
-    }
+    let swapped = Shape {
+        c: s.o,
+        o: s.c,
+        ..*s
+    };
     Packed {
-        values: out,
-        dims: (s.o, s.c, 3),
+        values: pack_weights(&swapped, &transposed_weights(s, w, false)),
+        dims: (s.o, s.c, s.k),
     }
 }
 
