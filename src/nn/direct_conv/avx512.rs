@@ -10,12 +10,13 @@ use super::{ChannelSums, Epilogue, PointwiseImage, Shape, OB, XB};
 use std::arch::x86_64::*;
 
 /// The register loop of [`super::forward`] for the `L` live output channels of block `b`
-/// over the padded input `xp [C, S, Hp, Wp]` and the packed weights. For output row `y` and
+/// over the padded input `xp [C, S, Hp, Wp]` and the packed weights, for kernels `K` wide (a
+/// constant, so that the taps' loops unroll and their addresses fold). For output row `y` and
 /// block `x0`, the reads are `xp[c, kx mod S, S·y+ky, x0 + kx/S .. +16]`, inside the row since
-/// `Wp = Wo↑16 + (k − 1)/S`: rows two at a time, the last
-/// one alone when there is an odd number.
+/// `Wp = Wo↑16 + (K − 1)/S`: rows two at a time, the last one alone when there is an odd
+/// number.
 #[target_feature(enable = "avx512f")]
-pub unsafe fn block<const S: usize, const L: usize>(
+pub unsafe fn block<const S: usize, const L: usize, const K: usize>(
     s: &Shape,
     xp: &[f32],
     packed: &[f32],
@@ -23,15 +24,15 @@ pub unsafe fn block<const S: usize, const L: usize>(
     epilogue: Epilogue,
     out: &mut [f32],
 ) {
-    debug_assert!(s.s == S && xp.len() >= s.padded_len());
+    debug_assert!(s.s == S && s.k == K && xp.len() >= s.padded_len());
     let ho = s.ho();
     let mut y = 0;
     while y < ho {
         if y + 1 < ho {
-            rows::<S, L, 2>(s, xp, packed, b, y, epilogue, out);
+            rows::<S, L, 2, K>(s, xp, packed, b, y, epilogue, out);
             y += 2;
         } else {
-            rows::<S, L, 1>(s, xp, packed, b, y, epilogue, out);
+            rows::<S, L, 1, K>(s, xp, packed, b, y, epilogue, out);
             y += 1;
         }
     }
@@ -40,7 +41,7 @@ pub unsafe fn block<const S: usize, const L: usize>(
 /// Output rows `y .. y + R` of block `b`'s `L` channels.
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn rows<const S: usize, const L: usize, const R: usize>(
+unsafe fn rows<const S: usize, const L: usize, const R: usize, const K: usize>(
     s: &Shape,
     xp: &[f32],
     packed: &[f32],
@@ -50,21 +51,21 @@ unsafe fn rows<const S: usize, const L: usize, const R: usize>(
     out: &mut [f32],
 ) {
     let (hp, wp) = s.padded();
-    let (ho, wo, kk) = (s.ho(), s.wo(), s.k * s.k);
+    let (ho, wo, kk) = (s.ho(), s.wo(), K * K);
     let xptr = xp.as_ptr();
     let wblock = packed.as_ptr().add(b * s.c * kk * OB);
     for x0 in (0..wo).step_by(XB) {
         let mut acc = [[_mm512_setzero_ps(); L]; R];
         for ci in 0..s.c {
-            for ky in 0..s.k {
-                for kx in 0..s.k {
+            for ky in 0..K {
+                for kx in 0..K {
                     let mut a = [_mm512_setzero_ps(); R];
                     for (r, a) in a.iter_mut().enumerate() {
                         // Row S·(y + r) + ky of parity plane kx mod S of channel ci.
                         let row = xptr.add((ci * S * hp + S * (y + r) + ky) * wp + x0);
                         *a = _mm512_loadu_ps(row.add((kx % S) * hp * wp + kx / S));
                     }
-                    let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
+                    let wv = wblock.add(((ci * K + ky) * K + kx) * OB);
                     let mut wj = [_mm512_setzero_ps(); L];
                     for (j, w) in wj.iter_mut().enumerate() {
                         *w = _mm512_set1_ps(*wv.add(j));

@@ -335,7 +335,7 @@ fn forward_padded(s: &Shape, xp: &[f32], w: &Packed, epilogue: Epilogue, out: &m
     {
         let wide = has_avx512();
         for b in 0..s.o.div_ceil(OB) {
-            let block = forward_loop(s.s, (s.o - b * OB).min(OB), wide);
+            let block = forward_loop(s.s, (s.o - b * OB).min(OB), wide, s.k);
             // SAFETY: AVX2 and FMA are present (asserted by the callers), AVX-512F where
             // `has_avx512` says so; every read and write is in bounds by the padded sizes and
             // the lengths asserted above (see `avx2::block`).
@@ -612,25 +612,33 @@ fn weight_grad_padded(s: &Shape, xp: &[f32], g: &[f32], gw: &mut [f32], gbuf: &m
 type ForwardBlock = unsafe fn(&Shape, &[f32], &[f32], usize, Epilogue, &mut [f32]);
 
 /// The forward register loop at stride `stride` for a block of `live` output channels (only
-/// those are computed), from the AVX-512 set when `wide`.
+/// those are computed), from the AVX-512 set when `wide` (there for kernels `k` wide, a
+/// constant of the loop).
 #[cfg(target_arch = "x86_64")]
-fn forward_loop(stride: usize, live: usize, wide: bool) -> ForwardBlock {
-    fn by_live<const S: usize>(live: usize, wide: bool) -> ForwardBlock {
+fn forward_loop(stride: usize, live: usize, wide: bool, k: usize) -> ForwardBlock {
+    fn by_k<const S: usize, const L: usize>(k: usize) -> ForwardBlock {
+        match k {
+            1 => avx512::block::<S, L, 1>,
+            2 => avx512::block::<S, L, 2>,
+            _ => avx512::block::<S, L, 3>,
+        }
+    }
+    fn by_live<const S: usize>(live: usize, wide: bool, k: usize) -> ForwardBlock {
         match (live, wide) {
             (1, false) => avx2::block::<S, 1>,
             (2, false) => avx2::block::<S, 2>,
             (3, false) => avx2::block::<S, 3>,
             (_, false) => avx2::block::<S, OB>,
-            (1, true) => avx512::block::<S, 1>,
-            (2, true) => avx512::block::<S, 2>,
-            (3, true) => avx512::block::<S, 3>,
-            (_, true) => avx512::block::<S, OB>,
+            (1, true) => by_k::<S, 1>(k),
+            (2, true) => by_k::<S, 2>(k),
+            (3, true) => by_k::<S, 3>(k),
+            (_, true) => by_k::<S, OB>(k),
         }
     }
     if stride == 1 {
-        by_live::<1>(live, wide)
+        by_live::<1>(live, wide, k)
     } else {
-        by_live::<2>(live, wide)
+        by_live::<2>(live, wide, k)
     }
 }
 
