@@ -5,7 +5,8 @@
 //!
 //! The statistics are the same as [`super::norm::BatchNorm2d::forward_grouped`]'s: per sample
 //! (group of `N/G` consecutive entries) and channel, the mean and biased variance over the
-//! group's entries × H × W, accumulated in float64; or the stored running statistics. The
+//! group's entries × H × W, accumulated in float64 (8 interleaved partial sums), computed
+//! once in the forward and kept for the backward; or the stored running statistics. The
 //! normalisation is then `x · scale + shift` in f32 with `scale = γ / √(σ² + ε)` and
 //! `shift = β − μ · scale`, as there.
 //!
@@ -15,6 +16,7 @@
 
 use super::cpu_data::{f32s, storage_f32s};
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use std::sync::Mutex;
 
 /// Which statistics normalise the input.
 #[derive(Debug, Clone)]
@@ -38,15 +40,41 @@ pub fn batch_norm_fused(
     x.contiguous()?.apply_op3(
         &weight.contiguous()?,
         &bias.contiguous()?,
-        BatchNormOp { stats, eps, relu },
+        BatchNormOp {
+            stats,
+            eps,
+            relu,
+            kept: Mutex::default(),
+        },
     )
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 struct BatchNormOp {
     stats: Statistics,
     eps: f64,
     relu: bool,
+    /// The forward's statistics, per (group, channel), for the backward (which computes
+    /// them again when they are missing).
+    kept: Mutex<Vec<(f32, f32)>>,
+}
+
+/// `Σ f(v)` over `xs` in float64, in 8 interleaved partial sums (lane `i` takes the values
+/// at `i mod 8`) added up at the end: the same value as one running sum up to float64
+/// rounding, and a loop whose sums do not wait on each other.
+fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f64) -> f64 {
+    let mut lanes = [0f64; 8];
+    let chunks = xs.chunks_exact(8);
+    let rest = chunks.remainder();
+    for chunk in chunks {
+        for (lane, &v) in lanes.iter_mut().zip(chunk) {
+            *lane += f(v);
+        }
+    }
+    for (lane, &v) in lanes.iter_mut().zip(rest) {
+        *lane += f(v);
+    }
+    lanes.iter().sum()
 }
 
 /// Sizes of one call: `groups` samples of `per` entries, `c` channels of `hw` values.
@@ -108,18 +136,15 @@ impl BatchNormOp {
                     Statistics::Running { mean, var } => out.push((mean[ch], var[ch])),
                     Statistics::Batch { .. } => {
                         let n = g.count() as f64;
-                        let mut sum = 0f64;
-                        for o in g.planes(gi, ch) {
-                            sum += x[o..o + g.hw].iter().map(|&v| v as f64).sum::<f64>();
-                        }
+                        let sum: f64 = g
+                            .planes(gi, ch)
+                            .map(|o| lane_sum(&x[o..o + g.hw], |v| v as f64))
+                            .sum();
                         let mean = sum / n;
-                        let mut sq = 0f64;
-                        for o in g.planes(gi, ch) {
-                            sq += x[o..o + g.hw]
-                                .iter()
-                                .map(|&v| (v as f64 - mean).powi(2))
-                                .sum::<f64>();
-                        }
+                        let sq: f64 = g
+                            .planes(gi, ch)
+                            .map(|o| lane_sum(&x[o..o + g.hw], |v| (v as f64 - mean).powi(2)))
+                            .sum();
                         out.push((mean as f32, (sq / n) as f32));
                     }
                 }
@@ -161,7 +186,11 @@ impl CustomOp3 for BatchNormOp {
             candle_core::bail!("BatchNorm: {} weights, {} biases", weight.len(), bias.len());
         }
         let g = self.geometry(l1.dims(), weight.len())?;
-        let affine = self.affine(&self.statistics(&g, x), weight, bias);
+        let stats = self.statistics(&g, x);
+        let affine = self.affine(&stats, weight, bias);
+        if let Ok(mut kept) = self.kept.lock() {
+            *kept = stats;
+        }
         let mut out = vec![0f32; x.len()];
         for gi in 0..g.groups {
             for ch in 0..g.c {
@@ -205,7 +234,12 @@ impl CustomOp3 for BatchNormOp {
         );
         let (yv, gv) = (storage_f32s(&rs, rl)?, storage_f32s(&gs, gl)?);
         let g = self.geometry(xl.dims(), wv.len())?;
-        let stats = self.statistics(&g, xv);
+        let kept = self.kept.lock().map(|k| k.clone()).unwrap_or_default();
+        let stats = if kept.len() == g.groups * g.c {
+            kept
+        } else {
+            self.statistics(&g, xv)
+        };
         let affine = self.affine(&stats, wv, bv);
         let batch = matches!(self.stats, Statistics::Batch { .. });
         let relu = self.relu;
