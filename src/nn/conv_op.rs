@@ -234,6 +234,21 @@ impl Geometry {
         table: Option<&[i32]>,
     ) {
         let (chw, n) = (self.c * self.h * self.w, self.npix());
+        if let (Some(t), false) = (table, self.plain()) {
+            // Tiny images through the tap table: each row's channel and taps found once for
+            // all the images, then each image's gather.
+            let (kk, hw, wide) = (self.k * self.k, self.h * self.w, imgs * n);
+            for r in 0..self.kk() {
+                let (ci, taps) = (r / kk, &t[(r % kk) * n..][..n]);
+                for (j, dst) in cols[r * wide..][..wide].chunks_exact_mut(n).enumerate() {
+                    let plane = &x[(i0 + j) * chw + ci * hw..][..hw];
+                    for (d, &ix) in dst.iter_mut().zip(taps) {
+                        *d = if ix >= 0 { plane[ix as usize] } else { 0.0 };
+                    }
+                }
+            }
+            return;
+        }
         for j in 0..imgs {
             let img = &x[(i0 + j) * chw..][..chw];
             if self.plain() {
@@ -375,6 +390,35 @@ impl Geometry {
     fn input_grad_through(&self, cols: &mut [f32], w: Mat, g: Mat, gx: &mut [f32]) {
         sgemm(cols, w.t(), g, false, kernel_threads());
         self.col2im(cols, gx);
+    }
+
+    /// Adds the column-matrix gradient of `imgs` tiny images side by side (`[C·k·k,
+    /// imgs·Ho·Wo]`, as [`Self::cols_side_by_side`] through `table` made it) onto their
+    /// gradients: image `j`'s channel `c` at `images[j·chw + first + c·H·W ..]`. Each row's
+    /// channel and taps are found once for all the images.
+    fn col2im_side_by_side(
+        &self,
+        gcols: &[f32],
+        imgs: usize,
+        images: &mut [f32],
+        (chw, first): (usize, usize),
+        table: &[i32],
+    ) {
+        let (kk, n, hw) = (self.k * self.k, self.npix(), self.h * self.w);
+        for r in 0..self.kk() {
+            let (ci, taps) = (r / kk, &table[(r % kk) * n..][..n]);
+            for (j, row) in gcols[r * imgs * n..][..imgs * n]
+                .chunks_exact(n)
+                .enumerate()
+            {
+                let plane = &mut images[j * chw + first + ci * hw..][..hw];
+                for (&g, &ix) in row.iter().zip(taps) {
+                    if ix >= 0 {
+                        plane[ix as usize] += g;
+                    }
+                }
+            }
+        }
     }
 
     /// As [`Self::col2im`] from the columns `off .. off + Ho·Wo` of rows `stride` long.
@@ -722,15 +766,21 @@ impl CustomOp3 for ConvOp {
                     if want_x {
                         // The column matrix is free again: it receives wᵀ·g.
                         sgemm(cols, wsub.t(), gmat, false, kernel_threads());
-                        for j in 0..imgs {
-                            let (frozen, gxi) = gx[(i0 + j) * chw..][..chw].split_at_mut(c0 * hw);
-                            if g.plain() {
-                                frozen.fill(0.0);
-                                for (r, dst) in gxi.chunks_mut(n).enumerate() {
-                                    dst.copy_from_slice(&cols[r * wide + j * n..][..n]);
+                        if let (Some(t), false) = (table.as_deref(), g.plain()) {
+                            let images = &mut gx[i0 * chw..][..imgs * chw];
+                            gsub.col2im_side_by_side(cols, imgs, images, (chw, c0 * hw), t);
+                        } else {
+                            for j in 0..imgs {
+                                let image = &mut gx[(i0 + j) * chw..][..chw];
+                                let (frozen, gxi) = image.split_at_mut(c0 * hw);
+                                if g.plain() {
+                                    frozen.fill(0.0);
+                                    for (r, dst) in gxi.chunks_mut(n).enumerate() {
+                                        dst.copy_from_slice(&cols[r * wide + j * n..][..n]);
+                                    }
+                                } else {
+                                    gsub.col2im_at(cols, wide, j * n, gxi, table.as_deref());
                                 }
-                            } else {
-                                gsub.col2im_at(cols, wide, j * n, gxi, table.as_deref());
                             }
                         }
                     }
