@@ -39,9 +39,9 @@ pub struct TrainArgs {
     /// runs the network once on all of them (each sample gets its own BatchNorm statistics, so
     /// the gradient is the mean of the B single-sample gradients). With more than one thread
     /// (`--threads`), a batch splits into one shard per thread, each on its own core: on this
-    /// project's 2-core machine (AVX-512) the `fast` network trained 29–34 samples/s with
-    /// `--threads 2 --batch 4`, and 19–22 with `--threads 1 --batch 4`, in rounds where the
-    /// version before batches ran 2.1–2.6 (the machine's speed varies). With --resume:
+    /// project's 2-core machine (AVX-512) the `fast` network trained 30–37 samples/s with
+    /// `--threads 2 --batch 4`, and 19–23 with `--threads 1 --batch 4`, in rounds where the
+    /// version before batches ran 2.3–2.7 (the machine's speed varies). With --resume:
     /// changes the run's batch from the resumed step on (recorded in log.jsonl); without, the
     /// run keeps its own [default: 1].
     #[arg(long)]
