@@ -256,7 +256,7 @@ impl Geometry {
                     cols[r * imgs * n + j * n..][..n].copy_from_slice(src);
                 }
             } else {
-                self.im2col_at(img, cols, imgs * n, j * n, table);
+                self.im2col_at(img, cols, imgs * n, j * n);
             }
         }
     }
@@ -326,34 +326,21 @@ impl Geometry {
         Some(t)
     }
 
-    /// im2col of one image `[C, H, W]` into `cols [C·k·k, Ho·Wo]` (every element written).
+    /// im2col of one image `[C, H, W]` into `cols [C·k·k, Ho·Wo]` (every element written):
+    /// [`Self::cols_side_by_side`] of that image alone.
     fn im2col(&self, img: &[f32], cols: &mut [f32]) {
-        self.im2col_at(img, cols, self.npix(), 0, self.tap_table().as_deref());
+        self.cols_side_by_side(img, (0, 1), cols, self.tap_table().as_deref());
     }
 
     /// As [`Self::im2col`] into the columns `off .. off + Ho·Wo` of a matrix whose rows are
-    /// `stride` long (several images side by side), through `table` when given
-    /// ([`Self::tap_table`]).
-    fn im2col_at(
-        &self,
-        img: &[f32],
-        cols: &mut [f32],
-        stride: usize,
-        off: usize,
-        table: Option<&[i32]>,
-    ) {
+    /// `stride` long (several images side by side), row by row of the image (images small
+    /// enough for a table of taps go through [`Self::cols_side_by_side`]'s own loop).
+    fn im2col_at(&self, img: &[f32], cols: &mut [f32], stride: usize, off: usize) {
         let (k, n, hw) = (self.k, self.npix(), self.h * self.w);
         for r in 0..self.kk() {
             let row = &mut cols[r * stride + off..][..n];
             let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
             let plane = &img[ci * hw..][..hw];
-            if let Some(t) = table {
-                let taps = &t[(ky * k + kx) * n..][..n];
-                for (d, &ix) in row.iter_mut().zip(taps) {
-                    *d = if ix >= 0 { plane[ix as usize] } else { 0.0 };
-                }
-                continue;
-            }
             let (lo, hi) = self.valid_cols(kx);
             for oy in 0..self.ho {
                 let dst = &mut row[oy * self.wo..][..self.wo];
@@ -383,7 +370,10 @@ impl Geometry {
     /// Adds the column-matrix gradient `gcols [C·k·k, Ho·Wo]` back onto one image's gradient
     /// `[C, H, W]` (the adjoint of [`Self::im2col`]).
     fn col2im(&self, gcols: &[f32], img: &mut [f32]) {
-        self.col2im_at(gcols, self.npix(), 0, img, self.tap_table().as_deref());
+        match self.tap_table() {
+            Some(t) => self.col2im_side_by_side(gcols, 1, img, (img.len(), 0), &t),
+            None => self.col2im_at(gcols, self.npix(), 0, img),
+        }
     }
 
     /// One image's `∂x += col2im(wᵀ·g)`, with `cols [C·k·k, Ho·Wo]` as the product's buffer.
@@ -421,29 +411,15 @@ impl Geometry {
         }
     }
 
-    /// As [`Self::col2im`] from the columns `off .. off + Ho·Wo` of rows `stride` long.
-    fn col2im_at(
-        &self,
-        gcols: &[f32],
-        stride: usize,
-        off: usize,
-        img: &mut [f32],
-        table: Option<&[i32]>,
-    ) {
+    /// As [`Self::col2im`] from the columns `off .. off + Ho·Wo` of rows `stride` long, row
+    /// by row of the image (images small enough for a table of taps go through
+    /// [`Self::col2im_side_by_side`]).
+    fn col2im_at(&self, gcols: &[f32], stride: usize, off: usize, img: &mut [f32]) {
         let (k, n, hw) = (self.k, self.npix(), self.h * self.w);
         for r in 0..self.kk() {
             let row = &gcols[r * stride + off..][..n];
             let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
             let plane = &mut img[ci * hw..][..hw];
-            if let Some(t) = table {
-                let taps = &t[(ky * k + kx) * n..][..n];
-                for (&g, &ix) in row.iter().zip(taps) {
-                    if ix >= 0 {
-                        plane[ix as usize] += g;
-                    }
-                }
-                continue;
-            }
             let (lo, hi) = self.valid_cols(kx);
             if lo >= hi {
                 continue;
@@ -779,7 +755,7 @@ impl CustomOp3 for ConvOp {
                                         dst.copy_from_slice(&cols[r * wide + j * n..][..n]);
                                     }
                                 } else {
-                                    gsub.col2im_at(cols, wide, j * n, gxi, table.as_deref());
+                                    gsub.col2im_at(cols, wide, j * n, gxi);
                                 }
                             }
                         }
