@@ -7,7 +7,9 @@ use cliport::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
 use cliport::model::ModelConfig;
 use cliport::render::WorldView;
 use cliport::tasks::{make_task_in, split_seeds, Split};
-use cliport::train::{AdamWParams, ClipSource, DemoPool, PickLabel, TrainSettings, Trainer};
+use cliport::train::{
+    AdamWParams, ClipSource, DemoPool, DrawPlan, PickLabel, TrainSettings, Trainer,
+};
 use std::path::Path;
 
 const TASK: &str = "put-block-in-bowl-seen-colors";
@@ -63,6 +65,7 @@ fn settings(lr: f64, rotations: usize) -> TrainSettings {
         clip: ClipSource::Random { seed: 1 },
         pick_label: PickLabel::OneHot,
         batch: 1,
+        draw_seed: None,
     }
 }
 
@@ -219,6 +222,38 @@ fn a_run_can_start_from_another_runs_weights() {
     wider.model.n_rotations = 4;
     let err = Trainer::init_from(wider, tmp.path(), &ckpt).err().unwrap();
     assert!(err.to_string().contains("2 rotations"), "{err}");
+}
+
+/// A fine-tune (`--init-from`) draws new samples: its first records and augmentations differ
+/// from its parent's first ones, while a resumed run keeps its own stream.
+#[test]
+fn a_run_started_from_another_draws_new_samples() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (pool, s, parent, ckpt) = one_step_run(tmp.path(), 4);
+    let child = Trainer::init_from(s.clone(), tmp.path(), &ckpt).unwrap();
+    let fresh = Trainer::new(s.clone(), tmp.path()).unwrap();
+    let (p, c, f) = (
+        DrawPlan::continuing(&fresh),
+        DrawPlan::continuing(&child),
+        DrawPlan::continuing(&parent),
+    );
+    assert_eq!(c.first, 0, "the child starts its own count");
+    assert_eq!(f.seed, p.seed, "the parent goes on with its own stream");
+    assert_ne!(c.seed, p.seed, "the child draws from a stream of its own");
+    let images = |plan: &DrawPlan| -> Vec<Vec<f32>> {
+        (0..6)
+            .map(|i| pool.draw(plan.seed, i, 2, true).unwrap().image)
+            .collect()
+    };
+    let (ip, ic) = (images(&p), images(&c));
+    for (i, (a, b)) in ip.iter().zip(&ic).enumerate() {
+        assert_ne!(a, b, "sample {i} replays the parent's");
+    }
+    // The child's stream is saved with it: its resume draws as the child did.
+    let dir = tmp.path().join("child-ckpt");
+    child.save(&dir).unwrap();
+    let resumed = Trainer::resume(&dir).unwrap();
+    assert_eq!(DrawPlan::continuing(&resumed).seed, c.seed);
 }
 
 #[test]
@@ -781,5 +816,111 @@ fn accumulated_gradients_match_the_closed_form() {
         for (g, w) in got.iter().zip(&want) {
             assert!((g - w).abs() <= 1e-6, "d/d{name}: {got:?}, want {want:?}");
         }
+    }
+}
+
+/// The fused training network (one op with its own backward per convolution, BatchNorm,
+/// fusion and resize) against the same network as candle's op-by-op graph
+/// (`nn::with_op_by_op`), at the small presets' real shapes with their 1–8-channel layers:
+/// the loss, and every trainable tensor's gradient, within 1e-4 relative. The FFT correlation
+/// is one op in both (its own gradient test is in `model::correlation`).
+#[test]
+fn the_fused_network_has_the_op_by_op_loss_and_gradients() {
+    use cliport::nn::with_op_by_op;
+    use cliport::threads::with_kernel_threads;
+    let tmp = tempfile::tempdir().unwrap();
+    write_demos(tmp.path(), 2);
+    let pool = DemoPool::open(&[tmp.path().to_path_buf()], None).unwrap();
+    for model in [ModelConfig::fast(), ModelConfig::fast8()] {
+        let mut s = settings(1e-4, 4);
+        s.model = ModelConfig {
+            n_rotations: 4,
+            ..model
+        };
+        let samples: Vec<_> = (0..2)
+            .map(|i| pool.draw(s.seed, i, s.model.n_rotations, true).unwrap())
+            .collect();
+        let mut t = Trainer::new(s.clone(), tmp.path()).unwrap();
+        // Away from the kinks: with the initial zero biases, whole regions behind a dead unit
+        // sit exactly at a ReLU's 0, where the two graphs' float rounding picks different
+        // sides (a central difference there matches neither). Small seeded biases move every
+        // such region off the kink.
+        for (k, var) in t.store().vars() {
+            if k.ends_with(".bias") {
+                let n = var.as_tensor().elem_count();
+                let v: Vec<f32> = (0..n)
+                    .map(|i| 0.05 * ((i as f32 * 12.9898 + k.len() as f32 * 78.233).sin()))
+                    .collect();
+                var.set(
+                    &candle_core::Tensor::from_vec(
+                        v,
+                        var.as_tensor().dims(),
+                        &candle_core::Device::Cpu,
+                    )
+                    .unwrap(),
+                )
+                .unwrap();
+            }
+        }
+        let ((fused, lf), (graph, lg)) = with_kernel_threads(1, || {
+            let a = (
+                t.gradients(&samples).unwrap(),
+                t.evaluate(&samples).unwrap().loss,
+            );
+            let b = with_op_by_op(|| {
+                (
+                    t.gradients(&samples).unwrap(),
+                    t.evaluate(&samples).unwrap().loss,
+                )
+            });
+            (a, b)
+        });
+        let name = &s.model.name;
+        assert!(
+            ((lf - lg) / lg).abs() <= 1e-4,
+            "{name}: loss {lf} fused, {lg} op by op"
+        );
+        assert_eq!(
+            fused.len(),
+            graph.len(),
+            "{name}: gradients of other tensors"
+        );
+        assert!(fused.len() > 100, "{name}: {} gradients", fused.len());
+        let global = graph
+            .values()
+            .map(|g| cliport::nn::compare::max_abs(g).unwrap())
+            .fold(0f32, f32::max);
+        assert!(global > 0.0, "{name}: no gradient at all");
+        let (mut worst, mut worst_name) = (0f32, String::new());
+        let mut rows: Vec<(f32, f32, f32, String)> = Vec::new();
+        for (k, g) in &graph {
+            let ours = fused
+                .get(k)
+                .unwrap_or_else(|| panic!("{name}: no fused ∂{k}"));
+            let scale = cliport::nn::compare::max_abs(g).unwrap();
+            let d = cliport::nn::compare::max_abs_diff(ours, g).unwrap();
+            // Relative to the tensor's own gradient where that is at least 1 % of the largest.
+            // Smaller ones are held to 1e-6 of the largest: they are float32 sums with much
+            // cancellation (the first spatial layers of `fast8`: ~1e-4 of the largest, with
+            // differences of ~2e-7 of it), or have a true gradient of 0 (the pick head's bias:
+            // the softmax ignores a shift; both sides hold noise of ~2e-8 of the largest).
+            let rel = d / scale.max(1e-2 * global);
+            rows.push((rel, d, scale, k.clone()));
+            if rel > worst {
+                (worst, worst_name) = (rel, k.clone());
+            }
+        }
+        rows.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for r in rows.iter().take(8) {
+            eprintln!(
+                "  {}: rel {:.2e}, max|Δ| {:.2e}, max|∂| {:.2e} (largest {global:.2e})",
+                r.3, r.0, r.1, r.2
+            );
+        }
+        eprintln!(
+            "{name}: loss {lf} / {lg}; worst gradient {worst:.2e} relative ({worst_name}), {} tensors",
+            graph.len()
+        );
+        assert!(worst <= 1e-4, "{name}: ∂{worst_name} {worst:.2e} relative");
     }
 }

@@ -71,8 +71,15 @@ impl CliportAgent {
         &self.model
     }
 
-    /// Per-stage wall-clock times of the last act().
-    /// The instruction's encoding, computed once per distinct instruction.
+    /// The instruction's encoding by the network's text towers, computed once per distinct
+    /// instruction (the last one is kept).
+    pub fn encode_instruction(
+        &mut self,
+        instruction: &str,
+    ) -> Result<EncodedInstruction, AgentError> {
+        self.encoded(instruction)
+    }
+
     fn encoded(&mut self, instruction: &str) -> Result<EncodedInstruction, AgentError> {
         if let Some((s, e)) = &self.cached {
             if s == instruction {

@@ -45,6 +45,10 @@ pub struct BenchArgs {
     /// Width of the `train` stage's streams relative to the original (default: the preset's).
     #[arg(long)]
     width_mult: Option<f64>,
+    /// The fewest channels any trainable layer of the `train` stage keeps (default: the
+    /// preset's: 1, `fast8` 8).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1024))]
+    channel_floor: Option<u64>,
 }
 
 const STAGES: [&str; 5] = ["tabletop", "clip", "model", "eval", "train"];
@@ -337,6 +341,9 @@ fn bench_train(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
             anyhow::bail!("--width-mult must be in (0, 1], got {w}");
         }
         model.width_mult = w;
+    }
+    if let Some(f) = args.channel_floor {
+        model.channel_floor = f as usize;
     }
     let bar = ProgressBar::new_spinner();
     bar.set_message(format!(

@@ -1,6 +1,7 @@
 //! Command-line interface: one file per subcommand.
 
 mod bench;
+mod calibrate_clip;
 mod convert;
 mod demos;
 mod eval;
@@ -8,6 +9,7 @@ mod export;
 mod inspect;
 mod merge;
 mod pretrain_clip;
+mod probe;
 mod progress;
 mod run;
 mod tokenize;
@@ -43,12 +45,16 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Record scripted-expert demonstrations: one file per successful episode.
     Demos(demos::DemosArgs),
+    /// Grounding probe: does the learned pick follow the instruction's colours and shapes?
+    Probe(probe::ProbeArgs),
     /// Time the stages: tabletop, CLIP, model, evaluation throughput.
     Bench(bench::BenchArgs),
     /// Fine-tune the CLIPort streams (CLIP frozen) on oracle demonstrations.
     Train(train::TrainArgs),
     /// Pretrain a small "tabletop CLIP" contrastively on simulator renders.
     PretrainClip(pretrain_clip::PretrainClipArgs),
+    /// Recompute a frozen CLIP's BatchNorm statistics on training observations.
+    CalibrateClip(calibrate_clip::CalibrateClipArgs),
     /// Turn a `cliport train` checkpoint into a self-contained weights folder.
     Export(export::ExportArgs),
     /// Convert an original CLIPort checkpoint (.ckpt) into a safetensors file.
@@ -108,7 +114,11 @@ pub fn main() -> std::process::ExitCode {
     // (`prefer_threads_for`); every other command fixes it now, to every core.
     let agent_commands = matches!(
         cli.command,
-        Command::Run(_) | Command::Eval(_) | Command::Demos(_) | Command::Bench(_)
+        Command::Run(_)
+            | Command::Eval(_)
+            | Command::Demos(_)
+            | Command::Bench(_)
+            | Command::Probe(_)
     );
     if !agent_commands {
         cliport::threads::fix_op_threads(None);
@@ -119,8 +129,10 @@ pub fn main() -> std::process::ExitCode {
         Command::Merge(args) => merge::run(args),
         Command::Demos(args) => demos::main(args),
         Command::Bench(args) => bench::main(args),
+        Command::Probe(args) => probe::main(args),
         Command::Train(args) => train::main(args),
         Command::PretrainClip(args) => pretrain_clip::main(args),
+        Command::CalibrateClip(args) => calibrate_clip::main(args),
         Command::Export(args) => export::main(args),
         Command::Convert(args) => convert::run(&args),
         Command::Inspect(args) => inspect::run(&args),

@@ -192,6 +192,22 @@ pub fn main(args: PretrainClipArgs) -> anyhow::Result<()> {
                 1.0 / scene_classes.len() as f64
             );
         }
+        let slots = t.slot_cosines()?;
+        let worst = slots
+            .iter()
+            .map(|s| s.max)
+            .fold(f64::NEG_INFINITY, f64::max);
+        eprintln!(
+            "step {step}: slot rule (cosine of one-slot-apart instructions, max ≤ {}): {}",
+            cliport::train::clip_slots::SLOT_RULE_MAX_COSINE,
+            slots
+                .iter()
+                .map(|s| format!("{} mean {:.2} max {:.2}", s.slot, s.mean, s.max))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        line["slot_cosines"] = serde_json::to_value(&slots)?;
+        line["slot_cosine_max"] = worst.into();
         writeln!(log, "{line}")?;
         Ok((all, co))
     };

@@ -85,6 +85,11 @@ pub struct TrainArgs {
     /// higher step cost. Not with --init-from (the network is the checkpoint's).
     #[arg(long)]
     width_mult: Option<f64>,
+    /// The fewest channels any trainable layer keeps after --width-mult scales it (default: the
+    /// preset's: 1, `fast8` 8): the decoder's, the laterals' and the heads' narrow layers get
+    /// this many. Not with --init-from.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1024))]
+    channel_floor: Option<u64>,
     /// Use only the first N episodes of each folder.
     #[arg(long)]
     demos: Option<usize>,
@@ -240,6 +245,12 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
             }
             model.width_mult = w;
         }
+        if let Some(f) = args.channel_floor {
+            if args.init_from.is_some() {
+                bail!("--channel-floor cannot change the network of --init-from");
+            }
+            model.channel_floor = f as usize;
+        }
         if let Some(file) = &args.clip {
             if !file.is_file() {
                 bail!("cannot read --clip `{}`: no such file", file.display());
@@ -290,6 +301,7 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
             clip,
             pick_label: args.pick_label.map(PickLabel::from).unwrap_or_default(),
             batch: args.batch.unwrap_or(1),
+            draw_seed: None,
         };
         let config = serde_json::json!({ "settings": settings, "data": args.data, "demos_per_folder": pool.counts(), "init_from": args.init_from });
         write_atomic(
@@ -349,17 +361,7 @@ pub fn main(args: TrainArgs) -> anyhow::Result<()> {
     bar.set_position(start);
     let mut ema: Option<f32> = None;
     // Decoding, drawing and augmenting run ahead on their own thread.
-    let mut prefetch = Prefetcher::start(
-        Arc::new(pool),
-        DrawPlan {
-            seed: s.seed,
-            first: trainer.samples(),
-            batch: s.batch,
-            n_rotations: s.model.n_rotations,
-            augment: s.augment,
-        },
-        2,
-    );
+    let mut prefetch = Prefetcher::start(Arc::new(pool), DrawPlan::continuing(&trainer), 2);
     while trainer.step() < args.steps {
         let step = trainer.step();
         let batch = prefetch.next_batch()?;

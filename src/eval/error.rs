@@ -43,4 +43,8 @@ pub enum EvalError {
     },
     #[error("pictures: {0}")]
     Viz(String),
+    #[error("the agent failed: {0}")]
+    Agent(#[from] crate::agent::AgentError),
+    #[error("the network failed: {0}")]
+    Model(#[from] candle_core::Error),
 }

@@ -11,6 +11,8 @@ mod error;
 mod merge;
 mod meta;
 mod plan;
+#[cfg(feature = "diagnostics")]
+mod probe;
 mod prompts;
 mod record;
 mod report;
@@ -32,6 +34,11 @@ pub use error::EvalError;
 pub use merge::{merge_reports, MergeError};
 pub use meta::Meta;
 pub use plan::{plan_sweep, SweepRequest};
+#[cfg(feature = "diagnostics")]
+pub use probe::{
+    exchange_instruction, probe_table, probe_task, run_probe, Exchange, ProbeRequest, ProbeRow,
+    PROBE_STAGES,
+};
 pub use prompts::{PromptError, PromptFile, PromptLine, PromptSet};
 pub use record::{quantize, EpisodeOutcome, EpisodeRecord};
 pub use report::{ReportError, SweepReport};

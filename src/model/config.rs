@@ -36,6 +36,13 @@ pub struct ModelConfig {
     /// the 320×160 observation); see [`super::input_grid`].
     #[serde(default = "one")]
     pub obs_stride: usize,
+    /// The fewest channels any layer of the trainable streams keeps after `width_mult` scales
+    /// it: the spatial stream (and so its laterals), the decoder and the stream heads. 1 leaves
+    /// the scaled widths as they are (the original's proportions, down to 1-channel layers);
+    /// the `fast8` preset's 8 keeps the language-conditioned channels from being outnumbered
+    /// and cut off in the narrow decoder layers. Configurations from before this field: 1.
+    #[serde(default = "one")]
+    pub channel_floor: usize,
 }
 
 fn one() -> usize {
@@ -58,6 +65,7 @@ impl ModelConfig {
             bn_mode: BnMode::Batch,
             correlation: CorrelationMethod::Fft,
             obs_stride: 1,
+            channel_floor: 1,
         }
     }
 
@@ -94,9 +102,20 @@ impl ModelConfig {
         }
     }
 
+    /// The `fast` network with at least 8 channels in every trainable layer (see
+    /// [`Self::channel_floor`]): the same architecture and grid, the 1–4-channel layers of
+    /// `fast`'s decoder, laterals and heads widened to 8.
+    pub fn fast8() -> Self {
+        Self {
+            name: "fast8".into(),
+            channel_floor: 8,
+            ..Self::fast()
+        }
+    }
+
     /// The preset names [`Self::preset`] knows.
     pub fn preset_names() -> &'static [&'static str] {
-        &["cliport", "small", "tiny", "fast"]
+        &["cliport", "small", "tiny", "fast", "fast8"]
     }
 
     /// A preset by name; `None` for an unknown name (see [`Self::preset_names`]).
@@ -106,18 +125,19 @@ impl ModelConfig {
             "small" => Some(Self::small()),
             "tiny" => Some(Self::tiny()),
             "fast" => Some(Self::fast()),
+            "fast8" => Some(Self::fast8()),
             _ => None,
         }
     }
 
     pub fn spatial_widths(&self) -> SpatialWidths {
-        SpatialWidths::scaled(self.width_mult)
+        SpatialWidths::scaled(self.width_mult, self.channel_floor)
     }
 
     /// The decoder's channel counts for this CLIP and width.
     pub fn decoder_dims(&self) -> DecoderDims {
         let p = self.clip.prepool_channels();
-        let s = |c: usize| ((c as f64 * self.width_mult).round() as usize).max(1);
+        let s = |c: usize| scale_width(c, self.width_mult, self.channel_floor);
         DecoderDims {
             clip: [p[4], p[5], p[6], p[7]],
             lang: self.clip.embed_dim,
@@ -141,9 +161,42 @@ impl ModelConfig {
     }
 }
 
+/// A layer's width `c` of the original scaled by `mult`, rounded, and at least `floor` (and 1).
+pub fn scale_width(c: usize, mult: f64, floor: usize) -> usize {
+    ((c as f64 * mult).round() as usize).max(floor.max(1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::ModelConfig;
+
+    #[test]
+    fn the_channel_floor_widens_only_the_narrow_layers() {
+        let (fast, floor) = (ModelConfig::fast(), ModelConfig::fast8());
+        assert_eq!(fast.decoder_dims().dec, [32, 16, 8, 4, 2, 1]);
+        assert_eq!(floor.decoder_dims().dec, [32, 16, 8, 8, 8, 8]);
+        assert_eq!(fast.decoder_dims().lat, [64, 32, 16, 8, 4, 2]);
+        assert_eq!(floor.decoder_dims().lat, [64, 32, 16, 8, 8, 8]);
+        assert_eq!(fast.spatial_widths().head_mid, 1);
+        assert_eq!(floor.spatial_widths().head_mid, 8);
+        assert_eq!(floor.spatial_widths().layers[4], 64);
+        // The full network is untouched by a floor below its narrowest layer.
+        let full = ModelConfig::cliport();
+        let floored = ModelConfig {
+            channel_floor: 16,
+            ..ModelConfig::cliport()
+        };
+        assert_eq!(full.decoder_dims(), floored.decoder_dims());
+        assert_eq!(full.spatial_widths(), floored.spatial_widths());
+    }
+
+    #[test]
+    fn a_config_without_the_floor_field_reads_as_floor_one() {
+        let mut v = serde_json::to_value(ModelConfig::fast()).unwrap();
+        v.as_object_mut().unwrap().remove("channel_floor");
+        let back: ModelConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(back, ModelConfig::fast());
+    }
 
     #[test]
     fn only_the_fast_network_prefers_one_thread_per_operation() {

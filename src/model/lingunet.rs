@@ -147,7 +147,7 @@ impl LingUNetDecoder {
     }
 
     /// As [`Self::forward`], handing each checkpoint of the parity fixtures (`conv1`,
-    /// `lat_fusion1` … `lat_fusion6`) to `trace`.
+    /// `lat_fusion1` … `lat_fusion6`) and the `Up` outputs (`up1` … `up3`) to `trace`.
     #[allow(clippy::too_many_arguments)]
     pub fn forward_traced(
         &self,
@@ -173,6 +173,7 @@ impl LingUNetDecoder {
                 x = self.lang[i].forward(&x, l)?;
             }
             x = self.up[i].forward(&x, skips[i], bn, groups)?;
+            trace(&format!("up{}", i + 1), &x);
             x = self.lat_fusion[i].forward(&x, &lat[i])?;
             trace(&format!("lat_fusion{}", i + 1), &x);
         }

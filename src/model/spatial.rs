@@ -18,9 +18,9 @@ pub struct SpatialWidths {
 
 impl SpatialWidths {
     /// The original widths (64, 64, 128, 256, 512, 1024, 512, 256, 128, 64, 32; head 16) scaled
-    /// by `mult` (at least 1 channel each).
-    pub fn scaled(mult: f64) -> Self {
-        let s = |c: usize| ((c as f64 * mult).round() as usize).max(1);
+    /// by `mult`, at least `floor` (and 1) channels each.
+    pub fn scaled(mult: f64, floor: usize) -> Self {
+        let s = |c: usize| super::config::scale_width(c, mult, floor);
         let base = [64, 128, 256, 512, 1024, 512, 256, 128, 64, 32];
         Self {
             conv1: s(64),

@@ -86,6 +86,7 @@ impl Conv2d {
     /// Whether the training op serves this call: gradients are tracked, on the CPU in f32.
     fn fused(&self, x: &Tensor) -> bool {
         (x.track_op() || self.weight.track_op() || self.bias.as_ref().is_some_and(|b| b.track_op()))
+            && super::training_ops::fused_ops_on()
             && x.device().is_cpu()
             && x.dtype() == DType::F32
     }
@@ -139,6 +140,7 @@ impl Conv2d {
         if self.bias.is_none()
             && pointwise
             && (self.fused(a) || b.track_op())
+            && super::training_ops::fused_ops_on()
             && b.dtype() == DType::F32
         {
             self.count_cat(a, b)?;
@@ -177,7 +179,11 @@ impl Conv2d {
     /// `relu?(conv(x) + bias + r)`, the end of a residual block with shortcut `r`: one fused op
     /// (value and gradient) when training a bias-less layer.
     pub fn forward_residual(&self, x: &Tensor, r: &Tensor, relu: bool) -> Result<Tensor> {
-        if self.bias.is_none() && (self.fused(x) || r.track_op()) && r.dtype() == DType::F32 {
+        if self.bias.is_none()
+            && (self.fused(x) || r.track_op())
+            && super::training_ops::fused_ops_on()
+            && r.dtype() == DType::F32
+        {
             self.count(x)?;
             return conv_op::conv2d_fused_residual(
                 x,
@@ -204,7 +210,10 @@ impl Module for Conv2d {
         }
         self.count(x)?;
         let k = self.weight.dim(D::Minus1)?;
-        if !x.device().is_cpu() {
+        let tracked = x.track_op()
+            || self.weight.track_op()
+            || self.bias.as_ref().is_some_and(|b| b.track_op());
+        if !x.device().is_cpu() || (tracked && !super::training_ops::fused_ops_on()) {
             return self.add_bias(x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?);
         }
         let bias = self.bias.as_ref();

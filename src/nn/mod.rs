@@ -15,7 +15,10 @@ pub mod norm_op;
 pub mod resample;
 pub mod scratch;
 pub mod shifted_gemm;
+pub mod training_ops;
 pub mod warp;
+
+pub use training_ops::with_op_by_op;
 
 #[cfg(any(test, feature = "diagnostics"))]
 pub mod compare;

@@ -69,7 +69,11 @@ impl BatchNorm2d {
         relu: bool,
     ) -> Result<Tensor> {
         let tracked = x.track_op() || self.weight.track_op() || self.bias.track_op();
-        if tracked && x.device().is_cpu() && x.dtype() == DType::F32 {
+        if tracked
+            && super::training_ops::fused_ops_on()
+            && x.device().is_cpu()
+            && x.dtype() == DType::F32
+        {
             let stats = match mode {
                 BnMode::Batch => Statistics::Batch { groups },
                 BnMode::Running => Statistics::Running {

@@ -205,7 +205,8 @@ impl AxisTaps {
 /// Columns are interpolated first, then rows, as PyTorch's CPU kernel does. On the CPU it is
 /// one op with its own backward ([`ResizeOp`]); elsewhere the op-by-op graph.
 pub fn resize_bilinear(x: &Tensor, h: usize, w: usize, align_corners: bool) -> Result<Tensor> {
-    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+    let op_by_op = x.track_op() && !super::training_ops::fused_ops_on();
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 && !op_by_op {
         let (_, _, h_in, w_in) = x.dims4()?;
         if (h, w) == (h_in, w_in) {
             return Ok(x.clone());

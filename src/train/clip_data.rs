@@ -103,6 +103,23 @@ impl Thing {
         }
     }
 
+    /// The groups of hard negatives this thing is drawn in (see [`draw_batch`]): its
+    /// [`Self::kind`], and for things that two words describe, a group where the other word
+    /// varies. A scene is drawn both among scenes of its first colour (the second differs)
+    /// and among those of its second (the first differs), so that neither slot of an
+    /// instruction is the one its sentence feature may drop; a kitting shape both among its
+    /// colours and among the shapes of its colour.
+    pub fn groups(&self) -> Vec<String> {
+        let mut out = vec![self.kind()];
+        match self {
+            Thing::BlockAndBowl { bowl, .. } => out.push(format!("a block and a {bowl} bowl")),
+            Thing::TwoBlocks { b, .. } => out.push(format!("{b} and another block")),
+            Thing::Shape { color, .. } => out.push(format!("a {color} shape")),
+            _ => {}
+        }
+        out
+    }
+
     /// The canonical caption (used for zero-shot retrieval).
     pub fn caption(&self) -> String {
         self.captions()[0].clone()
@@ -153,11 +170,14 @@ impl Thing {
     }
 }
 
-/// Renders grouped by [`Thing::kind`] (kinds in name order).
+/// Renders grouped by [`Thing::groups`] (groups in name order; a render is in each of its
+/// things' groups).
 pub fn group_by_kind(renders: &[Render]) -> Vec<Vec<&Render>> {
     let mut by_kind: BTreeMap<String, Vec<&Render>> = BTreeMap::new();
     for r in renders {
-        by_kind.entry(r.thing.kind()).or_default().push(r);
+        for g in r.thing.groups() {
+            by_kind.entry(g).or_default().push(r);
+        }
     }
     by_kind.into_values().collect()
 }
@@ -356,6 +376,45 @@ mod tests {
         );
     }
 
+    /// Each slot of a two-colour scene is the varying one in some group: the pick colour as
+    /// well as the bowl colour (and the first block colour as well as the second).
+    #[test]
+    fn a_scene_is_drawn_against_scenes_differing_in_either_colour() {
+        let renders: Vec<Render> = Thing::scenes()
+            .into_iter()
+            .map(|t| Render {
+                rgb: vec![],
+                thing: t,
+            })
+            .collect();
+        let groups = group_by_kind(&renders);
+        let varies = |g: &Vec<&Render>, slot: fn(&Thing) -> Option<String>| {
+            let v: HashSet<Option<String>> = g.iter().map(|r| slot(&r.thing)).collect();
+            v.len() > 1
+        };
+        let block = |t: &Thing| match t {
+            Thing::BlockAndBowl { block, .. } => Some(block.clone()),
+            _ => None,
+        };
+        let bowl = |t: &Thing| match t {
+            Thing::BlockAndBowl { bowl, .. } => Some(bowl.clone()),
+            _ => None,
+        };
+        let bowl_groups: Vec<_> = groups
+            .iter()
+            .filter(|g| {
+                g.iter()
+                    .all(|r| matches!(r.thing, Thing::BlockAndBowl { .. }))
+            })
+            .collect();
+        assert!(bowl_groups
+            .iter()
+            .any(|g| varies(g, block) && !varies(g, bowl)));
+        assert!(bowl_groups
+            .iter()
+            .any(|g| varies(g, bowl) && !varies(g, block)));
+    }
+
     #[test]
     fn batches_hold_distinct_classes_grouped_by_kind() {
         let renders: Vec<Render> = Thing::all()
@@ -368,8 +427,10 @@ mod tests {
             .collect();
         let groups = group_by_kind(&renders);
         assert!(groups.iter().all(|g| {
-            let k = g[0].thing.kind();
-            g.iter().all(|r| r.thing.kind() == k)
+            g[0].thing
+                .groups()
+                .iter()
+                .any(|k| g.iter().all(|r| r.thing.groups().contains(k)))
         }));
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for per_kind in [1, 4] {
@@ -380,7 +441,7 @@ mod tests {
             let kinds: HashSet<String> = b.iter().map(|r| r.thing.kind()).collect();
             if per_kind == 4 {
                 assert!(
-                    kinds.len() <= 10,
+                    kinds.len() <= 16,
                     "{} kinds in a grouped batch",
                     kinds.len()
                 );

@@ -115,6 +115,11 @@ impl ClipTrainer {
         )?)
     }
 
+    /// The slot rule's cosines ([`super::clip_slots`]) of the text tower as it is now.
+    pub fn slot_cosines(&self) -> Result<Vec<super::clip_slots::SlotCosines>, TrainError> {
+        Ok(super::clip_slots::slot_cosines(&self.model()?, &self.tok)?)
+    }
+
     /// `running ← (1 − m)·running + m·batch` for every BatchNorm of one forward pass.
     fn update_running(&self, stats: Vec<BnBatchStat>, momentum: f64) -> Result<(), TrainError> {
         for s in stats {

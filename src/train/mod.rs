@@ -8,7 +8,9 @@
 //! * [`contrastive`] / [`clip_data`] the CLIP pretraining (symmetric InfoNCE on renders).
 
 pub mod adamw;
+pub mod clip_calibration;
 pub mod clip_data;
+pub mod clip_slots;
 pub mod contrastive;
 mod error;
 pub mod export;

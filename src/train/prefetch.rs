@@ -19,6 +19,21 @@ pub struct DrawPlan {
     pub augment: bool,
 }
 
+impl DrawPlan {
+    /// The draws that continue `trainer`'s run: its sample seed (a fine-tune's own, see
+    /// [`super::TrainSettings::draw_seed`]), from the first sample it has not trained on.
+    pub fn continuing(trainer: &super::Trainer) -> Self {
+        let s = trainer.settings();
+        Self {
+            seed: s.sample_seed(),
+            first: trainer.samples(),
+            batch: s.batch,
+            n_rotations: s.model.n_rotations,
+            augment: s.augment,
+        }
+    }
+}
+
 /// Batches in order, prepared by a background thread at most `depth` batches ahead.
 pub struct Prefetcher {
     rx: Option<Receiver<Result<Vec<Sample>, TrainError>>>,

@@ -86,6 +86,7 @@ pub fn bench_trainer(model: ModelConfig, batch: usize) -> Result<Trainer, TrainE
         clip: ClipSource::Random { seed: 0 },
         pick_label: PickLabel::OneHot,
         batch,
+        draw_seed: None,
     };
     Trainer::new(settings, Path::new("."))
 }

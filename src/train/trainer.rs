@@ -76,6 +76,27 @@ pub struct TrainSettings {
     /// Samples per update (runs from before this field: 1).
     #[serde(default = "one")]
     pub batch: usize,
+    /// Seed of the samples drawn and their augmentation, where it is not `seed`: a run started
+    /// with [`Trainer::init_from`] mixes in a fingerprint of its parent's weights, so that it
+    /// draws new samples instead of replaying its parent's (runs from before this field, and
+    /// runs from scratch: `seed`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub draw_seed: Option<u64>,
+}
+
+impl TrainSettings {
+    /// The seed of the samples this run draws (see [`Self::draw_seed`]).
+    pub fn sample_seed(&self) -> u64 {
+        self.draw_seed.unwrap_or(self.seed)
+    }
+}
+
+/// 64-bit FNV-1a of a file's bytes: the fingerprint of a parent run's weights.
+fn file_fingerprint(path: &Path) -> Result<u64, TrainError> {
+    let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    Ok(bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    }))
 }
 
 fn one() -> usize {
@@ -531,10 +552,16 @@ impl Trainer {
                 ),
             });
         }
-        let weights = read_map(&ckpt.join(CHECKPOINT_MODEL))?
+        let model_file = ckpt.join(CHECKPOINT_MODEL);
+        let weights = read_map(&model_file)?
             .into_iter()
             .filter(|(k, _)| super::params::clip_key(k).is_none())
             .collect();
+        // A child run draws from its own stream: the parent's weights, which are different
+        // after every update, decide it together with the run's seed.
+        let mut settings = settings;
+        let parent = file_fingerprint(&model_file)?;
+        settings.draw_seed = Some(settings.seed.rotate_left(29) ^ parent);
         Self::build(settings, base, Some(weights), (0, 0), None)
     }
 
