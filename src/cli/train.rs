@@ -112,7 +112,8 @@ pub struct TrainArgs {
     /// RUN/ckpt-0006000) or of a weights folder (e.g. weights/tabletop-fast, with `--clip
     /// weights/tabletop-fast/model.safetensors` for its CLIP), with a fresh optimiser at step
     /// 0: to fine-tune over another --clip or other data. The network (preset, rotations) is
-    /// the checkpoint's.
+    /// the checkpoint's. The new run draws samples of its own (its sample seed mixes in a
+    /// fingerprint of the parent's weights), not a replay of its parent's.
     #[arg(long, value_name = "CKPT", conflicts_with = "resume")]
     init_from: Option<PathBuf>,
     /// Continue the run in --out from its latest checkpoint (weights, optimiser moments, step).
