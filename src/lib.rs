@@ -23,6 +23,7 @@ pub mod agent;
 pub mod allocator;
 pub mod atomic_file;
 pub mod bundle;
+pub mod cameras;
 pub mod checkpoint;
 pub mod clip;
 pub mod data;

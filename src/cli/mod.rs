@@ -1,11 +1,13 @@
 //! Command-line interface: one file per subcommand.
 
+mod act;
 mod bench;
 mod calibrate_clip;
 mod convert;
 mod demos;
 mod eval;
 mod export;
+mod fuse;
 mod inspect;
 mod merge;
 mod pretrain_clip;
@@ -45,6 +47,10 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Record scripted-expert demonstrations: one file per successful episode.
     Demos(demos::DemosArgs),
+    /// Fuse an RGB-D capture folder (cameras.json, colour and depth images) into an observation.
+    Fuse(fuse::FuseArgs),
+    /// Fuse an RGB-D capture folder and print the learned agent's pick and place.
+    Act(act::ActArgs),
     /// Grounding probe: does the learned pick follow the instruction's colours and shapes?
     Probe(probe::ProbeArgs),
     /// Time the stages: tabletop, CLIP, model, evaluation throughput.
@@ -119,6 +125,7 @@ pub fn main() -> std::process::ExitCode {
             | Command::Demos(_)
             | Command::Bench(_)
             | Command::Probe(_)
+            | Command::Act(_)
     );
     if !agent_commands {
         cliport::threads::fix_op_threads(None);
@@ -130,6 +137,8 @@ pub fn main() -> std::process::ExitCode {
         Command::Demos(args) => demos::main(args),
         Command::Bench(args) => bench::main(args),
         Command::Probe(args) => probe::main(args),
+        Command::Fuse(args) => fuse::main(args),
+        Command::Act(args) => act::main(args),
         Command::Train(args) => train::main(args),
         Command::PretrainClip(args) => pretrain_clip::main(args),
         Command::CalibrateClip(args) => calibrate_clip::main(args),

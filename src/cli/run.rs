@@ -120,7 +120,7 @@ fn describe(a: &Action) -> String {
 
 /// The instruction as the agent will hear it: refuses an empty one; one longer than CLIP's
 /// 77-token context is cut to the longest word prefix that fits, with a warning.
-fn checked_instruction(text: &str) -> anyhow::Result<String> {
+pub(crate) fn checked_instruction(text: &str) -> anyhow::Result<String> {
     if text.trim().is_empty() {
         anyhow::bail!(
             "the instruction is empty; say what to do, e.g. \"pack the gray blocks in the brown box\""
