@@ -194,7 +194,9 @@ fn bad_capture_folders_are_refused_naming_the_file() {
     // A .npy that is not float32 metres.
     let d = copy_capture();
     std::fs::remove_file(d.path().join("front-depth.png")).unwrap();
-    let bytes = String::from_utf8_lossy(&npy_f32_bytes(480, 640, &[])[..64]).replace("<f4", "<f8");
+    let mut bytes = npy_f32_bytes(480, 640, &vec![1.0; 480 * 640]);
+    let at = bytes.windows(3).position(|w| w == b"<f4").unwrap();
+    bytes[at + 2] = b'8';
     std::fs::write(d.path().join("front-depth.npy"), bytes).unwrap();
     refused(d.path(), "front-depth.npy", &["'<f4'"]);
     // Bounds that hold no cell.

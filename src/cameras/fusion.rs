@@ -150,11 +150,12 @@ pub fn fuse(set: &CameraSet, frames: &[Frame]) -> Result<FusedMaps, CameraError>
     let mut height = vec![0f32; cells];
     let mut sum = vec![[0u32; 3]; cells];
     let mut count = vec![0u32; cells];
-    // One camera's maps: its highest point per cell (−∞ = none) and that point's colour.
-    let mut view_z = vec![f64::NEG_INFINITY; cells];
+    // One camera's maps: its highest point per cell (height above z_min, −∞ = none) and
+    // that point's colour.
+    let mut view_z = vec![f32::NEG_INFINITY; cells];
     let mut view_rgb = vec![[0u8; 3]; cells];
     for (cam, frame) in set.cameras.iter().zip(frames) {
-        view_z.fill(f64::NEG_INFINITY);
+        view_z.fill(f32::NEG_INFINITY);
         view_rgb.fill([0; 3]);
         match &frame.depth {
             DepthImage::Metres(d) => project(
@@ -176,21 +177,18 @@ pub fn fuse(set: &CameraSet, frames: &[Frame]) -> Result<FusedMaps, CameraError>
                 &mut view_rgb,
             ),
         }
-        for i in 0..cells {
-            let z = view_z[i];
-            if z == f64::NEG_INFINITY {
+        let seen = view_z.iter().zip(&view_rgb);
+        let fused = height.iter_mut().zip(sum.iter_mut().zip(count.iter_mut()));
+        for ((&z, &c), (h, (s, n))) in seen.zip(fused) {
+            if z == f32::NEG_INFINITY {
                 continue;
             }
-            let h = (z - set.bounds[2][0]) as f32;
-            if h > height[i] {
-                height[i] = h;
-            }
-            let c = view_rgb[i];
+            *h = h.max(z);
             if c != [0, 0, 0] {
-                for (s, v) in sum[i].iter_mut().zip(c) {
+                for (s, v) in s.iter_mut().zip(c) {
                     *s += u32::from(v);
                 }
-                count[i] += 1;
+                *n += 1;
             }
         }
     }
@@ -216,14 +214,11 @@ fn mean_u8(sum: u32, n: u32) -> u8 {
 }
 
 /// The cell `floor((p − lo)/pixel_size)` clipped to `[0, n − 1]` as the original clips it.
+/// (`as usize` truncates toward zero and turns negatives into 0: the same as the floor, then
+/// the clip, for every finite value.)
 #[inline]
 pub fn cell_of(p: f64, lo: f64, pixel_size: f64, n: usize) -> usize {
-    let c = ((p - lo) / pixel_size).floor();
-    if c <= 0.0 {
-        0
-    } else {
-        (c as usize).min(n - 1)
-    }
+    (((p - lo) / pixel_size) as usize).min(n - 1)
 }
 
 /// Whether `p` lies in `[lo, hi)`.
@@ -232,14 +227,15 @@ pub fn in_bounds(p: f64, [lo, hi]: [f64; 2]) -> bool {
     p >= lo && p < hi
 }
 
-/// Back-projects one camera's pixels into `view_z` / `view_rgb`: the highest point per cell.
+/// Back-projects one camera's pixels into `view_z` / `view_rgb`: the highest point per cell
+/// (its height above `z_min`) and its colour.
 fn project<T: Copy>(
     set: &CameraSet,
     cam: &Camera,
     color: &[u8],
     depth: &[T],
     metres: impl Fn(T) -> f64,
-    view_z: &mut [f64],
+    view_z: &mut [f32],
     view_rgb: &mut [[u8; 3]],
 ) {
     let [h, w] = cam.image_size;
@@ -249,34 +245,33 @@ fn project<T: Copy>(
     let t = cam.translation();
     let [bx, by, bz] = set.bounds;
     let ps = set.pixel_size;
+    // The camera-frame point is d·(rx, ry, 1) with rx = (u − cx)/fx, ry = (v − cy)/fy; its
+    // world position d·R·(rx, ry, 1) + t, with R·(rx, ry, 1) = rx·R₀ + (ry·R₁ + R₂).
+    let rx: Vec<f64> = (0..w).map(|u| (u as f64 - cx) / fx).collect();
     for v in 0..h {
         let ry = (v as f64 - cy) / fy;
+        let base = [
+            r[(0, 1)] * ry + r[(0, 2)],
+            r[(1, 1)] * ry + r[(1, 2)],
+            r[(2, 1)] * ry + r[(2, 2)],
+        ];
         let depth_row = &depth[v * w..(v + 1) * w];
         let color_row = &color[v * w * 3..(v + 1) * w * 3];
-        for (u, &raw) in depth_row.iter().enumerate() {
+        for (u, (&raw, &rx)) in depth_row.iter().zip(&rx).enumerate() {
             let d = metres(raw);
             if d <= 0.0 {
                 continue;
             }
-            // The camera-frame point (x, y, z) = ((u − cx)·d/fx, (v − cy)·d/fy, d).
-            let px = (u as f64 - cx) * d / fx;
-            let py = ry * d;
-            let pz = d;
-            let x = r[(0, 0)] * px + r[(0, 1)] * py + r[(0, 2)] * pz + t.x;
-            if !in_bounds(x, bx) {
-                continue;
-            }
-            let y = r[(1, 0)] * px + r[(1, 1)] * py + r[(1, 2)] * pz + t.y;
-            if !in_bounds(y, by) {
-                continue;
-            }
-            let z = r[(2, 0)] * px + r[(2, 1)] * py + r[(2, 2)] * pz + t.z;
-            if !in_bounds(z, bz) {
+            let x = (r[(0, 0)] * rx + base[0]) * d + t.x;
+            let y = (r[(1, 0)] * rx + base[1]) * d + t.y;
+            let z = (r[(2, 0)] * rx + base[2]) * d + t.z;
+            if !(in_bounds(x, bx) && in_bounds(y, by) && in_bounds(z, bz)) {
                 continue;
             }
             let cell = cell_of(y, by[0], ps, rows) * cols + cell_of(x, bx[0], ps, cols);
-            if z >= view_z[cell] {
-                view_z[cell] = z;
+            let hz = (z - bz[0]) as f32;
+            if hz >= view_z[cell] {
+                view_z[cell] = hz;
                 view_rgb[cell] = [color_row[3 * u], color_row[3 * u + 1], color_row[3 * u + 2]];
             }
         }
