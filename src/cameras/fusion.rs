@@ -172,7 +172,7 @@ pub fn fuse(set: &CameraSet, frames: &[Frame]) -> Result<FusedMaps, CameraError>
                 cam,
                 &frame.color,
                 d.as_slice(),
-                |mm: u16| f64::from(mm) / 1000.0,
+                |mm: u16| f64::from(mm) * 1e-3,
                 &mut view_z,
                 &mut view_rgb,
             ),
@@ -213,12 +213,14 @@ fn mean_u8(sum: u32, n: u32) -> u8 {
     (f64::from(sum) / f64::from(n)).round_ties_even().min(255.0) as u8
 }
 
-/// The cell `floor((p − lo)/pixel_size)` clipped to `[0, n − 1]` as the original clips it.
-/// (`as usize` truncates toward zero and turns negatives into 0: the same as the floor, then
-/// the clip, for every finite value.)
+/// The cell `floor((p − lo)/pixel_size)` clipped to `[0, n − 1]` as the original clips it,
+/// given `inv_pixel_size` = 1 / pixel_size (a product, not a quotient: it may differ from the
+/// quotient in the last bit, which moves a point only when it lies on a cell border to within
+/// 1e-16 of the cell). `as usize` truncates toward zero and turns negatives into 0: the same
+/// as the floor, then the clip, for every finite value.
 #[inline]
-pub fn cell_of(p: f64, lo: f64, pixel_size: f64, n: usize) -> usize {
-    (((p - lo) / pixel_size) as usize).min(n - 1)
+pub fn cell_of(p: f64, lo: f64, inv_pixel_size: f64, n: usize) -> usize {
+    (((p - lo) * inv_pixel_size) as usize).min(n - 1)
 }
 
 /// Whether `p` lies in `[lo, hi)`.
@@ -244,7 +246,7 @@ fn project<T: Copy>(
     let r = cam.rotation();
     let t = cam.translation();
     let [bx, by, bz] = set.bounds;
-    let ps = set.pixel_size;
+    let inv_ps = 1.0 / set.pixel_size;
     // The camera-frame point is d·(rx, ry, 1) with rx = (u − cx)/fx, ry = (v − cy)/fy; its
     // world position d·R·(rx, ry, 1) + t, with R·(rx, ry, 1) = rx·R₀ + (ry·R₁ + R₂).
     let rx: Vec<f64> = (0..w).map(|u| (u as f64 - cx) / fx).collect();
@@ -268,7 +270,7 @@ fn project<T: Copy>(
             if !(in_bounds(x, bx) && in_bounds(y, by) && in_bounds(z, bz)) {
                 continue;
             }
-            let cell = cell_of(y, by[0], ps, rows) * cols + cell_of(x, bx[0], ps, cols);
+            let cell = cell_of(y, by[0], inv_ps, rows) * cols + cell_of(x, bx[0], inv_ps, cols);
             let hz = (z - bz[0]) as f32;
             if hz >= view_z[cell] {
                 view_z[cell] = hz;
@@ -285,11 +287,11 @@ mod tests {
 
     #[test]
     fn cells_floor_from_the_lower_bound_and_clip() {
-        let ps = 0.003125;
+        let ps = 1.0 / 0.003125;
         assert_eq!(cell_of(0.25, 0.25, ps, 160), 0);
-        assert_eq!(cell_of(0.25 + 0.999 * ps, 0.25, ps, 160), 0);
-        assert_eq!(cell_of(0.25 + 1.001 * ps, 0.25, ps, 160), 1);
-        assert_eq!(cell_of(-0.5 + 10.5 * ps, -0.5, ps, 320), 10);
+        assert_eq!(cell_of(0.25 + 0.999 * 0.003125, 0.25, ps, 160), 0);
+        assert_eq!(cell_of(0.25 + 1.001 * 0.003125, 0.25, ps, 160), 1);
+        assert_eq!(cell_of(-0.5 + 10.5 * 0.003125, -0.5, ps, 320), 10);
         // Just below the upper bound is the last cell, never one past it.
         assert_eq!(cell_of(0.75 - 1e-12, 0.25, ps, 160), 159);
         assert!(in_bounds(0.25, [0.25, 0.75]));

@@ -164,9 +164,16 @@ mod tests {
         let a = parse_npy_f32(&bytes).unwrap();
         assert_eq!((a.rows, a.cols), (2, 3));
         assert_eq!(a.data[5], 5.5);
+        // Header edits of the same length (the bytes are not all text).
         let swap = |from: &str, to: &str| {
-            let text = String::from_utf8_lossy(&bytes).replace(from, to);
-            parse_npy_f32(text.as_bytes())
+            assert_eq!(from.len(), to.len());
+            let mut b = bytes.clone();
+            let at = b
+                .windows(from.len())
+                .position(|w| w == from.as_bytes())
+                .unwrap();
+            b[at..at + to.len()].copy_from_slice(to.as_bytes());
+            parse_npy_f32(&b)
         };
         assert!(swap("<f4", ">f4").unwrap_err().contains("'<f4'"));
         assert!(swap("<f4", "<f8").unwrap_err().contains("float32"));
