@@ -10,16 +10,21 @@ use cliport::train::clip_slots::{slot_cosines, SLOT_RULE_MAX_COSINE};
 /// (max 0.991), bowl colour 0.368 (0.909), packed colour 0.567 (0.966), shape 0.904 (1.000):
 /// it breaks the rule, and a CLIP that keeps it is not trained yet (issue 30). Run it with
 /// `cargo test --release --test clip_slots -- --ignored --nocapture` on a new bundle.
-#[test]
-#[ignore = "the shipped CLIP breaks the slot rule (pick colour and shape); see the doc comment"]
-fn the_shipped_clip_keeps_every_slot_of_an_instruction() {
+/// The slot cosines of the shipped bundle's CLIP.
+fn shipped_clip_rows() -> Vec<cliport::train::clip_slots::SlotCosines> {
     let weights = cliport::bundle::default_bundle()
         .unwrap()
         .expect("the shipped bundle");
     let (agent, _) =
         CliportAgent::load(&weights.join(cliport::bundle::BUNDLE_WEIGHTS), None).unwrap();
     let clip = agent.model().attention.semantic().clip();
-    let rows = slot_cosines(clip, &ClipTokenizer::bundled().unwrap()).unwrap();
+    slot_cosines(clip, &ClipTokenizer::bundled().unwrap()).unwrap()
+}
+
+#[test]
+#[ignore = "the shipped CLIP breaks the slot rule (pick colour and shape); see the doc comment"]
+fn the_shipped_clip_keeps_every_slot_of_an_instruction() {
+    let rows = shipped_clip_rows();
     assert_eq!(rows.len(), 4);
     for r in &rows {
         eprintln!(
@@ -46,13 +51,7 @@ fn check(rows: &[cliport::train::clip_slots::SlotCosines]) {
 /// cosine (an instruction against itself is 1).
 #[test]
 fn the_slot_measure_covers_every_slot_on_the_shipped_clip() {
-    let weights = cliport::bundle::default_bundle()
-        .unwrap()
-        .expect("the shipped bundle");
-    let (agent, _) =
-        CliportAgent::load(&weights.join(cliport::bundle::BUNDLE_WEIGHTS), None).unwrap();
-    let clip = agent.model().attention.semantic().clip();
-    let rows = slot_cosines(clip, &ClipTokenizer::bundled().unwrap()).unwrap();
+    let rows = shipped_clip_rows();
     let slots: Vec<&str> = rows.iter().map(|r| r.slot.as_str()).collect();
     assert_eq!(
         slots,

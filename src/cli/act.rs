@@ -4,7 +4,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use cliport::agent::Agent;
-use cliport::eval::{load_cliport_agent, resolve_weights, AgentSpec};
+use cliport::eval::load_cliport_agent;
 use cliport::viz::step_picture;
 use cliport::vocab::{Action, Pose};
 use std::path::PathBuf;
@@ -26,13 +26,8 @@ pub struct ActArgs {
     dir: PathBuf,
     /// What to do, e.g. "pack all the brown and gray blocks into the brown box".
     instruction: String,
-    /// Weights folder (a bundle holding model.safetensors, or a folder with exactly one weight
-    /// file; default: the shipped bundle in weights/tabletop-fast or $CLIPORT_WEIGHTS).
-    #[arg(long, value_name = "DIR", conflicts_with = "checkpoint")]
-    weights: Option<PathBuf>,
-    /// A weight file: an original .ckpt or our .safetensors.
-    #[arg(long, value_name = "FILE")]
-    checkpoint: Option<PathBuf>,
+    #[command(flatten)]
+    weights: super::weights_args::WeightsArgs,
     /// Also write the action as JSON (poses with their quaternions, pixels, rotation,
     /// confidences).
     #[arg(long, value_name = "PATH")]
@@ -76,12 +71,8 @@ pub(crate) fn action_json(a: &Action, instruction: &str, weights: &str) -> serde
 pub fn main(args: ActArgs) -> Result<()> {
     let instruction = super::run::checked_instruction(&args.instruction)?;
     let (set, obs) = super::fuse::fused(&args.dir)?;
-    let spec = AgentSpec::Cliport {
-        weights: args.weights.clone(),
-        checkpoint: args.checkpoint.clone(),
-    };
-    super::prefer_threads_for(&spec);
-    let path = resolve_weights(args.weights.as_deref(), args.checkpoint.as_deref())?;
+    super::prefer_threads_for(&args.weights.spec());
+    let path = args.weights.resolve()?;
     let mut agent = load_cliport_agent(&path)?;
     let action = agent
         .act(&obs, &instruction)

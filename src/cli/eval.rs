@@ -63,14 +63,9 @@ pub struct EvalArgs {
     /// Who acts.
     #[arg(long, value_enum, default_value = "oracle")]
     agent: AgentArg,
-    /// Weights folder of the CLIPort agent: a bundle holding model.safetensors, or a folder
-    /// with exactly one .safetensors/.ckpt file (--agent cliport).
-    #[arg(long, value_name = "DIR", conflicts_with = "checkpoint")]
-    weights: Option<PathBuf>,
-    /// Checkpoint file of the CLIPort agent: an original .ckpt or our .safetensors; the model
-    /// preset is recognised from the tensors (--agent cliport).
-    #[arg(long, value_name = "FILE")]
-    checkpoint: Option<PathBuf>,
+    // With --agent cliport.
+    #[command(flatten)]
+    weights: super::weights_args::WeightsArgs,
     /// Write the full report (summary, episodes, meta) as JSON.
     #[arg(long, value_name = "PATH")]
     json: Option<PathBuf>,
@@ -172,15 +167,12 @@ pub(crate) fn emit(
 pub fn run(args: EvalArgs) -> Result<()> {
     let agent = match args.agent {
         AgentArg::Oracle => {
-            if args.weights.is_some() || args.checkpoint.is_some() {
+            if args.weights.given() {
                 bail!("--weights/--checkpoint only apply to --agent cliport (the oracle needs no weights)");
             }
             AgentSpec::Oracle
         }
-        AgentArg::Cliport => AgentSpec::Cliport {
-            weights: args.weights.clone(),
-            checkpoint: args.checkpoint.clone(),
-        },
+        AgentArg::Cliport => args.weights.spec(),
     };
     let split = match args.split {
         SplitArg::Val => Split::Val,

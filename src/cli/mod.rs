@@ -17,6 +17,7 @@ mod run;
 mod tokenize;
 mod tokenizer;
 mod train;
+mod weights_args;
 
 use clap::{Parser, Subcommand};
 use cliport::threads::THREADS_ENV;

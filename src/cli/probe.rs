@@ -3,9 +3,7 @@
 use super::eval::SplitArg;
 use anyhow::{Context, Result};
 use clap::Args;
-use cliport::eval::{
-    load_cliport_agent, probe_table, resolve_weights, run_probe, AgentSpec, ProbeRequest,
-};
+use cliport::eval::{load_cliport_agent, probe_table, run_probe, ProbeRequest};
 use cliport::tasks::Split;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -42,13 +40,8 @@ pub struct ProbeArgs {
     /// First seed instead of the split's (seeds then go up by 2).
     #[arg(long, value_name = "S")]
     first_seed: Option<u64>,
-    /// Weights folder (a bundle holding model.safetensors, or a folder with exactly one weight
-    /// file; default: the shipped bundle or $CLIPORT_WEIGHTS).
-    #[arg(long, value_name = "DIR", conflicts_with = "checkpoint")]
-    weights: Option<PathBuf>,
-    /// A weight file: an original .ckpt or our .safetensors.
-    #[arg(long, value_name = "FILE")]
-    checkpoint: Option<PathBuf>,
+    #[command(flatten)]
+    weights: super::weights_args::WeightsArgs,
     /// Write the rows as JSON (one object per task: named_share, exchanged_share, …).
     #[arg(long, value_name = "PATH")]
     json: Option<PathBuf>,
@@ -62,12 +55,8 @@ pub fn main(args: ProbeArgs) -> Result<()> {
     if let Some(p) = &args.json {
         super::eval::check_writable(p, "--json")?;
     }
-    let spec = AgentSpec::Cliport {
-        weights: args.weights.clone(),
-        checkpoint: args.checkpoint.clone(),
-    };
-    super::prefer_threads_for(&spec);
-    let path = resolve_weights(args.weights.as_deref(), args.checkpoint.as_deref())?;
+    super::prefer_threads_for(&args.weights.spec());
+    let path = args.weights.resolve()?;
     let mut agent = load_cliport_agent(&path)?;
     let req = ProbeRequest {
         tasks: args.tasks.clone(),
