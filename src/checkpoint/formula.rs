@@ -7,8 +7,13 @@ use std::sync::Mutex;
 
 /// FNV-1a 64-bit hash of a key's UTF-8 bytes: the per-tensor seed.
 pub fn fnv1a64(name: &str) -> u64 {
+    fnv1a64_bytes(name.as_bytes())
+}
+
+/// 64-bit FNV-1a of bytes ([`fnv1a64`] of a name is that of its UTF-8 bytes).
+pub fn fnv1a64_bytes(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf29ce484222325;
-    for b in name.as_bytes() {
+    for b in bytes {
         h ^= *b as u64;
         h = h.wrapping_mul(0x100000001b3);
     }

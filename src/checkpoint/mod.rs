@@ -18,7 +18,7 @@ mod torch_zip;
 
 pub use canonical::canonical_safetensors;
 pub use error::{CheckpointError, WrongShape};
-pub use formula::{fnv1a64, formula_tensor, formula_value, FormulaBackend};
+pub use formula::{fnv1a64, fnv1a64_bytes, formula_tensor, formula_value, FormulaBackend};
 pub use read::{read_raw, read_weights};
 pub use safetensors_file::{
     read_safetensors, read_safetensors_from, read_safetensors_metadata, write_safetensors,

@@ -94,9 +94,7 @@ impl TrainSettings {
 /// 64-bit FNV-1a of a file's bytes: the fingerprint of a parent run's weights.
 fn file_fingerprint(path: &Path) -> Result<u64, TrainError> {
     let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
-    Ok(bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-    }))
+    Ok(crate::checkpoint::fnv1a64_bytes(&bytes))
 }
 
 fn one() -> usize {
