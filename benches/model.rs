@@ -12,7 +12,7 @@ use candle_core::{Device, Tensor};
 use cliport::diagnostics::process::{peak_rss_bytes, process_cpu_time, rss_bytes};
 use cliport::diagnostics::profile_decide;
 use cliport::model::{Cliport, ModelConfig};
-use cliport::nn::conv::Conv2d;
+use cliport::nn::layers::conv::Conv2d;
 use cliport::vocab::Pixel;
 use criterion::Criterion;
 
@@ -88,7 +88,75 @@ fn full_act_group(c: &mut Criterion) {
     g.finish();
 }
 
+/// 3×3 stride-1 layers of the full-size act() (batch, in, out, height, width): the streams'
+/// first layers on the padded image and on the 36 query crops, the LingUNet decoder's, the
+/// ResNet45's and CLIP's deep layers.
+const ACT_3X3: [(usize, usize, usize, usize, usize); 12] = [
+    (1, 64, 64, 320, 320),
+    (36, 64, 64, 64, 64),
+    (1, 128, 128, 160, 160),
+    (1, 512, 256, 80, 80),
+    (36, 512, 256, 16, 16),
+    (1, 1024, 512, 40, 40),
+    (36, 1024, 512, 8, 8),
+    (1, 2048, 1024, 20, 20),
+    (36, 2048, 1024, 4, 4),
+    (36, 512, 512, 8, 8),
+    (36, 1024, 1024, 4, 4),
+    (1, 256, 256, 96, 56),
+];
+
+/// With `CLIPORT_BENCH_WINOGRAD=1`: every shape of [`ACT_3X3`] by im2col and by each Winograd
+/// tile, alternating, best of three, as a table (what [`cliport::nn::plan`]'s thresholds are
+/// read from).
+fn winograd_table() {
+    use cliport::nn::plan::{with_winograd, WinogradChoice};
+    let choices = [
+        ("im2col", WinogradChoice::Off),
+        ("F(2,3)", WinogradChoice::Tile(2)),
+        ("F(4,3)", WinogradChoice::Tile(4)),
+        ("F(6,3)", WinogradChoice::Tile(6)),
+    ];
+    println!("shape (b, c, o, h, w) | GMAC | ms: im2col F(2,3) F(4,3) F(6,3) | planned");
+    for &(b, ci, co, h, w) in &ACT_3X3 {
+        let ramp = |n: usize, k: usize| (0..n).map(move |i| ((i * k) % 1000) as f32 / 1000.0 - 0.5);
+        let x = Tensor::from_iter(ramp(b * ci * h * w, 7919), &Device::Cpu)
+            .and_then(|t| t.reshape((b, ci, h, w)))
+            .unwrap();
+        let wt = Tensor::from_iter(ramp(co * ci * 9, 104729).map(|v| v * 0.05), &Device::Cpu)
+            .and_then(|t| t.reshape((co, ci, 3, 3)))
+            .unwrap();
+        let conv = Conv2d::new(wt, None, 1, 1).unwrap();
+        let mut best = [f64::INFINITY; 4];
+        for _ in 0..3 {
+            for (i, &(_, choice)) in choices.iter().enumerate() {
+                let t = std::time::Instant::now();
+                with_winograd(choice, || conv.forward(&x).unwrap());
+                best[i] = best[i].min(t.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        let shape = cliport::nn::plan::ConvShape { b, c: ci, h, w, o: co, k: 3, s: 1, p: 1 };
+        let planned = cliport::nn::plan::conv_algorithm(
+            shape,
+            cliport::threads::kernel_threads(),
+            cliport::nn::plan::Mode::Inference,
+        );
+        println!(
+            "({b}, {ci}, {co}, {h}, {w}) | {:.2} | {:.1} {:.1} {:.1} {:.1} | {planned:?}",
+            shape.macs() as f64 * 1e-9,
+            best[0],
+            best[1],
+            best[2],
+            best[3]
+        );
+    }
+}
+
 fn main() {
+    if std::env::var_os("CLIPORT_BENCH_WINOGRAD").is_some() {
+        winograd_table();
+        return;
+    }
     let full = std::env::var_os("CLIPORT_BENCH_FULL").is_some();
     if full {
         full_act();
@@ -138,7 +206,7 @@ fn main() {
 /// The transport's FFT correlation: a `fast` training sample's (float32, forward and
 /// backward) and a full-size act()'s (float64, forward).
 fn correlations(c: &mut Criterion) {
-    use cliport::model::correlation::{correlate_fft, correlate_fft32};
+    use cliport::nn::ops::correlation::{correlate_fft, correlate_fft32};
     let dev = Device::Cpu;
     let ramp = |n: usize| (0..n).map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5);
     let var = |dims: &[usize]| {

@@ -54,10 +54,6 @@ pub struct BenchArgs {
 const STAGES: [&str; 5] = ["tabletop", "clip", "model", "eval", "train"];
 
 impl BenchArgs {
-    /// Whether only the `train` stage is timed.
-    pub fn trains_only(&self) -> bool {
-        !self.stages.is_empty() && self.stages.iter().all(|s| s.trim() == "train")
-    }
 }
 
 /// Mean wall-clock milliseconds of each stage for one task.
@@ -253,9 +249,15 @@ fn bench_model(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
                 "attention_gmac": gmac(t.macs.attention),
                 "query_gmac": gmac(t.macs.query),
                 "key_gmac": gmac(t.macs.key),
+                "attention_gmac_computed": gmac(t.macs.attention_computed),
+                "query_gmac_computed": gmac(t.macs.query_computed),
+                "key_gmac_computed": gmac(t.macs.key_computed),
                 "attention_gflops": gflops(t.macs.attention, t.attention),
                 "query_gflops": gflops(t.macs.query, t.query),
                 "key_gflops": gflops(t.macs.key, t.key),
+                "attention_gflops_computed": gflops(t.macs.attention_computed, t.attention),
+                "query_gflops_computed": gflops(t.macs.query_computed, t.query),
+                "key_gflops_computed": gflops(t.macs.key_computed, t.key),
             })
         })
         .collect();
@@ -281,12 +283,15 @@ fn bench_model(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
                 secs(t.correlation)
             );
             println!(
-                "  convolutions: attention {:.1} GMAC at {:.1} GFLOP/s, query {:.1} GMAC at {:.1}, key {:.1} GMAC at {:.1} (the key stream runs beside the other two)",
+                "  convolutions (GMAC the shapes imply / computed; effective GFLOP/s = implied work per second): attention {:.1} / {:.1} at {:.1}, query {:.1} / {:.1} at {:.1}, key {:.1} / {:.1} at {:.1} (the key stream runs beside the other two)",
                 gmac(t.macs.attention),
+                gmac(t.macs.attention_computed),
                 gflops(t.macs.attention, t.attention),
                 gmac(t.macs.query),
+                gmac(t.macs.query_computed),
                 gflops(t.macs.query, t.query),
                 gmac(t.macs.key),
+                gmac(t.macs.key_computed),
                 gflops(t.macs.key, t.key),
             );
         }

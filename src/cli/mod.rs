@@ -96,21 +96,14 @@ fn find_the_built_bundle() {
 
 pub fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    // Training steps reuse the memory the previous one freed (no page faults). Not for acting:
-    // there the retained memory only raises the peak RSS.
-    if matches!(cli.command, Command::Train(_) | Command::PretrainClip(_)) {
-        cliport::allocator::keep_freed_memory();
-    }
-    // Training splits its batches across the threads itself (one shard per thread): candle's
-    // element-wise operations then run on the thread that asks for them.
-    let trains_only = match &cli.command {
-        Command::Train(_) => true,
-        Command::Bench(b) => b.trains_only(),
-        _ => false,
-    };
-    if trains_only {
-        cliport::threads::inline_elementwise_ops();
-    }
+    // Every command reuses the memory its tensors freed instead of faulting in fresh pages:
+    // a training step allocates the same tensors again and again, and so does an act() (a
+    // full-size act took 4.48–4.53 s with this and 6.25–6.64 s without, its peak RSS 3.1–3.3
+    // against 2.9 GiB: docs/performance.md). candle's element-wise operations run on the
+    // thread that asks for them: its pool's workers would spin-wait between operations and
+    // serialise the act()'s two streams, and training shards its batches itself.
+    cliport::allocator::keep_freed_memory();
+    cliport::threads::inline_elementwise_ops();
     find_the_built_bundle();
     if let Some(n) = cli.threads {
         // Read once, when candle builds its thread pools (no tensor work has happened yet, and

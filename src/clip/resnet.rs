@@ -11,8 +11,8 @@
 //! frozen tower uses afterwards.
 
 use super::config::ClipConfig;
-use crate::nn::im2col;
-use crate::nn::norm::{batch_statistics, BatchNorm2d};
+use crate::nn::layers::conv::Conv2d;
+use crate::nn::layers::norm::{batch_statistics, BatchNorm2d};
 use candle_core::{DType, Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use std::sync::{Arc, Mutex};
@@ -78,8 +78,8 @@ impl TrainBn {
 /// A bias-free convolution followed by an eval-mode BatchNorm, folded into one conv with bias.
 ///
 /// The frozen tower (no gradient tracked, f32 on the CPU) runs the model's inference
-/// convolutions ([`crate::nn::im2col`]): 1×1 ones as matrix products, the others on a
-/// banded im2col, the folded bias added as the result is written. A tower being trained
+/// convolution ([`Conv2d`], whatever kernel [`crate::nn::plan`] picks: matrix products,
+/// im2col, Winograd), the folded bias added as the result is written. A tower being trained
 /// keeps differentiable candle ops: stride-1 1×1 convolutions and 3×3 ones with ≥ 64 input
 /// channels as one matrix product (`[O, k²·C] × [k²·C, H·W]`, the 3×3 case on an explicit
 /// im2col of 9 shifted views), the others through candle's `conv2d`.
@@ -89,6 +89,8 @@ struct ConvBn {
     bias: Option<Tensor>,
     /// Training mode: the BatchNorm applied after the (unfolded) convolution.
     train_bn: Option<TrainBn>,
+    /// Eval mode: the folded convolution as the model's inference layer (a view of `weight`).
+    frozen: Option<Conv2d>,
     k: usize,
     stride: usize,
     padding: usize,
@@ -132,10 +134,17 @@ impl ConvBn {
                 (weight, Some(bias.to_dtype(dtype)?), None)
             }
         };
+        let frozen = match (&train_bn, &bias) {
+            (None, Some(b)) if weight.dtype() == DType::F32 => {
+                Some(Conv2d::new(weight.clone(), Some(b.clone()), stride, k / 2)?)
+            }
+            _ => None,
+        };
         Ok(Self {
             weight,
             bias,
             train_bn,
+            frozen,
             k,
             stride,
             padding: k / 2,
@@ -155,17 +164,11 @@ impl ConvBn {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
         let o = self.weight.dim(0)?;
+        if let (Some(conv), true) = (&self.frozen, self.frozen_path(x)) {
+            return conv.forward(x);
+        }
         #[cfg(feature = "diagnostics")]
         crate::nn::work::count_conv_on((b, c, h, w), o, self.k, self.stride, self.padding);
-        if self.frozen_path(x) {
-            let w_mat = self.weight.reshape((o, c * self.k * self.k))?;
-            let bias = self.bias.as_ref();
-            return if self.k == 1 && self.stride == 1 {
-                im2col::conv2d_pointwise(x, &w_mat, bias)
-            } else {
-                im2col::conv2d_im2col(x, &w_mat, bias, self.k, self.stride, self.padding)
-            };
-        }
         let matmul = self.stride == 1 && (self.k == 1 || (self.k == 3 && c >= 64));
         let out = if matmul {
             let cols = if self.k == 1 {

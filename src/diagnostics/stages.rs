@@ -4,7 +4,7 @@
 
 use super::process::process_cpu_time;
 use crate::model::{Cliport, Decision, EncodedInstruction, Meter, Readings};
-use crate::nn::work::counted;
+use crate::nn::work::{counted_work, Work};
 use candle_core::{Result, Tensor};
 use std::time::{Duration, Instant};
 
@@ -26,19 +26,23 @@ pub struct StageTimes {
     pub macs: StageMacs,
 }
 
-/// Multiply-adds of one act()'s convolutions, per stage, counted from the layer shapes.
+/// Multiply-adds of one act()'s convolutions, per stage: counted from the layer shapes, and
+/// those the chosen algorithms computed (fewer where Winograd ran).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct StageMacs {
     pub attention: u64,
     pub query: u64,
     pub key: u64,
+    pub attention_computed: u64,
+    pub query_computed: u64,
+    pub key_computed: u64,
 }
 
 /// One stage's wall time and multiply-adds.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Stage {
     pub time: Duration,
-    pub macs: u64,
+    pub macs: Work,
 }
 
 /// The profiler's meter.
@@ -48,7 +52,7 @@ impl Meter for Timed {
     type Reading = Stage;
     fn measure<T>(f: impl FnOnce() -> T) -> (T, Stage) {
         let t = Instant::now();
-        let (v, macs) = counted(f);
+        let (v, macs) = counted_work(f);
         (
             v,
             Stage {
@@ -70,9 +74,12 @@ impl StageTimes {
             correlation: r.correlation.time,
             place_softmax: r.place_softmax.time,
             macs: StageMacs {
-                attention: r.attention.macs,
-                query: r.query.macs,
-                key: r.key.macs,
+                attention: r.attention.macs.implied,
+                query: r.query.macs.implied,
+                key: r.key.macs.implied,
+                attention_computed: r.attention.macs.computed,
+                query_computed: r.query.macs.computed,
+                key_computed: r.key.macs.computed,
             },
             ..Default::default()
         }

@@ -1,6 +1,6 @@
 //! The residual blocks shared by the spatial stream and the LingUNet decoder (spec §2).
 
-use crate::nn::conv::Conv2d;
+use crate::nn::layers::conv::Conv2d;
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
@@ -108,7 +108,7 @@ impl Module for ResStage {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let y = self.identity.forward(&self.conv.forward(x)?)?;
         if self.upsample {
-            crate::nn::resample::upsample2x(&y)
+            crate::nn::ops::resample::upsample2x(&y)
         } else {
             Ok(y)
         }

@@ -1,7 +1,7 @@
 //! Fusion operators of the original configs (spec §2): language "mult", stream "add" and
 //! "conv", and the lateral 1×1-conv fusion.
 
-use crate::nn::conv::Conv2d;
+use crate::nn::layers::conv::Conv2d;
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 

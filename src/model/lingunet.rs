@@ -4,9 +4,9 @@
 
 use super::blocks::ResStage;
 use super::fusion::{LangMult, LateralFusion};
-use crate::nn::conv::Conv2d;
-use crate::nn::norm::{BatchNorm2d, BnMode};
-use crate::nn::resample::{resize_bilinear, upsample2x};
+use crate::nn::layers::conv::Conv2d;
+use crate::nn::layers::norm::{BatchNorm2d, BnMode};
+use crate::nn::ops::resample::{resize_bilinear, upsample2x};
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 

@@ -1,11 +1,10 @@
 //! The CLIPort two-stream transporter (spec `model.md`): spatial stream, CLIP-LingUNet
 //! semantic stream, their fusions, the attention (pick) and transport (place) modules, the
-//! rotation warp and the correlation, and the presets.
+//! rotation warp, and the presets (the correlation is `nn::ops::correlation`).
 
 pub mod attention;
 pub mod blocks;
 pub mod config;
-pub mod correlation;
 pub mod fusion;
 pub mod input_grid;
 pub mod keys;
@@ -18,7 +17,7 @@ pub mod spatial;
 pub mod transport;
 pub mod two_stream;
 
-pub use crate::nn::norm::BnMode;
+pub use crate::nn::layers::norm::BnMode;
 pub use attention::Attention;
 pub use config::ModelConfig;
 pub use load::{load_cliport, load_cliport_on, stated_config, LoadError, LoadReport};

@@ -4,7 +4,7 @@
 use super::lingunet::{DecoderDims, LingUNetDecoder, VisualFeatures};
 use super::preprocess;
 use crate::clip::{Clip, ClipConfig};
-use crate::nn::norm::BnMode;
+use crate::nn::layers::norm::BnMode;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 

@@ -2,8 +2,8 @@
 
 use super::blocks::ResStage;
 use super::preprocess;
-use crate::nn::conv::Conv2d;
-use crate::nn::resample::resize_bilinear;
+use crate::nn::layers::conv::Conv2d;
+use crate::nn::ops::resample::resize_bilinear;
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 

@@ -180,9 +180,14 @@ impl Cliport {
         r.padding = m;
         let padded = padded?;
         // The key stream does not depend on the pick: it runs on a second thread beside the
-        // attention and query streams (the same operations, so the same numbers).
+        // attention and query streams (the same operations, so the same numbers), its kernels
+        // on that one thread. The other streams' kernels keep every thread: while the key runs
+        // they share the cores with it, and once it is done they have them all (the key is
+        // the shorter of the two paths).
         let (picked, kernel, key) = std::thread::scope(|scope| {
-            let key_job = scope.spawn(|| M::measure(|| tr.key(&padded, &l.key, bn)));
+            let key_job = scope.spawn(|| {
+                crate::threads::with_kernel_threads(1, || M::measure(|| tr.key(&padded, &l.key, bn)))
+            });
             let picked = (|| {
                 let (pick_logits, m) = M::measure(|| self.pick_logits(img, l));
                 r.attention = m;

@@ -1,24 +1,22 @@
-//! The layers the CLIP encoders and the CLIPort streams share: convolution (with its CPU
-//! fast paths: im2col, GEMM, direct kernels, shifted products, fused residual, per-thread
-//! scratch), BatchNorm, resampling and the rotation warp. Below `clip` and `model`; it
-//! imports only the floor (`checkpoint`'s formula values, `threads`).
+//! The layers the CLIP encoders and the CLIPort streams share, in three tiers, with one choice
+//! of convolution algorithm:
+//! - [`layers`]: `Conv2d` and `BatchNorm`, what the models hold and call;
+//! - [`ops`]: the differentiable operations with their own CPU forward and backward
+//!   (convolution, BatchNorm, stream fusion, resampling, the rotation warp, the transport's FFT
+//!   correlation) and the switch that turns them off for op-by-op reference runs;
+//! - [`kernels`]: raw CPU loops on slices (GEMM, im2col, the direct AVX2 / AVX-512 kernels, the
+//!   stacked shifted products, Winograd, per-thread scratch);
+//! - [`plan`]: which kernel a convolution runs on, for inference and for training.
+//!
+//! Below `clip` and `model`; it imports only the floor (`checkpoint`'s formula values,
+//! `threads`).
 
-pub mod conv;
-pub mod conv_op;
-pub mod cpu_data;
-pub mod direct_conv;
-pub mod fusion_op;
-pub mod gemm;
-pub mod im2col;
-pub mod norm;
-pub mod norm_op;
-pub mod resample;
-pub mod scratch;
-pub mod shifted_gemm;
-pub mod training_ops;
-pub mod warp;
+pub mod kernels;
+pub mod layers;
+pub mod ops;
+pub mod plan;
 
-pub use training_ops::with_op_by_op;
+pub use ops::switch::with_op_by_op;
 
 #[cfg(any(test, feature = "diagnostics"))]
 pub mod compare;

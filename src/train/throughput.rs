@@ -8,7 +8,7 @@ use super::{AdamWParams, TrainError};
 use crate::data::EpisodeData;
 use crate::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
 use crate::model::ModelConfig;
-use crate::nn::gemm;
+use crate::nn::kernels::gemm;
 use crate::tasks::{make_task_in, Split};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

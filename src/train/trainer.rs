@@ -11,7 +11,7 @@ use super::params::{FrozenClip, ParamStore};
 use super::sample::Sample;
 use super::TrainError;
 use crate::clip::ClipTokenizer;
-use crate::model::correlation::{place_logits, CorrelationMethod};
+use crate::nn::ops::correlation::{place_logits, CorrelationMethod};
 use crate::model::input_grid;
 use crate::model::{BnMode, Cliport, EncodedInstruction, ModelConfig};
 use candle_core::{DType, Device, Tensor};

@@ -10,7 +10,7 @@ use cliport::model::two_stream::{
 use cliport::model::{
     BnMode, Cliport, Decision, EncodedInstruction, ModelConfig, TransportFeatures,
 };
-use cliport::nn::warp::{Rotation, WarpTable};
+use cliport::nn::ops::warp::{Rotation, WarpTable};
 use cliport::vocab::Pixel;
 use std::collections::HashMap;
 use std::sync::OnceLock;
@@ -591,7 +591,7 @@ fn act_matches_the_reference_poses() {
 
 #[test]
 fn correlation_of_fixture_features_matches_logits() {
-    use cliport::model::correlation::{place_logits, CorrelationMethod};
+    use cliport::nn::ops::correlation::{place_logits, CorrelationMethod};
     let key = get("transport.safetensors", "key_logits_modeA");
     let kernel = get("transport.safetensors", "query_kernel_modeA");
     let t = std::time::Instant::now();

@@ -1,7 +1,7 @@
 //! Bilinear resampling with PyTorch's two conventions (spec `model.md` §2 "Resampling operators"),
 //! separable, as index selections and weighted sums (so gradients flow through it).
 
-use super::scratch::{output_buffer, with_scratch};
+use crate::nn::kernels::scratch::{output_buffer, with_scratch};
 use candle_core::{Device, Result, Tensor};
 
 /// For each output index along one axis: the two source indices and their weights.
@@ -205,7 +205,7 @@ impl AxisTaps {
 /// Columns are interpolated first, then rows, as PyTorch's CPU kernel does. On the CPU it is
 /// one op with its own backward ([`ResizeOp`]); elsewhere the op-by-op graph.
 pub fn resize_bilinear(x: &Tensor, h: usize, w: usize, align_corners: bool) -> Result<Tensor> {
-    let op_by_op = x.track_op() && !super::training_ops::fused_ops_on();
+    let op_by_op = x.track_op() && !crate::nn::ops::switch::fused_ops_on();
     if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 && !op_by_op {
         let (_, _, h_in, w_in) = x.dims4()?;
         if (h, w) == (h_in, w_in) {
@@ -344,7 +344,7 @@ impl candle_core::CustomOp1 for ResizeOp {
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
         let (n, c, h_in, w_in) = l.shape().dims4()?;
         let (h, w) = (self.h, self.w);
-        let xd = super::cpu_data::f32s(s, l)?;
+        let xd = crate::nn::kernels::cpu_data::f32s(s, l)?;
         // Every value is written below.
         let mut out = output_buffer(n * c * h * w);
         if self.halves(h_in, w_in) {
@@ -397,7 +397,7 @@ impl candle_core::CustomOp1 for ResizeOp {
         let (h, w) = (self.h, self.w);
         let grad = grad.contiguous()?;
         let (gs, gl) = grad.storage_and_layout();
-        let gd = super::cpu_data::storage_f32s(&gs, gl)?;
+        let gd = crate::nn::kernels::cpu_data::storage_f32s(&gs, gl)?;
         // Every value is written below.
         let mut gx = output_buffer(n * c * h_in * w_in);
         if self.halves(h_in, w_in) {

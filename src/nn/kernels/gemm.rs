@@ -19,7 +19,7 @@ pub struct Spent {
 }
 
 /// Starts counting the time and multiply-adds of [`sgemm`] and of the direct convolution
-/// kernels ([`super::direct_conv`]) from zero.
+/// kernels ([`crate::nn::kernels::direct`]) from zero.
 pub fn start_counting() {
     for a in [&NANOS, &FLOPS, &DIRECT_NANOS, &DIRECT_FLOPS] {
         a.store(0, Ordering::Relaxed);

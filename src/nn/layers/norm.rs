@@ -1,6 +1,6 @@
 //! BatchNorm2d with the two behaviours the original shows at inference (spec `model.md` §11).
 
-use super::norm_op::{batch_norm_fused, Statistics};
+use crate::nn::ops::norm::{batch_norm_fused, Statistics};
 use candle_core::{DType, Result, Tensor};
 use candle_nn::VarBuilder;
 
@@ -59,7 +59,7 @@ impl BatchNorm2d {
     }
 
     /// `relu?(self.forward_grouped(x, mode, groups))`. While training (gradients tracked, on
-    /// the CPU in f32) this is one fused op with its own backward ([`super::norm_op`]), the
+    /// the CPU in f32) this is one fused op with its own backward ([`crate::nn::ops::norm`]), the
     /// same values within float rounding; otherwise candle's operations.
     pub fn forward_grouped_relu(
         &self,
@@ -70,7 +70,7 @@ impl BatchNorm2d {
     ) -> Result<Tensor> {
         let tracked = x.track_op() || self.weight.track_op() || self.bias.track_op();
         if tracked
-            && super::training_ops::fused_ops_on()
+            && crate::nn::ops::switch::fused_ops_on()
             && x.device().is_cpu()
             && x.dtype() == DType::F32
         {

@@ -1,5 +1,5 @@
 //! Inference-only convolution on the CPU (no gradient tracked; training uses the fused op of
-//! [`super::conv_op`]), with the bias added as the result is written:
+//! [`crate::nn::ops::conv`]), with the bias added as the result is written:
 //! - [`conv2d_im2col`]: a hand-written im2col (row copies, zero padding, any stride) into bands
 //!   of at most a few million elements, each followed by one GEMM in which the batch is folded
 //!   into the columns;
@@ -7,16 +7,17 @@
 //!   the columns when its images are small.
 //!
 //! Narrow layers (the small presets' CLIP and streams: a few channels over a large image) go
-//! to the direct kernels of [`super::direct_conv`] instead, which read a padded copy of each
+//! to the direct kernels of [`crate::nn::kernels::direct`] instead, which read a padded copy of each
 //! image rather than a `C·k²`-times larger column matrix.
 //!
 //! Column matrices and partial products live in per-thread scratch memory
-//! ([`super::scratch`]), so a call allocates its output only.
+//! ([`crate::nn::kernels::scratch`]), so a call allocates its output only.
 
-use super::cpu_data::with_f32s;
-use super::direct_conv;
-use super::gemm::{sgemm, Mat};
-use super::scratch::{output_buffer, with_scratch};
+use crate::nn::kernels::cpu_data::with_f32s;
+use crate::nn::kernels::direct;
+use crate::nn::plan::{self, Algorithm, ConvShape, Mode};
+use crate::nn::kernels::gemm::{sgemm, Mat};
+use crate::nn::kernels::scratch::{output_buffer, with_scratch};
 use crate::threads::kernel_threads;
 use candle_core::{DType, Device, Result, Tensor};
 use rayon::prelude::*;
@@ -38,8 +39,8 @@ fn bias_values(bias: Option<&Tensor>, o: usize) -> Result<Option<Vec<f32>>> {
     Ok(Some(v))
 }
 
-/// The convolution by the direct kernels, where they serve it ([`direct_conv::applies`]) and
-/// the images can share the threads (one thread, or one image per thread): `None` elsewhere.
+/// The convolution by the direct kernels, where [`plan::conv_algorithm`] gives it to them
+/// (narrow layers, one thread or one image per thread): `None` elsewhere.
 #[allow(clippy::too_many_arguments)]
 fn conv2d_direct(
     x: &Tensor,
@@ -52,10 +53,20 @@ fn conv2d_direct(
     p: usize,
 ) -> Option<Result<Tensor>> {
     let threads = kernel_threads();
-    if !direct_conv::applies(c, o, k, s, p, w) || (threads > 1 && b < threads) {
+    let shape = ConvShape {
+        b,
+        c,
+        h,
+        w,
+        o,
+        k,
+        s,
+        p,
+    };
+    if plan::conv_algorithm(shape, threads, Mode::Inference) != Algorithm::Direct {
         return None;
     }
-    let d = direct_conv::Shape {
+    let d = direct::Shape {
         c,
         h,
         w,
@@ -65,16 +76,16 @@ fn conv2d_direct(
         s,
     };
     let n_out = o * d.ho() * d.wo();
-    let epilogue = bias.map_or(direct_conv::Epilogue::None, |b| {
-        direct_conv::Epilogue::Bias(b, false)
+    let epilogue = bias.map_or(direct::Epilogue::None, |b| {
+        direct::Epilogue::Bias(b, false)
     });
     // Every value is written by the kernel.
     let mut out = output_buffer(b * n_out);
     let done = with_f32s(x, |xd| {
         with_f32s(w_mat, |wd| {
-            let packed = direct_conv::pack(&d, wd);
+            let packed = direct::pack(&d, wd);
             let run = |(img, y): (&[f32], &mut [f32])| {
-                direct_conv::forward(&d, img, &packed, epilogue, y)
+                direct::forward(&d, img, &packed, epilogue, y)
             };
             if threads > 1 {
                 xd.par_chunks(c * h * w)

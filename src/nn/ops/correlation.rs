@@ -86,7 +86,7 @@ pub fn place_logits(
         CorrelationMethod::Fft32 => correlate_fft32(key, kernel, pad)?,
         CorrelationMethod::Direct => key.conv2d(kernel, pad, 1, 1, 1)?,
     };
-    let out = crate::nn::resample::resize_bilinear(&out, hk, wk, false)?;
+    let out = crate::nn::ops::resample::resize_bilinear(&out, hk, wk, false)?;
     out.narrow(2, pad, hk - 2 * pad)?
         .narrow(3, pad, wk - 2 * pad)?
         .squeeze(0)

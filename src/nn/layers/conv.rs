@@ -2,12 +2,16 @@
 //!
 //! candle's CPU `conv2d` goes through a tiled im2col with small GEMMs. Here inference uses a
 //! banded im2col with one GEMM per band, or for a 1×1 convolution plain matrix products, with
-//! the bias added as the result is written ([`super::im2col`]); training uses one fused
-//! differentiable op ([`super::conv_op`]) that also takes the bias and, through
+//! the bias added as the result is written ([`crate::nn::kernels::im2col`]); training uses one fused
+//! differentiable op ([`crate::nn::ops::conv`]) that also takes the bias and, through
 //! [`Conv2d::forward_relu`], the ReLU.
 
-use super::{conv_op, im2col};
-use candle_core::{DType, Module, Result, Tensor, D};
+use crate::nn::plan::{self, Algorithm, ConvShape, Mode};
+use crate::nn::kernels::cpu_data::with_f32s;
+use crate::nn::ops::conv;
+use crate::nn::kernels::im2col;
+use crate::nn::kernels::winograd;
+use candle_core::{DType, Device, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
 
 /// A convolution layer `weight [out, in, k, k]` (+ optional bias), zero padding on every side.
@@ -86,7 +90,7 @@ impl Conv2d {
     /// Whether the training op serves this call: gradients are tracked, on the CPU in f32.
     fn fused(&self, x: &Tensor) -> bool {
         (x.track_op() || self.weight.track_op() || self.bias.as_ref().is_some_and(|b| b.track_op()))
-            && super::training_ops::fused_ops_on()
+            && crate::nn::ops::switch::fused_ops_on()
             && x.device().is_cpu()
             && x.dtype() == DType::F32
     }
@@ -123,7 +127,7 @@ impl Conv2d {
 
     fn fused_forward(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
         self.count(x)?;
-        conv_op::conv2d_fused(
+        conv::conv2d_fused(
             x,
             &self.weight,
             &self.fused_bias,
@@ -140,22 +144,22 @@ impl Conv2d {
         if self.bias.is_none()
             && pointwise
             && (self.fused(a) || b.track_op())
-            && super::training_ops::fused_ops_on()
+            && crate::nn::ops::switch::fused_ops_on()
             && b.dtype() == DType::F32
         {
             self.count_cat(a, b)?;
-            return super::fusion_op::relu_cat_pointwise(a, b, &self.weight);
+            return crate::nn::ops::fusion::relu_cat_pointwise(a, b, &self.weight);
         }
         self.forward(&Tensor::cat(&[a, b], 1)?.relu()?)
     }
 
     /// `conv(cat[skip, x])` (channels concatenated) for a skip connection `skip` that may need
     /// no gradient (the frozen CLIP's features): when training, the fused op computes `∂x` for
-    /// `x`'s channels only ([`conv_op::conv2d_fused_after_frozen`]).
+    /// `x`'s channels only ([`conv::conv2d_fused_after_frozen`]).
     pub fn forward_cat(&self, skip: &Tensor, x: &Tensor) -> Result<Tensor> {
         if self.fused(x) && skip.dtype() == DType::F32 {
             self.count_cat(skip, x)?;
-            return conv_op::conv2d_fused_after_frozen(
+            return conv::conv2d_fused_after_frozen(
                 skip,
                 x,
                 &self.weight,
@@ -181,11 +185,11 @@ impl Conv2d {
     pub fn forward_residual(&self, x: &Tensor, r: &Tensor, relu: bool) -> Result<Tensor> {
         if self.bias.is_none()
             && (self.fused(x) || r.track_op())
-            && super::training_ops::fused_ops_on()
+            && crate::nn::ops::switch::fused_ops_on()
             && r.dtype() == DType::F32
         {
             self.count(x)?;
-            return conv_op::conv2d_fused_residual(
+            return conv::conv2d_fused_residual(
                 x,
                 &self.weight,
                 r,
@@ -203,18 +207,74 @@ impl Conv2d {
     }
 }
 
+impl Conv2d {
+    /// The inference convolution by Winograd's F(m×m, 3×3).
+    fn winograd_forward(&self, x: &Tensor, shape: ConvShape, m: usize) -> Result<Tensor> {
+        let x = x.to_dtype(DType::F32)?.contiguous()?;
+        let w = self.weight.to_dtype(DType::F32)?.contiguous()?;
+        let bias = match &self.bias {
+            Some(b) => Some(b.to_dtype(DType::F32)?.to_vec1::<f32>()?),
+            None => None,
+        };
+        let ws = winograd::Shape {
+            b: shape.b,
+            c: shape.c,
+            h: shape.h,
+            w: shape.w,
+            p: shape.p,
+        };
+        let threads = crate::threads::kernel_threads();
+        let y = with_f32s(&x, |xd| {
+            with_f32s(&w, |wd| {
+                winograd::conv3x3(xd, ws, m, wd, bias.as_deref(), threads).ok_or_else(|| {
+                    candle_core::Error::Msg(format!("winograd: no F({m},3) for {shape:?}"))
+                })
+            })
+        })?;
+        Tensor::from_vec(y, (shape.b, shape.o, ws.ho(), ws.wo()), &Device::Cpu)
+    }
+}
+
 impl Module for Conv2d {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         if self.fused(x) {
             return self.fused_forward(x, false);
         }
-        self.count(x)?;
         let k = self.weight.dim(D::Minus1)?;
         let tracked = x.track_op()
             || self.weight.track_op()
             || self.bias.as_ref().is_some_and(|b| b.track_op());
-        if !x.device().is_cpu() || (tracked && !super::training_ops::fused_ops_on()) {
+        if !x.device().is_cpu() || (tracked && !crate::nn::ops::switch::fused_ops_on()) {
+            self.count(x)?;
             return self.add_bias(x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?);
+        }
+        let (b, c, h, w) = x.dims4()?;
+        let (o, ci, _, _) = self.weight.dims4()?;
+        if ci != c || self.stride == 0 || h + 2 * self.padding < k || w + 2 * self.padding < k {
+            candle_core::bail!(
+                "conv: input {:?} does not fit weight {:?} (stride {}, padding {})",
+                x.dims(),
+                self.weight.dims(),
+                self.stride,
+                self.padding
+            );
+        }
+        let shape = ConvShape {
+            b,
+            c,
+            h,
+            w,
+            o,
+            k,
+            s: self.stride,
+            p: self.padding,
+        };
+        let threads = crate::threads::kernel_threads();
+        let algorithm = plan::conv_algorithm(shape, threads, Mode::Inference);
+        #[cfg(feature = "diagnostics")]
+        crate::nn::work::count_planned(shape, algorithm);
+        if let Algorithm::Winograd(m) = algorithm {
+            return self.winograd_forward(x, shape, m);
         }
         let bias = self.bias.as_ref();
         if k == 1 && self.stride == 1 && self.padding == 0 {

@@ -7,9 +7,9 @@
 //! the weight `[O, Ca + Cb]`. Backward: `∂w += g · catᵀ`, and `wᵀ · g` split into the two
 //! inputs' gradients, each masked where its input is not positive.
 
-use super::cpu_data::{f32s, storage_f32s};
-use super::gemm::{sgemm, Mat};
-use super::scratch::with_scratch;
+use crate::nn::kernels::cpu_data::{f32s, storage_f32s};
+use crate::nn::kernels::gemm::{sgemm, Mat};
+use crate::nn::kernels::scratch::with_scratch;
 use crate::threads::kernel_threads;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 

@@ -119,7 +119,7 @@ impl WarpTable {
             // One gather pass on the CPU; the same products and sums, in the same order, as
             // the selections below.
             let x = x.contiguous()?;
-            let out = super::cpu_data::with_f32s(&x, |v| {
+            let out = crate::nn::kernels::cpu_data::with_f32s(&x, |v| {
                 let hw = h * w;
                 if self.idx.iter().flatten().any(|&i| i as usize >= hw) {
                     candle_core::bail!("warp table reads outside a {h}×{w} image");

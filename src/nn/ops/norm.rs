@@ -3,7 +3,7 @@
 //! two means, a broadcast subtract and square, then a broadcast multiply and add, and the
 //! backward of every one of them with a zero-filled gradient buffer each).
 //!
-//! The statistics are the same as [`super::norm::BatchNorm2d::forward_grouped`]'s: per sample
+//! The statistics are the same as [`crate::nn::layers::norm::BatchNorm2d::forward_grouped`]'s: per sample
 //! (group of `N/G` consecutive entries) and channel, the mean and biased variance over the
 //! group's entries × H × W, accumulated in float64 (8 interleaved partial sums), computed
 //! once in the forward and kept for the backward; or the stored running statistics. The
@@ -14,7 +14,7 @@
 //! `∂β = Σ g`, `∂γ = Σ g · x̂`, and `∂x = scale · (g − mean(g) − x̂ · mean(g · x̂))` per group and
 //! channel with batch statistics (`∂x = scale · g` with running ones, which are constants).
 
-use super::cpu_data::{f32s, storage_f32s};
+use crate::nn::kernels::cpu_data::{f32s, storage_f32s};
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use std::sync::Mutex;
 
@@ -303,7 +303,7 @@ impl CustomOp3 for BatchNormOp {
 mod tests {
     use super::*;
     use crate::nn::compare::assert_same_value_and_gradients;
-    use crate::nn::norm::{BatchNorm2d, BnMode};
+    use crate::nn::layers::norm::{BatchNorm2d, BnMode};
     use candle_core::{Device, Var};
 
     fn values(n: usize, seed: u64, offset: f32) -> Vec<f32> {

@@ -14,11 +14,12 @@
 //! by side in one product. What the forward rearranged (column matrices, padded copies, the
 //! stack) is kept for the backward's `∂w`.
 
-use super::cpu_data::{f32s, storage_f32s};
-use super::direct_conv;
-use super::gemm::{sgemm, Mat};
-use super::scratch::{output_buffer, with_scratch};
-use super::shifted_gemm::{self, Stack};
+use crate::nn::kernels::cpu_data::{f32s, storage_f32s};
+use crate::nn::kernels::direct;
+use crate::nn::kernels::gemm::{sgemm, Mat};
+use crate::nn::kernels::scratch::{output_buffer, with_scratch};
+use crate::nn::kernels::shifted::{self, Stack};
+use crate::nn::plan::{self, Algorithm, ConvShape, Mode};
 use crate::threads::kernel_threads;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use std::sync::Mutex;
@@ -142,10 +143,10 @@ impl ConvOp {
 
 /// Values of each image's padded copy the direct kernels keep from the forward for the
 /// backward: none without them, when the input is read in place, or above [`KEEP_UP_TO`].
-fn keep_per_image(direct: &Option<direct_conv::Shape>, b: usize) -> usize {
+fn keep_per_image(direct: &Option<direct::Shape>, b: usize) -> usize {
     match direct {
-        Some(d) if direct_conv::padded_input_len(d) * b <= KEEP_UP_TO => {
-            direct_conv::padded_input_len(d)
+        Some(d) if direct::padded_input_len(d) * b <= KEEP_UP_TO => {
+            direct::padded_input_len(d)
         }
         _ => 0,
     }
@@ -194,14 +195,29 @@ impl Geometry {
         self.c * self.k * self.k
     }
 
+    /// The kernel [`plan::conv_algorithm`] picks for this training convolution.
+    fn algorithm(&self) -> Algorithm {
+        let shape = ConvShape {
+            b: self.b,
+            c: self.c,
+            h: self.h,
+            w: self.w,
+            o: self.o,
+            k: self.k,
+            s: self.s,
+            p: self.p,
+        };
+        plan::conv_algorithm(shape, kernel_threads(), Mode::Training)
+    }
+
     fn npix(&self) -> usize {
         self.ho * self.wo
     }
 
-    /// The direct kernels' sizes, where they serve this convolution ([`direct_conv::applies`]).
-    fn direct(&self) -> Option<direct_conv::Shape> {
-        direct_conv::applies(self.c, self.o, self.k, self.s, self.p, self.w).then_some(
-            direct_conv::Shape {
+    /// The direct kernels' sizes, where they serve this convolution ([`direct::applies`]).
+    fn direct(&self) -> Option<direct::Shape> {
+        (self.algorithm() == Algorithm::Direct).then_some(
+            direct::Shape {
                 c: self.c,
                 h: self.h,
                 w: self.w,
@@ -262,9 +278,9 @@ impl Geometry {
     }
 
     /// The stacked shifted products' sizes, where they serve this convolution (not one the
-    /// direct kernels take): [`shifted_gemm::applies`].
+    /// direct kernels take): [`shifted::applies`].
     fn stacked(&self, direct: bool) -> Option<Stack> {
-        (!direct && shifted_gemm::applies(self.k, self.s, self.p, self.h, self.w)).then_some(
+        (!direct && self.algorithm() == Algorithm::Shifted).then_some(
             Stack {
                 b: self.b,
                 h: self.h,
@@ -273,12 +289,12 @@ impl Geometry {
         )
     }
 
-    /// Whether the backward is [`direct_conv::pointwise_backward`]: a 1×1 layer of a few
+    /// Whether the backward is [`direct::pointwise_backward`]: a 1×1 layer of a few
     /// channels over images the direct kernels take (smaller ones go side by side through
     /// one product instead of a call per image).
     fn pointwise(&self) -> bool {
         self.direct().is_some()
-            && direct_conv::pointwise_applies(self.c, self.o, self.k, self.s, self.p)
+            && direct::pointwise_applies(self.c, self.o, self.k, self.s, self.p)
     }
 
     /// A 1×1, stride-1, unpadded convolution reads the image itself as its column matrix.
@@ -530,7 +546,7 @@ impl CustomOp3 for ConvOp {
         let mut out = output_buffer(g.b * g.o * n);
         let wm = Mat::rows(w, g.o, kk);
         // The direct kernels' weights, packed once for every image.
-        let direct = g.direct().map(|d| (d, direct_conv::pack(&d, w)));
+        let direct = g.direct().map(|d| (d, direct::pack(&d, w)));
         let side = g.images_per_product();
         let table = g.tap_table();
         // The one-pass 1×1 backward reads the input itself.
@@ -546,7 +562,7 @@ impl CustomOp3 for ConvOp {
             // The sums, for the bias or residual and the ReLU below; the stack is kept for ∂w.
             let sx = st.stack(x, g.c, 0);
             with_scratch(g.o * st.n(), |big| {
-                st.products(big, |t| shifted_gemm::tap_weights(w, g.o, g.c, t), &sx);
+                st.products(big, |t| shifted::tap_weights(w, g.o, g.c, t), &sx);
                 st.unstack(big, g.o, 0, &mut out);
             });
             self.keep(sx);
@@ -578,15 +594,15 @@ impl CustomOp3 for ConvOp {
             if let Some((d, packed)) = &direct {
                 // Bias or residual, and the ReLU, in the kernel's store.
                 let epilogue = if self.residual {
-                    direct_conv::Epilogue::Residual(&third[i * g.o * n..][..g.o * n], self.relu)
+                    direct::Epilogue::Residual(&third[i * g.o * n..][..g.o * n], self.relu)
                 } else {
-                    direct_conv::Epilogue::Bias(third, self.relu)
+                    direct::Epilogue::Bias(third, self.relu)
                 };
                 if keep_len > 0 {
                     let kept = &mut kept[i * keep_len..][..keep_len];
-                    direct_conv::forward_keeping(d, img, packed, epilogue, y, kept);
+                    direct::forward_keeping(d, img, packed, epilogue, y, kept);
                 } else {
-                    direct_conv::forward(d, img, packed, epilogue, y);
+                    direct::forward(d, img, packed, epilogue, y);
                 }
                 continue;
             } else if stacked.is_some() || side > 1 {
@@ -672,9 +688,9 @@ impl CustomOp3 for ConvOp {
             let packed = if !want_x {
                 None
             } else if d.s == 1 {
-                Some(direct_conv::pack_for_input_grad(&d, wv))
-            } else if direct_conv::input_grad_stride2_applies(&d) {
-                Some(direct_conv::pack_for_input_grad_stride2(&d, wv))
+                Some(direct::pack_for_input_grad(&d, wv))
+            } else if direct::input_grad_stride2_applies(&d) {
+                Some(direct::pack_for_input_grad_stride2(&d, wv))
             } else {
                 None
             };
@@ -705,7 +721,7 @@ impl CustomOp3 for ConvOp {
             st.weight_grad(&sg, &sx, &mut gw);
             if want_x {
                 with_scratch((g.c - c0) * st.n(), |big| {
-                    let wt = |t| shifted_gemm::input_grad_weights(wv, g.o, g.c, c0, t);
+                    let wt = |t| shifted::input_grad_weights(wv, g.o, g.c, c0, t);
                     st.products(big, wt, &sg);
                     st.unstack(big, g.c, c0, &mut gx);
                 });
@@ -775,18 +791,18 @@ impl CustomOp3 for ConvOp {
                 match &kept {
                     Some(all) => {
                         let kept = &all[i * keep_len..][..keep_len];
-                        direct_conv::weight_grad_kept(d, img, kept, gyi, &mut gw)
+                        direct::weight_grad_kept(d, img, kept, gyi, &mut gw)
                     }
-                    None => direct_conv::weight_grad(d, img, gyi, &mut gw),
+                    None => direct::weight_grad(d, img, gyi, &mut gw),
                 }
                 let chw = g.c * g.h * g.w;
                 if let Some(packed) = packed {
                     // Every channel (the kernel's blocks), then the frozen ones cleared.
                     let gxi = &mut gx[i * chw..][..chw];
                     if d.s == 1 {
-                        direct_conv::input_grad(d, gyi, packed, gxi);
+                        direct::input_grad(d, gyi, packed, gxi);
                     } else {
-                        direct_conv::input_grad_stride2(d, gyi, packed, gxi);
+                        direct::input_grad_stride2(d, gyi, packed, gxi);
                     }
                     gxi[..c0 * hw].fill(0.0);
                 } else if want_x {
@@ -860,7 +876,7 @@ impl CustomOp3 for ConvOp {
 
 impl ConvOp {
     /// The backward of a narrow 1×1 layer ([`Geometry::pointwise`]): one pass per image of
-    /// [`direct_conv::pointwise_backward`] (mask, `∂b` into `gb`, `∂w`, `∂x`).
+    /// [`direct::pointwise_backward`] (mask, `∂b` into `gb`, `∂w`, `∂x`).
     #[allow(clippy::too_many_arguments, clippy::type_complexity)]
     fn pointwise_bwd(
         &self,
@@ -887,10 +903,10 @@ impl ConvOp {
         let mut gw = vec![0f32; g.o * g.kk()];
         let (c0, cn, on) = (self.frozen.min(g.c), g.c * n, g.o * n);
         for i in 0..g.b {
-            direct_conv::pointwise_backward(
+            direct::pointwise_backward(
                 g.c,
                 g.o,
-                direct_conv::PointwiseImage {
+                direct::PointwiseImage {
                     n,
                     x: &xv[i * cn..][..cn],
                     w: wv,

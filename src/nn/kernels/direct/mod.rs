@@ -27,8 +27,8 @@
 //! They serve only where [`applies`] says so (an x86-64 CPU with AVX2 and FMA, stride 1 or 2,
 //! and `p ≤ k − 1`); elsewhere the caller keeps its im2col + GEMM path.
 
-use super::gemm::{count_direct, direct_clock};
-use super::scratch::with_scratch;
+use crate::nn::kernels::gemm::{count_direct, direct_clock};
+use crate::nn::kernels::scratch::with_scratch;
 
 /// Output channels per register block.
 const OB: usize = 4;

@@ -18,7 +18,7 @@
 //! It pays where the images are large enough that the border's share of the computed
 //! positions is small ([`applies`]); tiny images keep im2col.
 
-use super::gemm::{sgemm, Mat};
+use crate::nn::kernels::gemm::{sgemm, Mat};
 use crate::threads::kernel_threads;
 
 /// Computed positions per output value at most (border included) for the stacked products
