@@ -1,9 +1,11 @@
 //! `Env`: the tabletop as a step-wise environment for programs that embed cliport and drive
 //! their own loop (`reset` → `observe` → `step(action)` → reward / done). The commands use the
 //! whole-episode loop of [`crate::episode`]; both rest on the same `Task` and `World` calls.
+//! What the agent sees is chosen by [`Env::with_observation`]: the top-down maps (default) or
+//! the fused D415 camera renders; the expert and the rewards read the world either way.
 
 use crate::episode::{apply_action, Applied};
-use crate::render::WorldView;
+use crate::render::{ObservationSource, Observer};
 use crate::sim::World;
 use crate::tasks::{make_task_in, Split, Task, TaskError};
 use crate::vocab::Action;
@@ -29,6 +31,7 @@ pub struct Env {
     task: Box<dyn Task>,
     world: World,
     steps: usize,
+    observer: Observer,
 }
 
 impl Env {
@@ -39,7 +42,19 @@ impl Env {
             task: make_task_in(task, split)?,
             world: World::new(),
             steps: 0,
+            observer: Observer::new(ObservationSource::TopDown),
         })
+    }
+
+    /// The same environment observing through `source` from now on.
+    pub fn with_observation(mut self, source: ObservationSource) -> Self {
+        self.observer = Observer::new(source);
+        self
+    }
+
+    /// What the observations are made of.
+    pub fn observation_source(&self) -> ObservationSource {
+        self.observer.source()
     }
 
     /// Builds the scene of `seed` (same seed → same scene) and returns the first observation.
@@ -47,11 +62,12 @@ impl Env {
         self.world = World::new();
         self.task.reset(&mut self.world, seed)?;
         self.steps = 0;
-        Ok(self.world.observe())
+        Ok(self.observe())
     }
 
+    /// The agent's observation of the current scene (see [`Env::with_observation`]).
     pub fn observe(&self) -> Observation {
-        self.world.observe()
+        self.observer.observe(&self.world)
     }
 
     /// The current language goal.
@@ -70,7 +86,7 @@ impl Env {
         let applied = apply_action(self.task.as_mut(), &mut self.world, action);
         self.steps += 1;
         StepOutcome {
-            obs: self.world.observe(),
+            obs: self.observe(),
             reward: applied.reward,
             total_reward: applied.total_reward,
             done: self.task.done() || self.steps >= self.task.max_steps(),
@@ -159,6 +175,43 @@ mod tests {
             instruction,
             "the next goal of the sequence is current"
         );
+    }
+
+    /// Through the cameras the observation changes, not the scene: the same seed gives the
+    /// same first observation bit for bit, the expert's action is the top-down env's.
+    #[test]
+    fn camera_observations_are_deterministic_and_leave_the_expert_alone() {
+        let name = "put-block-in-bowl-seen-colors";
+        let mut top = Env::new(name, Split::Test).unwrap();
+        let mut a = Env::new(name, Split::Test)
+            .unwrap()
+            .with_observation(ObservationSource::Cameras);
+        let mut b = Env::new(name, Split::Test)
+            .unwrap()
+            .with_observation(ObservationSource::Cameras);
+        assert_eq!(a.observation_source(), ObservationSource::Cameras);
+        let (oa, ob, ot) = (
+            a.reset(10001).unwrap(),
+            b.reset(10001).unwrap(),
+            top.reset(10001).unwrap(),
+        );
+        assert!(oa
+            .height
+            .iter()
+            .zip(&ob.height)
+            .all(|(x, y)| x.to_bits() == y.to_bits()));
+        assert_eq!(oa.color, ob.color);
+        assert_ne!(
+            oa, ot,
+            "the cameras see the scene differently from the ray casts"
+        );
+        assert!(
+            oa.height.iter().any(|h| *h > 0.01),
+            "the cameras see the objects"
+        );
+        let (ea, et) = (a.oracle_action().unwrap(), top.oracle_action().unwrap());
+        assert_eq!(ea.pick, et.pick);
+        assert_eq!(ea.place, et.place);
     }
 
     #[test]

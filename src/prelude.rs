@@ -18,6 +18,7 @@ pub use crate::env::{Env, StepOutcome};
 pub use crate::episode::{run_episode, EpisodeOptions, EpisodeResult, Policy, StepRecord};
 pub use crate::error::{Error, Result};
 pub use crate::model::ModelConfig;
+pub use crate::render::ObservationSource;
 pub use crate::tasks::{make_task_in, task_names, Split, Task};
 pub use crate::vocab::{Action, Observation, Pixel, Pose, RotIndex, Rotations};
 

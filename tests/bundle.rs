@@ -90,6 +90,7 @@ fn the_bundle_solves_a_short_episode_of_each_task_on_a_fixed_seed() {
         let opts = EpisodeOptions {
             max_steps: Some(steps),
             template: None,
+            ..Default::default()
         };
         let r = run_episode(
             task.as_mut(),

@@ -22,6 +22,7 @@ fn request(tasks: &[&str], prompts: Option<PathBuf>, episodes: usize) -> SweepRe
         split: Split::Test,
         first_seed: None,
         agent: AgentSpec::Oracle,
+        observation: Default::default(),
     }
 }
 

@@ -213,6 +213,7 @@ fn templates_are_filled_from_slots_each_step() {
     let opts = EpisodeOptions {
         max_steps: Some(1),
         template: Some("put the {colors} things in the box".into()),
+        ..Default::default()
     };
     let (steps, r) = record(t.as_mut(), 10001, &opts);
     assert_eq!(steps.len(), 1);
@@ -224,6 +225,7 @@ fn templates_are_filled_from_slots_each_step() {
     let bad = EpisodeOptions {
         max_steps: None,
         template: Some("put the {shape} in".into()),
+        ..Default::default()
     };
     let e = run_episode(t.as_mut(), 10001, Policy::Oracle, &bad, &mut |_, _| {})
         .unwrap_err()

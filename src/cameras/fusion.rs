@@ -71,19 +71,7 @@ impl FusedMaps {
     /// The agent's observation: the maps must cover CLIPort's observation bounds at its pixel
     /// size (320 × 160 cells), the grid the agent's pixels and poses refer to.
     pub fn into_observation(self, set: &CameraSet) -> Result<Observation, CameraError> {
-        let same_bounds = set
-            .bounds
-            .iter()
-            .flatten()
-            .zip(BOUNDS.iter().flatten())
-            .all(|(a, b)| (a - b).abs() < 1e-9);
-        if !same_bounds || (set.pixel_size - PIXEL_SIZE).abs() > 1e-12 {
-            return Err(CameraError::Grid(format!(
-                "the camera set fuses bounds {:?} at pixel size {} ({} × {} cells); the agent's \
-                 observation covers {BOUNDS:?} at {PIXEL_SIZE} ({OBS_H} × {OBS_W} cells)",
-                set.bounds, set.pixel_size, self.rows, self.cols
-            )));
-        }
+        check_observation_grid(set)?;
         if (self.rows, self.cols) != (OBS_H, OBS_W) {
             return Err(CameraError::Grid(format!(
                 "fused maps of {} × {} cells; the observation is {OBS_H} × {OBS_W}",
@@ -95,6 +83,25 @@ impl FusedMaps {
             height: self.height,
         })
     }
+}
+
+/// Checks that `set` fuses CLIPort's observation bounds at its pixel size (320 × 160 cells).
+pub fn check_observation_grid(set: &CameraSet) -> Result<(), CameraError> {
+    let same_bounds = set
+        .bounds
+        .iter()
+        .flatten()
+        .zip(BOUNDS.iter().flatten())
+        .all(|(a, b)| (a - b).abs() < 1e-9);
+    if !same_bounds || (set.pixel_size - PIXEL_SIZE).abs() > 1e-12 || set.grid() != (OBS_H, OBS_W) {
+        let (rows, cols) = set.grid();
+        return Err(CameraError::Grid(format!(
+            "the camera set fuses bounds {:?} at pixel size {} ({rows} × {cols} cells); the \
+             agent's observation covers {BOUNDS:?} at {PIXEL_SIZE} ({OBS_H} × {OBS_W} cells)",
+            set.bounds, set.pixel_size
+        )));
+    }
+    Ok(())
 }
 
 /// Checks that `frames` (one per camera of `set`, in its order) have the cameras' image sizes
@@ -145,6 +152,11 @@ pub fn fuse(set: &CameraSet, frames: &[Frame]) -> Result<FusedMaps, CameraError>
         detail,
     })?;
     check_frames(set, frames)?;
+    Ok(fuse_checked(set, frames))
+}
+
+/// [`fuse`] of a valid set and frames that [`check_frames`] accepts (the crate's own renders).
+pub(crate) fn fuse_checked(set: &CameraSet, frames: &[Frame]) -> FusedMaps {
     let (rows, cols) = set.grid();
     let cells = rows * cols;
     let mut height = vec![0f32; cells];
@@ -200,12 +212,12 @@ pub fn fuse(set: &CameraSet, frames: &[Frame]) -> Result<FusedMaps, CameraError>
             }
         }
     }
-    Ok(FusedMaps {
+    FusedMaps {
         rows,
         cols,
         color,
         height,
-    })
+    }
 }
 
 /// `round(sum / n)` with halves to even (numpy's `np.round`), as uint8.

@@ -3,7 +3,7 @@
 
 use clap::Args;
 use cliport::episode::{run_episode, EpisodeOptions, Policy};
-use cliport::render::WorldView;
+use cliport::render::{CameraRig, ObservationSource, WorldView};
 use cliport::sim::World;
 use cliport::tasks::{make_task_in, split_seeds, task_names, Split};
 use indicatif::ProgressBar;
@@ -49,6 +49,10 @@ pub struct BenchArgs {
     /// preset's: 1, `fast8` 8).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1024))]
     channel_floor: Option<u64>,
+    // The `tabletop` stage with `cameras` also times the camera path per observation (the
+    // scene's triangles, each camera's render, the fusion) and runs the episodes through it.
+    #[command(flatten)]
+    observation: super::observation_arg::ObservationArg,
 }
 
 const STAGES: [&str; 5] = ["tabletop", "clip", "model", "eval", "train"];
@@ -76,6 +80,49 @@ struct TaskTiming {
     /// A whole expert episode (`run_episode`, reset included).
     episode_ms: f64,
     mean_reward: f64,
+    /// With `--observation cameras`: the camera path of the first observation of each episode.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    cameras: Option<CameraTiming>,
+}
+
+/// Mean wall-clock milliseconds of one observation through the cameras.
+#[derive(Serialize, Default)]
+struct CameraTiming {
+    /// The scene's triangles (visual parts and the table), shared by the renders.
+    mesh_ms: f64,
+    /// Each camera's 640×480 RGB-D render, by camera name.
+    render_ms: std::collections::BTreeMap<String, f64>,
+    /// The three renders together.
+    renders_ms: f64,
+    /// Fusing the frames into the 320×160 maps (frame checks included).
+    fusion_ms: f64,
+    /// Mesh + renders + fusion: one observation.
+    total_ms: f64,
+    /// The fastest observation's total.
+    best_total_ms: f64,
+}
+
+/// Times one observation of `world` through `rig`, adding to `acc`; returns its total.
+fn time_cameras(rig: &CameraRig, world: &World, acc: &mut CameraTiming) -> anyhow::Result<f64> {
+    let start = Instant::now();
+    let t = Instant::now();
+    let mesh = rig.mesh(world);
+    acc.mesh_ms += ms(t);
+    let mut frames = Vec::new();
+    for (k, cam) in rig.set().cameras.iter().enumerate() {
+        let t = Instant::now();
+        frames.push(rig.render(&mesh, k));
+        let d = ms(t);
+        *acc.render_ms.entry(cam.name.clone()).or_default() += d;
+        acc.renders_ms += d;
+    }
+    let t = Instant::now();
+    let obs = rig.fuse(&frames)?;
+    acc.fusion_ms += ms(t);
+    let total = ms(start);
+    acc.total_ms += total;
+    std::hint::black_box(obs);
+    Ok(total)
 }
 
 fn ms(t: Instant) -> f64 {
@@ -95,12 +142,22 @@ fn bench_tabletop(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
         );
     }
     let n = args.episodes as usize;
+    let source = args.observation.observation;
+    let rig = CameraRig::ravens_d415();
+    let opts = EpisodeOptions {
+        observation: source,
+        ..Default::default()
+    };
     let bar = ProgressBar::new((names.len() * n) as u64);
     let mut rows = Vec::new();
     for name in &names {
         let mut task = make_task_in(name, Split::Test)?;
         let (mut reset, mut render, mut oracle, mut pp, mut episode, mut reward) =
             (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut cameras = CameraTiming {
+            best_total_ms: f64::INFINITY,
+            ..Default::default()
+        };
         for seed in split_seeds(Split::Test, n, None) {
             let mut world = World::new();
             let t = Instant::now();
@@ -109,6 +166,10 @@ fn bench_tabletop(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
             let t = Instant::now();
             let _ = world.observe();
             render += ms(t);
+            if source == ObservationSource::Cameras {
+                let total = time_cameras(&rig, &world, &mut cameras)?;
+                cameras.best_total_ms = cameras.best_total_ms.min(total);
+            }
             let t = Instant::now();
             let action = task.oracle(&world);
             oracle += ms(t);
@@ -118,18 +179,22 @@ fn bench_tabletop(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
                 pp += ms(t);
             }
             let t = Instant::now();
-            let r = run_episode(
-                task.as_mut(),
-                seed,
-                Policy::Oracle,
-                &EpisodeOptions::default(),
-                &mut |_, _| {},
-            )?;
+            let r = run_episode(task.as_mut(), seed, Policy::Oracle, &opts, &mut |_, _| {})?;
             episode += ms(t);
             reward += r.total_reward;
             bar.inc(1);
         }
         let k = n as f64;
+        let cameras = (source == ObservationSource::Cameras).then(|| {
+            cameras.render_ms.values_mut().for_each(|v| *v /= k);
+            CameraTiming {
+                mesh_ms: cameras.mesh_ms / k,
+                renders_ms: cameras.renders_ms / k,
+                fusion_ms: cameras.fusion_ms / k,
+                total_ms: cameras.total_ms / k,
+                ..cameras
+            }
+        });
         rows.push(TaskTiming {
             task: name.clone(),
             episodes: n,
@@ -139,6 +204,7 @@ fn bench_tabletop(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
             pick_place_ms: pp / k,
             episode_ms: episode / k,
             mean_reward: reward / k,
+            cameras,
         });
     }
     bar.finish_and_clear();
@@ -159,9 +225,42 @@ fn bench_tabletop(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
                 r.mean_reward
             );
         }
-        println!("({} episodes per task, test seeds from 10001)", n);
+        if source == ObservationSource::Cameras {
+            println!(
+                "{:36} {:>9} {:>23} {:>9} {:>9} {:>9}",
+                "cameras per observation (mean ms)",
+                "mesh",
+                "renders front/left/right",
+                "fusion",
+                "total",
+                "best"
+            );
+            for r in &rows {
+                if let Some(c) = &r.cameras {
+                    let each: Vec<String> =
+                        c.render_ms.values().map(|v| format!("{v:.2}")).collect();
+                    println!(
+                        "{:36} {:>9.2} {:>23} {:>9.2} {:>9.2} {:>9.2}",
+                        r.task,
+                        c.mesh_ms,
+                        each.join("/"),
+                        c.fusion_ms,
+                        c.total_ms,
+                        c.best_total_ms
+                    );
+                }
+            }
+        }
+        println!(
+            "({} episodes per task, test seeds from 10001; episodes observe through {})",
+            n, source
+        );
     }
-    Ok(serde_json::json!({ "unit": "ms (wall clock, mean)", "tasks": rows }))
+    Ok(serde_json::json!({
+        "unit": "ms (wall clock, mean)",
+        "observation": source.as_str(),
+        "tasks": rows
+    }))
 }
 
 fn secs(d: std::time::Duration) -> f64 {

@@ -36,6 +36,9 @@ pub struct DemosArgs {
     /// state is stored only once. Train on the folder beside the plain demos.
     #[arg(long, value_name = "WEIGHTS")]
     relabel: Option<PathBuf>,
+    // The observations stored (and, with --relabel, the ones the agent acts on).
+    #[command(flatten)]
+    observation: super::observation_arg::ObservationArg,
 }
 
 fn parse_split(s: &str) -> Result<Split, String> {
@@ -87,6 +90,10 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let first = args.first_seed.unwrap_or_else(|| args.split.first_seed());
+    let opts = EpisodeOptions {
+        observation: args.observation.observation,
+        ..Default::default()
+    };
     let (mut saved, mut tried) = (0u64, 0u64);
     let mut total_reward = 0.0;
     while saved < args.n {
@@ -106,13 +113,9 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
             Some(a) => Policy::Relabel(a.as_mut()),
             None => Policy::Oracle,
         };
-        let result = run_episode(
-            task.as_mut(),
-            seed,
-            policy,
-            &EpisodeOptions::default(),
-            &mut |s, _| steps.push(s.clone()),
-        )
+        let result = run_episode(task.as_mut(), seed, policy, &opts, &mut |s, _| {
+            steps.push(s.clone())
+        })
         .with_context(|| format!("episode with seed {seed}"))?;
         let episode = match agent {
             Some(_) => Some(EpisodeData::from_relabelled_run(

@@ -89,6 +89,8 @@ pub struct EvalArgs {
     /// Stop after this many newly run episodes (with --out, run again to continue).
     #[arg(long, value_name = "N")]
     max_episodes: Option<usize>,
+    #[command(flatten)]
+    observation: super::observation_arg::ObservationArg,
 }
 
 /// Fails now, not after the sweep, if `path` cannot be written.
@@ -185,6 +187,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         split,
         first_seed: args.first_seed,
         agent: agent.clone(),
+        observation: args.observation.observation,
     };
     let def = plan_sweep(&request)?;
     let chart = args
@@ -207,7 +210,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
         .as_deref()
         .map(|d| EpisodeStore::open(d, &def))
         .transpose()?;
-    let mut source = SimEpisodes::new(split, agent_impl, args.save_dir.as_deref());
+    let mut source = SimEpisodes::new(split, agent_impl, args.save_dir.as_deref())
+        .with_observation(args.observation.observation);
     let opts = RunOptions {
         shard: args.shard,
         store: store.as_ref(),

@@ -10,6 +10,7 @@ mod export;
 mod fuse;
 mod inspect;
 mod merge;
+mod observation_arg;
 mod pretrain_clip;
 mod probe;
 mod progress;

@@ -4,8 +4,10 @@
 use anyhow::Context;
 use clap::Args;
 use cliport::agent::Agent;
+use cliport::cameras::write_capture;
 use cliport::episode::{run_prepared_episode, EpisodeOptions, Policy, StepRecord};
 use cliport::eval::{build_agent, default_bundle, AgentSpec, DEFAULT_BUNDLE};
+use cliport::render::{CameraRig, ObservationSource};
 use cliport::sim::World;
 use cliport::tasks::{ground_instruction, make_task, FIRST_TEST_SEED};
 use cliport::viz::EpisodeRecorder;
@@ -44,6 +46,13 @@ pub struct RunArgs {
     /// animated episode.gif.
     #[arg(long, value_name = "DIR")]
     save_dir: Option<PathBuf>,
+    #[command(flatten)]
+    observation: super::observation_arg::ObservationArg,
+    /// With --observation cameras: save each step's three camera renders as a capture folder
+    /// DIR/step-NNN/ (`<camera>-color.png`, `<camera>-depth.png` in uint16 millimetres,
+    /// cameras.json), which `cliport fuse` and `cliport act` read.
+    #[arg(long, value_name = "DIR")]
+    save_cameras: Option<PathBuf>,
 }
 
 /// Who acts and how the output names it: the agent `None` = the scripted expert. With no
@@ -146,6 +155,12 @@ pub(crate) fn checked_instruction(text: &str) -> anyhow::Result<String> {
 }
 
 pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
+    let observation = args.observation.observation;
+    if args.save_cameras.is_some() && observation != ObservationSource::Cameras {
+        anyhow::bail!(
+            "--save-cameras saves the camera renders the agent sees; add --observation cameras"
+        );
+    }
     args.instruction = checked_instruction(&args.instruction)?;
     let (mut agent, agent_line) = agent_from_args(&args)?;
     let grounding = ground_instruction(&args.instruction, args.task.as_deref())?;
@@ -169,7 +184,10 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
     let opts = EpisodeOptions {
         max_steps: args.max_steps.map(|n| n as usize),
         template,
+        observation,
+        keep_camera_frames: args.save_cameras.is_some(),
     };
+    println!("observation: {observation}");
     let policy = match agent.as_deref_mut() {
         Some(a) => Policy::Agent(a),
         None => Policy::Oracle,
@@ -178,6 +196,13 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("--save-dir {}: cannot create the folder", dir.display()))?;
     }
+    if let Some(dir) = &args.save_cameras {
+        std::fs::create_dir_all(dir).with_context(|| {
+            format!("--save-cameras {}: cannot create the folder", dir.display())
+        })?;
+    }
+    let rig = CameraRig::ravens_d415();
+    let mut camera_error: Option<anyhow::Error> = None;
     let mut recorder = args.save_dir.as_deref().map(EpisodeRecorder::new);
     let mut last = 0.0;
     let result = run_prepared_episode(
@@ -197,6 +222,15 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
                     s.reward,
                 );
             }
+            if let (Some(dir), Some(frames)) = (&args.save_cameras, &s.frames) {
+                let at = dir.join(format!("step-{:03}", s.index + 1));
+                if let Err(e) = write_capture(&at, rig.set(), frames) {
+                    camera_error.get_or_insert(
+                        anyhow::Error::new(e)
+                            .context(format!("--save-cameras: writing {}", at.display())),
+                    );
+                }
+            }
             println!("step {}: {}", s.index + 1, describe(&s.action));
             println!(
                 "        reward {:+.3} (total {:.3})",
@@ -210,6 +244,19 @@ pub fn main(mut args: RunArgs) -> anyhow::Result<()> {
             }
         },
     )?;
+    if let Some(e) = camera_error {
+        return Err(e);
+    }
+    if let Some(dir) = &args.save_cameras {
+        let at = dir.join("final");
+        rig.save(&world, &at)
+            .with_context(|| format!("--save-cameras: writing {}", at.display()))?;
+        eprintln!(
+            "camera captures: {}/step-NNN and {}/final",
+            dir.display(),
+            dir.display()
+        );
+    }
     if let Some(mut r) = recorder {
         r.on_final(
             &result.final_observation,

@@ -3,7 +3,8 @@
 //! differ only in the policy they plug in and in what they do with each step.
 
 use crate::agent::{Affordances, Agent, AgentError};
-use crate::render::WorldView;
+use crate::cameras::Frame;
+use crate::render::{ObservationSource, Observer, WorldView};
 use crate::sim::{PrimitiveOutcome, World};
 use crate::tasks::{fill_template, ObjectLabel, PickRole, Task, TaskError};
 use crate::vocab::{Action, Observation};
@@ -31,6 +32,12 @@ pub struct EpisodeOptions {
     /// A `{colors}`-style template filled from `task.slots()` at every step and given to the
     /// agent instead of `task.instruction()`; `None` = the task's own instruction.
     pub template: Option<String>,
+    /// What the policy sees: the top-down maps (default) or the fused D415 camera renders.
+    /// The scripted expert and the rewards read the world either way.
+    pub observation: ObservationSource,
+    /// With [`ObservationSource::Cameras`], keep each step's camera frames in
+    /// [`StepRecord::frames`] (three 640×480 RGB-D images a step).
+    pub keep_camera_frames: bool,
 }
 
 /// One action of an episode.
@@ -40,6 +47,9 @@ pub struct StepRecord {
     pub index: usize,
     /// The observation the action was chosen from.
     pub obs: Observation,
+    /// The camera frames `obs` was fused from (only with [`EpisodeOptions::keep_camera_frames`]
+    /// and [`ObservationSource::Cameras`]), in the camera set's order.
+    pub frames: Option<Vec<Frame>>,
     /// The instruction the policy was given.
     pub instruction: String,
     pub action: Action,
@@ -138,11 +148,16 @@ pub fn run_prepared_episode(
     let mut missed_picks = 0;
     let (mut picked_goal, mut picked_other) = (0, 0);
     let mut last_missed = false;
+    let observer = Observer::new(opts.observation);
     for index in 0..max_steps {
         if task.done() {
             break;
         }
-        let obs = world.observe();
+        let (obs, frames) = if opts.keep_camera_frames {
+            observer.observe_with_frames(world)
+        } else {
+            (observer.observe(world), None)
+        };
         let instruction = instruction_now(task)?;
         let act = |agent: &mut dyn Agent| {
             agent
@@ -201,6 +216,7 @@ pub fn run_prepared_episode(
             &StepRecord {
                 index,
                 obs,
+                frames,
                 instruction,
                 action,
                 expert,
@@ -221,7 +237,7 @@ pub fn run_prepared_episode(
         rewards,
         total_reward: total,
         success: total > SUCCESS_THRESHOLD,
-        final_observation: world.observe(),
+        final_observation: observer.observe(world),
         oracle_gave_up: gave_up,
         missed_picks,
         picked_goal,

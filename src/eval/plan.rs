@@ -6,6 +6,7 @@ use super::agent_spec::AgentSpec;
 use super::error::EvalError;
 use super::prompts::PromptSet;
 use super::sweep::{SweepDef, TaskTemplates};
+use crate::render::ObservationSource;
 use crate::sim::World;
 use crate::tasks::Template;
 use crate::tasks::{make_task_in, split_seeds, task_names, Split, TaskError};
@@ -23,6 +24,8 @@ pub struct SweepRequest {
     pub split: Split,
     pub first_seed: Option<u64>,
     pub agent: AgentSpec,
+    /// What the agent sees (top-down maps or fused camera renders).
+    pub observation: ObservationSource,
 }
 
 fn task_error(name: &str, e: TaskError) -> EvalError {
@@ -98,5 +101,9 @@ pub fn plan_sweep(req: &SweepRequest) -> Result<SweepDef, EvalError> {
         seeds,
         agent: req.agent.name().to_string(),
         weights: req.agent.weights_label(),
+        observation: match req.observation {
+            ObservationSource::TopDown => None,
+            other => Some(other.to_string()),
+        },
     })
 }

@@ -7,6 +7,7 @@ use super::runner::EpisodeSource;
 use super::sweep::Job;
 use crate::agent::Agent;
 use crate::episode::{run_episode, EpisodeOptions, Policy};
+use crate::render::ObservationSource;
 use crate::tasks::{make_task_in, Split, Task};
 use crate::viz::EpisodeRecorder;
 use std::collections::btree_map::{BTreeMap, Entry};
@@ -18,6 +19,7 @@ pub struct SimEpisodes {
     tasks: BTreeMap<String, Box<dyn Task>>,
     agent: Option<Box<dyn Agent>>,
     save_dir: Option<PathBuf>,
+    observation: ObservationSource,
 }
 
 impl SimEpisodes {
@@ -29,7 +31,14 @@ impl SimEpisodes {
             tasks: BTreeMap::new(),
             agent,
             save_dir: save_dir.map(Path::to_path_buf),
+            observation: ObservationSource::TopDown,
         }
+    }
+
+    /// The same source with the agent seeing `observation` (default: the top-down maps).
+    pub fn with_observation(mut self, observation: ObservationSource) -> Self {
+        self.observation = observation;
+        self
     }
 
     /// Where the pictures of `job` go (when saving).
@@ -56,6 +65,8 @@ impl EpisodeSource for SimEpisodes {
         let opts = EpisodeOptions {
             max_steps: None,
             template: job.from_prompts.then(|| job.template.clone()),
+            observation: self.observation,
+            keep_camera_frames: false,
         };
         let policy = match self.agent.as_mut() {
             Some(a) => Policy::Agent(a.as_mut()),

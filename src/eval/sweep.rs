@@ -26,6 +26,11 @@ pub struct SweepDef {
     pub agent: String,
     /// Where the agent's weights came from (`None` for the oracle).
     pub weights: Option<String>,
+    /// What the agent saw: `None` = the top-down maps (and the definition, and so the sweep's
+    /// identity, is what it was before there was a choice), `Some("cameras")` = the fused D415
+    /// camera renders.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observation: Option<String>,
 }
 
 /// One episode of a sweep.
@@ -110,6 +115,7 @@ pub(crate) mod tests {
             seeds: vec![10001, 10003, 10005],
             agent: "oracle".into(),
             weights: None,
+            observation: None,
         }
     }
 
@@ -148,6 +154,15 @@ pub(crate) mod tests {
         let mut c = def();
         c.agent = "cliport".into();
         assert_ne!(a.id(), c.id());
+        // The observation is part of the identity only when it is the cameras: a top-down
+        // definition serializes (and hashes) as it did before there was a choice.
+        let json = serde_json::to_string(&a).unwrap();
+        assert!(!json.contains("observation"), "{json}");
+        let mut d = def();
+        d.observation = Some("cameras".into());
+        assert_ne!(a.id(), d.id());
+        let back: SweepDef = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, a);
     }
 
     #[test]
