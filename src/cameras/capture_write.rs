@@ -117,5 +117,12 @@ mod tests {
         let none = dir.path().join("none");
         assert!(write_capture(&none, &set, &[short]).is_err());
         assert!(!none.exists());
+        let nan = Frame {
+            color: frame.color.clone(),
+            depth: DepthImage::Metres(vec![f32::NAN; 12]),
+        };
+        let e = write_capture(&none, &set, &[nan]).unwrap_err().to_string();
+        assert!(e.contains("NaN"), "{e}");
+        assert!(!none.exists());
     }
 }

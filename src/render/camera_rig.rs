@@ -90,3 +90,45 @@ impl CameraRig {
         write_capture(dir, &self.set, &self.frames(world))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cameras::DepthImage;
+
+    #[test]
+    fn a_rig_must_fuse_the_observation_grid_and_its_own_frames() {
+        let mut set = CameraSet::ravens_d415();
+        assert_eq!(
+            CameraRig::new(set.clone()).unwrap(),
+            CameraRig::ravens_d415()
+        );
+        set.bounds[0] = [0.2, 0.8];
+        let e = CameraRig::new(set).unwrap_err().to_string();
+        assert!(e.contains("observation covers"), "{e}");
+        let mut set = CameraSet::ravens_d415();
+        set.cameras[0].rotation_xyzw = [0.0, 0.0, 0.0, 2.0];
+        assert!(matches!(
+            CameraRig::new(set),
+            Err(CameraError::Config { .. })
+        ));
+
+        let rig = CameraRig::ravens_d415();
+        let world = World::new();
+        let mut frames = rig.frames(&world);
+        assert_eq!(frames.len(), 3);
+        let bare = rig.fuse(&frames).unwrap();
+        // The bare table: every cell seen at the table colour, heights a tenth of a
+        // millimetre and up (the drawn table top, raised by the original's sampling).
+        assert!(bare.color.chunks(3).all(|c| c == [47, 47, 47]));
+        assert!(bare.height.iter().all(|&h| (0.0..0.003).contains(&h)));
+        assert_eq!(rig.observe(&world), bare);
+        if let DepthImage::Metres(d) = &mut frames[1].depth {
+            d[5] = f32::NAN;
+        }
+        let e = rig.fuse(&frames).unwrap_err().to_string();
+        assert!(e.contains("left") && e.contains("NaN"), "{e}");
+        frames[2].color.pop();
+        assert!(rig.fuse(&frames[..2]).is_err());
+    }
+}

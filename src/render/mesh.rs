@@ -160,3 +160,80 @@ impl SceneMesh {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn item(parts: &[VisualPart]) -> SceneItem<'_> {
+        SceneItem {
+            key: 0,
+            pose: Pose::from_translation(Vector::new(0.5, 0.0, 0.02)),
+            parts,
+        }
+    }
+
+    #[test]
+    fn every_shape_becomes_closed_triangles_in_its_shaded_colour() {
+        let bare = SceneMesh::of(std::iter::empty());
+        assert_eq!(bare.triangles.len(), 2, "the table");
+        assert!(bare.triangles.iter().all(|t| t.color == TABLE_RENDERED));
+        assert!(bare
+            .triangles
+            .iter()
+            .flat_map(|t| t.world)
+            .all(|p| p[2] == TABLE_TOP_Z));
+
+        let red = [255, 87, 89];
+        let square = |r: f32| vec![[-r, -r], [r, -r], [r, r], [-r, r]];
+        let parts = [
+            VisualPart::new(
+                Pose::IDENTITY,
+                VisualShape::Cuboid {
+                    half: [0.02, 0.01, 0.02],
+                },
+                red,
+            ),
+            VisualPart::new(
+                Pose::IDENTITY,
+                VisualShape::Prism {
+                    outer: square(0.03),
+                    holes: vec![square(0.01)],
+                    z0: 0.0,
+                    z1: 0.01,
+                },
+                red,
+            ),
+            VisualPart::new(
+                Pose::IDENTITY,
+                VisualShape::Dish {
+                    profile: vec![[0.0, 0.007], [0.04, 0.009], [0.055, 0.035]],
+                },
+                red,
+            ),
+        ];
+        let mesh = SceneMesh::of([item(&parts)]);
+        // Table 2, cuboid 12, prism walls 2·(4 + 4) + caps 4, dish 3 bands + skirt × 48 × 2.
+        assert_eq!(mesh.triangles.len(), 2 + 12 + 20 + 3 * DISH_SEGMENTS * 2);
+        assert_eq!(mesh.masks.len(), 1);
+        let objects = &mesh.triangles[2..];
+        assert!(objects.iter().all(|t| t.color == shade(red)));
+        assert_eq!(objects.iter().filter(|t| t.mask == Some(0)).count(), 4);
+        // The cuboid's top face sits at the pose's height + its half extent.
+        let top = objects[..12]
+            .iter()
+            .flat_map(|t| t.world)
+            .map(|p| p[2])
+            .fold(f32::MIN, f32::max);
+        assert!((top - 0.04).abs() < 1e-6, "{top}");
+        // The prism's caps are cut by its outline: inside the ring, not in its hole.
+        assert!(mesh.masks[0].inside(0.02, 0.0) && !mesh.masks[0].inside(0.0, 0.0));
+        // The dish's skirt reaches the table.
+        let low = objects[32..]
+            .iter()
+            .flat_map(|t| t.world)
+            .map(|p| p[2])
+            .fold(f32::MAX, f32::min);
+        assert!((low - 0.02).abs() < 1e-6, "{low}");
+    }
+}

@@ -127,7 +127,8 @@ impl Raster {
     fn fill(&mut self, tri: [Vertex; 3], color: [u8; 3], mask: Option<&dyn Fn(f32, f32) -> bool>) {
         let s = tri.map(|v| self.project(v));
         let area = (s[1].x - s[0].x) * (s[2].y - s[0].y) - (s[1].y - s[0].y) * (s[2].x - s[0].x);
-        if !(area.abs() > 1e-12) {
+        // Degenerate (or NaN) triangles cover nothing.
+        if area.is_nan() || area.abs() <= 1e-12 {
             return;
         }
         let [ox, oy] = self.cam.sample;
@@ -270,7 +271,7 @@ mod tests {
             None,
         );
         let (color, _) = r.finish();
-        assert!(color.iter().any(|&c| c == 7));
+        assert!(color.contains(&7));
     }
 
     #[test]
