@@ -236,12 +236,16 @@ mod tests {
         quad(&mut r, 0.01, 1.0, [5, 5, 5]);
         quad(&mut r, 0.5, 3.0, [1, 1, 1]);
         let (color, depth) = r.finish();
-        let at = |u: usize, v: usize| (color[3 * (v * 16 + u)], depth[v * 16 + u]);
+        let at = |u: usize, v: usize| {
+            let (c, d) = (color[3 * (v * 16 + u)], depth[v * 16 + u]);
+            // Depths as 1/(1/z): exact to a few ulps.
+            (c, (d * 1e4).round() / 1e4)
+        };
         assert_eq!(at(6, 6), (9, 2.0));
         assert_eq!(at(9, 6), (9, 2.0));
         // The small near square covers image [7, 9) → pixels 7 and 8.
-        assert_eq!(at(7, 8).0, 5);
-        assert!((at(7, 8).1 - 1.0).abs() < 1e-6);
+        assert_eq!(at(7, 8), (5, 1.0));
+        assert_eq!(at(8, 7), (5, 1.0));
         assert_eq!(at(5, 6), (1, 3.0));
         assert_eq!(at(10, 9), (1, 3.0));
     }
@@ -264,14 +268,23 @@ mod tests {
             let got = depth[vv * 16 + 3];
             assert!((got - want).abs() < 1e-5, "row {vv}: {got} vs {want}");
         }
+        // A floor 5 cm below the camera, running from 1 m in front of it to 1 m behind: the
+        // part in front shows on the bottom rows (y/z ≥ 0.05 → rows from 13 on).
         let mut r = Raster::new(16, 16, cam());
         r.triangle(
-            [v(-1.0, -1.0, 1.0), v(1.0, -1.0, 1.0), v(0.0, 1.0, -1.0)],
+            [v(-1.0, 0.05, 1.0), v(1.0, 0.05, 1.0), v(0.0, 0.05, -1.0)],
             [7; 3],
             None,
         );
-        let (color, _) = r.finish();
-        assert!(color.contains(&7));
+        let (color, depth) = r.finish();
+        for vv in 0..16 {
+            let shown = color[3 * (vv * 16 + 8)] == 7;
+            assert_eq!(shown, vv >= 13, "row {vv}");
+            if shown {
+                let want = 0.05 * 100.0 / (vv as f32 + 0.5 - 8.0);
+                assert!((depth[vv * 16 + 8] - want).abs() < 1e-4, "row {vv}");
+            }
+        }
     }
 
     #[test]
