@@ -823,7 +823,7 @@ fn accumulated_gradients_match_the_closed_form() {
 /// fusion and resize) against the same network as candle's op-by-op graph
 /// (`nn::with_op_by_op`), at the small presets' real shapes with their 1–8-channel layers:
 /// the loss, and every trainable tensor's gradient, within 1e-4 relative. The FFT correlation
-/// is one op in both (its own gradient test is in `model::correlation`).
+/// is one op in both (its own gradient test is in `nn::ops::correlation`).
 #[test]
 fn the_fused_network_has_the_op_by_op_loss_and_gradients() {
     use cliport::nn::with_op_by_op;

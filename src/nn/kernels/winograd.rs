@@ -11,7 +11,8 @@
 //! 3. the output transform `Aᵀ M A`, plus the bias, into the output rows.
 //!
 //! The error grows with the tile: the larger tiles' coefficients (up to 32 in `Aᵀ` of F(6,3))
-//! cost a few bits of f32; the tests state each tile size's measured bound.
+//! cost a few bits of f32; the tests state each tile size's measured error (all within 1e-5 of
+//! the largest output).
 
 use crate::nn::kernels::gemm::{sgemm, Mat};
 use crate::nn::kernels::scratch::{output_buffer, with_scratch};
@@ -592,9 +593,10 @@ mod tests {
             .collect()
     }
 
-    /// Each tile size against the direct sum, on random data: the largest error relative to
-    /// the largest output. Measured bounds (over these shapes): F(2,3) and F(4,3) within 1e-5
-    /// relative; F(6,3) within 1e-4 (its `Aᵀ` holds powers of 2 up to 32 and of ½ down to 1/32).
+    /// Each tile size against the direct sum (f64), on random data in [−1, 1): the largest
+    /// error relative to the largest output, at most 1e-5 for every tile. Measured over these
+    /// shapes: F(2,3) 2.7e-7, F(4,3) 5.0e-6, F(6,3) 7.0e-6 (the larger tiles' coefficients, up
+    /// to 32 in F(6,3)'s `Aᵀ`, cost a few bits).
     #[test]
     fn every_tile_size_matches_the_direct_sum() {
         let shapes = [
@@ -626,8 +628,7 @@ mod tests {
                 }
             }
             eprintln!("F({m},3): largest error {worst:e} of the largest output");
-            let bound = if m == 6 { 1e-4 } else { 1e-5 };
-            assert!(worst <= bound, "F({m},3): relative error {worst:e} over {bound:e}");
+            assert!(worst <= 1e-5, "F({m},3): relative error {worst:e} over 1e-5");
         }
     }
 
