@@ -1,5 +1,6 @@
-//! Inference-only convolution on the CPU (no gradient tracked; training uses the fused op of
-//! [`crate::nn::ops::conv`]), with the bias added as the result is written:
+//! Column matrices ([`Columns`]: im2col and its adjoint, the one implementation for inference
+//! and training), and the inference-only convolutions on them (no gradient tracked; training
+//! uses the fused op of [`crate::nn::ops::conv`]), with the bias added as the result is written:
 //! - [`conv2d_im2col`]: a hand-written im2col (row copies, zero padding, any stride) into bands
 //!   of at most a few million elements, each followed by one GEMM in which the batch is folded
 //!   into the columns;
@@ -102,6 +103,244 @@ fn conv2d_direct(
     Some(done.and_then(|()| Tensor::from_vec(out, (b, o, d.ho(), d.wo()), &Device::Cpu)))
 }
 
+/// Images with at most this many output pixels are copied into column matrices through a
+/// table of taps ([`Geometry::tap_table`]).
+const TAP_TABLE_UP_TO: usize = 64;
+
+/// The geometry of one convolution's column matrices (`[C·k·k, columns]`, row `r` = channel
+/// `r / k²`, tap `(r / k mod k, r mod k)`), shared by the inference bands ([`conv2d_im2col`]) and
+/// the training op ([`crate::nn::ops::conv`]), with the adjoint (col2im) the backward needs.
+#[derive(Debug, Clone, Copy)]
+pub struct Columns {
+    c: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+    ho: usize,
+    wo: usize,
+}
+
+impl Columns {
+    /// Images `[C, H, W]`, a `k × k` kernel at stride `s ≥ 1`, zero padding `p` (the kernel
+    /// must fit: `H + 2p ≥ k`, `W + 2p ≥ k`).
+    pub fn new(c: usize, h: usize, w: usize, k: usize, s: usize, p: usize) -> Self {
+        let s1 = s.max(1);
+        Self {
+            c,
+            h,
+            w,
+            k,
+            s: s1,
+            p,
+            ho: (h + 2 * p).saturating_sub(k) / s1 + 1,
+            wo: (w + 2 * p).saturating_sub(k) / s1 + 1,
+        }
+    }
+
+    /// Rows of the column matrix, `C·k²`.
+    pub fn kk(&self) -> usize {
+        self.c * self.k * self.k
+    }
+
+    /// Output pixels per image.
+    pub fn npix(&self) -> usize {
+        self.ho * self.wo
+    }
+
+    /// A 1×1, stride-1, unpadded convolution reads the image itself as its column matrix.
+    fn plain(&self) -> bool {
+        self.k == 1 && self.s == 1 && self.p == 0
+    }
+
+    /// Row `r` of the column matrix for the virtual rows `vr0 .. vr0 + nr` (image `vr / Ho`,
+    /// output row `vr mod Ho`) of the batch `x [B, C, H, W]`: `dst` gets `nr · Wo` values, every
+    /// one written (a copy or a zero).
+    pub fn fill_row(&self, x: &[f32], r: usize, (vr0, nr): (usize, usize), dst: &mut [f32]) {
+        let (k, hw) = (self.k, self.h * self.w);
+        let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+        let (lo, hi) = self.valid_cols(kx);
+        for j in 0..nr {
+            let (bi, oy) = ((vr0 + j) / self.ho, (vr0 + j) % self.ho);
+            let dst = &mut dst[j * self.wo..][..self.wo];
+            let iy = (oy * self.s + ky) as isize - self.p as isize;
+            if iy < 0 || iy >= self.h as isize {
+                dst.fill(0.0);
+                continue;
+            }
+            let plane = &x[(bi * self.c + ci) * hw..][..hw];
+            let src = &plane[iy as usize * self.w..][..self.w];
+            dst[..lo].fill(0.0);
+            dst[hi..].fill(0.0);
+            if lo < hi {
+                let ix0 = lo * self.s + kx - self.p;
+                if self.s == 1 {
+                    dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
+                } else {
+                    let picked = src[ix0..].iter().step_by(self.s);
+                    for (d, &v) in dst[lo..hi].iter_mut().zip(picked) {
+                        *d = v;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The column matrix `[C·k·k, G·Ho·Wo]` of the images `i0 .. i0+G` of the batch `x` side by
+    /// side (image `j`'s columns at `j·Ho·Wo`), through `table` ([`Self::tap_table`]) for tiny
+    /// images.
+    pub fn images(&self, x: &[f32], (i0, imgs): (usize, usize), cols: &mut [f32], table: Option<&[i32]>) {
+        let (chw, n) = (self.c * self.h * self.w, self.npix());
+        let wide = imgs * n;
+        if let (Some(t), false) = (table, self.plain()) {
+            // Tiny images through the tap table: each row's channel and taps found once for
+            // all the images, then each image's gather.
+            let (kk, hw) = (self.k * self.k, self.h * self.w);
+            for r in 0..self.kk() {
+                let (ci, taps) = (r / kk, &t[(r % kk) * n..][..n]);
+                for (j, dst) in cols[r * wide..][..wide].chunks_exact_mut(n).enumerate() {
+                    let plane = &x[(i0 + j) * chw + ci * hw..][..hw];
+                    for (d, &ix) in dst.iter_mut().zip(taps) {
+                        *d = if ix >= 0 { plane[ix as usize] } else { 0.0 };
+                    }
+                }
+            }
+            return;
+        }
+        if self.plain() {
+            for j in 0..imgs {
+                let img = &x[(i0 + j) * chw..][..chw];
+                for (r, src) in img.chunks(n).enumerate() {
+                    cols[r * wide + j * n..][..n].copy_from_slice(src);
+                }
+            }
+            return;
+        }
+        for r in 0..self.kk() {
+            self.fill_row(x, r, (i0 * self.ho, imgs * self.ho), &mut cols[r * wide..][..wide]);
+        }
+    }
+
+    /// im2col of one image `[C, H, W]` into `cols [C·k·k, Ho·Wo]` (every element written).
+    pub fn image(&self, img: &[f32], cols: &mut [f32]) {
+        self.images(img, (0, 1), cols, self.tap_table().as_deref());
+    }
+
+    /// The output columns `lo..hi` whose tap `kx` falls inside the image: `0 ≤ ox·s + kx − p < W`.
+    pub fn valid_cols(&self, kx: usize) -> (usize, usize) {
+        let lo = if kx >= self.p {
+            0
+        } else {
+            (self.p - kx).div_ceil(self.s)
+        };
+        let hi = (self.w + self.p).saturating_sub(kx).div_ceil(self.s);
+        let (lo, hi) = (lo.min(self.wo), hi.min(self.wo));
+        (lo, hi.max(lo))
+    }
+
+    /// For a small image (at most [`TAP_TABLE_UP_TO`] output pixels): for each tap `(ky, kx)`
+    /// and output pixel, the input offset in a plane, or −1 in the padding. Copying through it
+    /// beats the row-by-row copies, which are a few values each there.
+    pub fn tap_table(&self) -> Option<Vec<i32>> {
+        if self.npix() > TAP_TABLE_UP_TO {
+            return None;
+        }
+        let mut t = Vec::with_capacity(self.k * self.k * self.npix());
+        for ky in 0..self.k {
+            for kx in 0..self.k {
+                for oy in 0..self.ho {
+                    for ox in 0..self.wo {
+                        let iy = (oy * self.s + ky) as isize - self.p as isize;
+                        let ix = (ox * self.s + kx) as isize - self.p as isize;
+                        let inside = (0..self.h as isize).contains(&iy)
+                            && (0..self.w as isize).contains(&ix);
+                        t.push(if inside {
+                            (iy * self.w as isize + ix) as i32
+                        } else {
+                            -1
+                        });
+                    }
+                }
+            }
+        }
+        Some(t)
+    }
+
+    /// Adds the column-matrix gradient `gcols [C·k·k, Ho·Wo]` back onto one image's gradient
+    /// `[C, H, W]` (the adjoint of [`Self::image`]).
+    pub fn col2im(&self, gcols: &[f32], img: &mut [f32]) {
+        match self.tap_table() {
+            Some(t) => self.col2im_images(gcols, 1, img, (img.len(), 0), &t),
+            None => self.col2im_at(gcols, self.npix(), 0, img),
+        }
+    }
+
+    /// Adds the column-matrix gradient of `imgs` tiny images side by side (`[C·k·k,
+    /// imgs·Ho·Wo]`, as [`Self::images`] through `table` made it) onto their
+    /// gradients: image `j`'s channel `c` at `images[j·chw + first + c·H·W ..]`. Each row's
+    /// channel and taps are found once for all the images.
+    pub fn col2im_images(
+        &self,
+        gcols: &[f32],
+        imgs: usize,
+        images: &mut [f32],
+        (chw, first): (usize, usize),
+        table: &[i32],
+    ) {
+        let (kk, n, hw) = (self.k * self.k, self.npix(), self.h * self.w);
+        for r in 0..self.kk() {
+            let (ci, taps) = (r / kk, &table[(r % kk) * n..][..n]);
+            for (j, row) in gcols[r * imgs * n..][..imgs * n]
+                .chunks_exact(n)
+                .enumerate()
+            {
+                let plane = &mut images[j * chw + first + ci * hw..][..hw];
+                for (&g, &ix) in row.iter().zip(taps) {
+                    if ix >= 0 {
+                        plane[ix as usize] += g;
+                    }
+                }
+            }
+        }
+    }
+
+    /// As [`Self::col2im`] from the columns `off .. off + Ho·Wo` of rows `stride` long, row
+    /// by row of the image (images small enough for a table of taps go through
+    /// [`Self::col2im_images`]).
+    pub fn col2im_at(&self, gcols: &[f32], stride: usize, off: usize, img: &mut [f32]) {
+        let (k, n, hw) = (self.k, self.npix(), self.h * self.w);
+        for r in 0..self.kk() {
+            let row = &gcols[r * stride + off..][..n];
+            let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+            let plane = &mut img[ci * hw..][..hw];
+            let (lo, hi) = self.valid_cols(kx);
+            if lo >= hi {
+                continue;
+            }
+            for oy in 0..self.ho {
+                let iy = (oy * self.s + ky) as isize - self.p as isize;
+                if iy < 0 || iy >= self.h as isize {
+                    continue;
+                }
+                let src = &row[oy * self.wo..][..self.wo];
+                let dst = &mut plane[iy as usize * self.w..][..self.w];
+                let ix0 = lo * self.s + kx - self.p;
+                if self.s == 1 {
+                    for (d, g) in dst[ix0..ix0 + (hi - lo)].iter_mut().zip(&src[lo..hi]) {
+                        *d += g;
+                    }
+                } else {
+                    let targets = dst[ix0..].iter_mut().step_by(self.s);
+                    for (d, g) in targets.zip(&src[lo..hi]) {
+                        *d += g;
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Copies `src` into `dst`, adding `b`.
 fn write_biased(dst: &mut [f32], src: &[f32], b: f32) {
     for (d, s) in dst.iter_mut().zip(src) {
@@ -135,6 +374,7 @@ pub fn conv2d_im2col(
     if let Some(y) = conv2d_direct(&x, &w_mat, bias.as_deref(), (b, c, h, w), o, k, s, p) {
         return y;
     }
+    let columns = Columns::new(c, h, w, k, s, p);
     let ho = (h + 2 * p - k) / s + 1;
     let wo = (w + 2 * p - k) / s + 1;
     let vrows = b * ho; // virtual rows: (image, output row)
@@ -152,40 +392,7 @@ pub fn conv2d_im2col(
                     let (cols, rd) = buf.split_at_mut(kk * max_cols);
                     let (cols, rd) = (&mut cols[..kk * ncol], &mut rd[..o * ncol]);
                     // Every element of a column row is written: a copy or a zero.
-                    let fill = |r: usize, dst_row: &mut [f32]| {
-                        let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
-                        for j in 0..nr {
-                            let vr = vr0 + j;
-                            let (bi, oy) = (vr / ho, vr % ho);
-                            let dst = &mut dst_row[j * wo..(j + 1) * wo];
-                            let iy = (oy * s + ky) as isize - p as isize;
-                            if iy < 0 || iy >= h as isize {
-                                dst.fill(0.0);
-                                continue;
-                            }
-                            let src = &xd[((bi * c + ci) * h + iy as usize) * w..][..w];
-                            if s == 1 {
-                                // ix = ox + kx − p; the valid ox range is one copy.
-                                let lo = p.saturating_sub(kx).min(wo);
-                                let hi = (w + p).saturating_sub(kx).min(wo).max(lo);
-                                dst[..lo].fill(0.0);
-                                dst[hi..].fill(0.0);
-                                if lo < hi {
-                                    let ix0 = lo + kx - p;
-                                    dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
-                                }
-                            } else {
-                                for (ox, d) in dst.iter_mut().enumerate() {
-                                    let ix = (ox * s + kx) as isize - p as isize;
-                                    *d = if ix >= 0 && (ix as usize) < w {
-                                        src[ix as usize]
-                                    } else {
-                                        0.0
-                                    };
-                                }
-                            }
-                        }
-                    };
+                    let fill = |r: usize, dst_row: &mut [f32]| columns.fill_row(xd, r, (vr0, nr), dst_row);
                     if threads > 1 && kk * ncol >= 1 << 16 {
                         cols.par_chunks_mut(ncol)
                             .enumerate()

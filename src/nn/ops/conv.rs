@@ -17,6 +17,7 @@
 use crate::nn::kernels::cpu_data::{f32s, storage_f32s};
 use crate::nn::kernels::direct;
 use crate::nn::kernels::gemm::{sgemm, Mat};
+use crate::nn::kernels::im2col::Columns;
 use crate::nn::kernels::scratch::{output_buffer, with_scratch};
 use crate::nn::kernels::shifted::{self, Stack};
 use crate::nn::plan::{self, Algorithm, ConvShape, Mode};
@@ -84,10 +85,6 @@ pub fn conv2d_fused_residual(
 /// Images with fewer output pixels than this share matrix products
 /// ([`Geometry::images_per_product`]).
 const SIDE_BY_SIDE_BELOW: usize = 256;
-
-/// Images with at most this many output pixels are copied into column matrices through a
-/// table of taps ([`Geometry::tap_table`]).
-const TAP_TABLE_UP_TO: usize = 64;
 
 #[derive(Debug)]
 struct ConvOp {
@@ -241,40 +238,36 @@ impl Geometry {
         }
     }
 
-    /// The column matrix `[C·k·k, G·Ho·Wo]` of images `i0 .. i0+G` side by side.
-    fn cols_side_by_side(
-        &self,
-        x: &[f32],
-        (i0, imgs): (usize, usize),
-        cols: &mut [f32],
-        table: Option<&[i32]>,
-    ) {
-        let (chw, n) = (self.c * self.h * self.w, self.npix());
-        if let (Some(t), false) = (table, self.plain()) {
-            // Tiny images through the tap table: each row's channel and taps found once for
-            // all the images, then each image's gather.
-            let (kk, hw, wide) = (self.k * self.k, self.h * self.w, imgs * n);
-            for r in 0..self.kk() {
-                let (ci, taps) = (r / kk, &t[(r % kk) * n..][..n]);
-                for (j, dst) in cols[r * wide..][..wide].chunks_exact_mut(n).enumerate() {
-                    let plane = &x[(i0 + j) * chw + ci * hw..][..hw];
-                    for (d, &ix) in dst.iter_mut().zip(taps) {
-                        *d = if ix >= 0 { plane[ix as usize] } else { 0.0 };
-                    }
-                }
-            }
-            return;
-        }
-        for j in 0..imgs {
-            let img = &x[(i0 + j) * chw..][..chw];
-            if self.plain() {
-                for (r, src) in img.chunks(n).enumerate() {
-                    cols[r * imgs * n + j * n..][..n].copy_from_slice(src);
-                }
-            } else {
-                self.im2col_at(img, cols, imgs * n, j * n);
-            }
-        }
+    /// The column matrices of this convolution's images ([`Columns`]).
+    fn columns(&self) -> Columns {
+        Columns::new(self.c, self.h, self.w, self.k, self.s, self.p)
+    }
+
+    /// The column matrix `[C·k·k, G·Ho·Wo]` of images `i0 .. i0+G` side by side
+    /// ([`Columns::images`]).
+    fn cols_side_by_side(&self, x: &[f32], imgs: (usize, usize), cols: &mut [f32], table: Option<&[i32]>) {
+        self.columns().images(x, imgs, cols, table)
+    }
+
+    /// [`Columns::tap_table`].
+    fn tap_table(&self) -> Option<Vec<i32>> {
+        self.columns().tap_table()
+    }
+
+    /// Adds the column-matrix gradient `gcols [C·k·k, Ho·Wo]` back onto one image's gradient
+    /// ([`Columns::col2im`]).
+    fn col2im(&self, gcols: &[f32], img: &mut [f32]) {
+        self.columns().col2im(gcols, img)
+    }
+
+    /// [`Columns::col2im_images`].
+    fn col2im_side_by_side(&self, gcols: &[f32], imgs: usize, images: &mut [f32], at: (usize, usize), table: &[i32]) {
+        self.columns().col2im_images(gcols, imgs, images, at, table)
+    }
+
+    /// [`Columns::col2im_at`].
+    fn col2im_at(&self, gcols: &[f32], stride: usize, off: usize, img: &mut [f32]) {
+        self.columns().col2im_at(gcols, stride, off, img)
     }
 
     /// The stacked shifted products' sizes, where they serve this convolution (not one the
@@ -302,165 +295,12 @@ impl Geometry {
         self.k == 1 && self.s == 1 && self.p == 0
     }
 
-    /// The output columns `lo..hi` whose tap `kx` falls inside the image: `0 ≤ ox·s + kx − p < W`.
-    fn valid_cols(&self, kx: usize) -> (usize, usize) {
-        let lo = if kx >= self.p {
-            0
-        } else {
-            (self.p - kx).div_ceil(self.s)
-        };
-        let hi = (self.w + self.p).saturating_sub(kx).div_ceil(self.s);
-        let (lo, hi) = (lo.min(self.wo), hi.min(self.wo));
-        (lo, hi.max(lo))
-    }
-
-    /// For a small image (at most [`TAP_TABLE_UP_TO`] output pixels): for each tap `(ky, kx)`
-    /// and output pixel, the input offset in a plane, or −1 in the padding. Copying through it
-    /// beats the row-by-row copies, which are a few values each there.
-    fn tap_table(&self) -> Option<Vec<i32>> {
-        if self.npix() > TAP_TABLE_UP_TO {
-            return None;
-        }
-        let mut t = Vec::with_capacity(self.k * self.k * self.npix());
-        for ky in 0..self.k {
-            for kx in 0..self.k {
-                for oy in 0..self.ho {
-                    for ox in 0..self.wo {
-                        let iy = (oy * self.s + ky) as isize - self.p as isize;
-                        let ix = (ox * self.s + kx) as isize - self.p as isize;
-                        let inside = (0..self.h as isize).contains(&iy)
-                            && (0..self.w as isize).contains(&ix);
-                        t.push(if inside {
-                            (iy * self.w as isize + ix) as i32
-                        } else {
-                            -1
-                        });
-                    }
-                }
-            }
-        }
-        Some(t)
-    }
-
-    /// im2col of one image `[C, H, W]` into `cols [C·k·k, Ho·Wo]` (every element written):
-    /// [`Self::cols_side_by_side`] of that image alone.
-    fn im2col(&self, img: &[f32], cols: &mut [f32]) {
-        self.cols_side_by_side(img, (0, 1), cols, self.tap_table().as_deref());
-    }
-
-    /// As [`Self::im2col`] into the columns `off .. off + Ho·Wo` of a matrix whose rows are
-    /// `stride` long (several images side by side), row by row of the image (images small
-    /// enough for a table of taps go through [`Self::cols_side_by_side`]'s own loop).
-    fn im2col_at(&self, img: &[f32], cols: &mut [f32], stride: usize, off: usize) {
-        let (k, n, hw) = (self.k, self.npix(), self.h * self.w);
-        for r in 0..self.kk() {
-            let row = &mut cols[r * stride + off..][..n];
-            let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
-            let plane = &img[ci * hw..][..hw];
-            let (lo, hi) = self.valid_cols(kx);
-            for oy in 0..self.ho {
-                let dst = &mut row[oy * self.wo..][..self.wo];
-                let iy = (oy * self.s + ky) as isize - self.p as isize;
-                if iy < 0 || iy >= self.h as isize {
-                    dst.fill(0.0);
-                    continue;
-                }
-                let src = &plane[iy as usize * self.w..][..self.w];
-                dst[..lo].fill(0.0);
-                dst[hi..].fill(0.0);
-                if lo < hi {
-                    let ix0 = lo * self.s + kx - self.p;
-                    if self.s == 1 {
-                        dst[lo..hi].copy_from_slice(&src[ix0..ix0 + (hi - lo)]);
-                    } else {
-                        let picked = src[ix0..].iter().step_by(self.s);
-                        for (d, &v) in dst[lo..hi].iter_mut().zip(picked) {
-                            *d = v;
-                        }
-                    }
-                }
-            }
-        }
-    }
-
-    /// Adds the column-matrix gradient `gcols [C·k·k, Ho·Wo]` back onto one image's gradient
-    /// `[C, H, W]` (the adjoint of [`Self::im2col`]).
-    fn col2im(&self, gcols: &[f32], img: &mut [f32]) {
-        match self.tap_table() {
-            Some(t) => self.col2im_side_by_side(gcols, 1, img, (img.len(), 0), &t),
-            None => self.col2im_at(gcols, self.npix(), 0, img),
-        }
-    }
-
     /// One image's `∂x += col2im(wᵀ·g)`, with `cols [C·k·k, Ho·Wo]` as the product's buffer.
     fn input_grad_through(&self, cols: &mut [f32], w: Mat, g: Mat, gx: &mut [f32]) {
         sgemm(cols, w.t(), g, false, kernel_threads());
         self.col2im(cols, gx);
     }
 
-    /// Adds the column-matrix gradient of `imgs` tiny images side by side (`[C·k·k,
-    /// imgs·Ho·Wo]`, as [`Self::cols_side_by_side`] through `table` made it) onto their
-    /// gradients: image `j`'s channel `c` at `images[j·chw + first + c·H·W ..]`. Each row's
-    /// channel and taps are found once for all the images.
-    fn col2im_side_by_side(
-        &self,
-        gcols: &[f32],
-        imgs: usize,
-        images: &mut [f32],
-        (chw, first): (usize, usize),
-        table: &[i32],
-    ) {
-        let (kk, n, hw) = (self.k * self.k, self.npix(), self.h * self.w);
-        for r in 0..self.kk() {
-            let (ci, taps) = (r / kk, &table[(r % kk) * n..][..n]);
-            for (j, row) in gcols[r * imgs * n..][..imgs * n]
-                .chunks_exact(n)
-                .enumerate()
-            {
-                let plane = &mut images[j * chw + first + ci * hw..][..hw];
-                for (&g, &ix) in row.iter().zip(taps) {
-                    if ix >= 0 {
-                        plane[ix as usize] += g;
-                    }
-                }
-            }
-        }
-    }
-
-    /// As [`Self::col2im`] from the columns `off .. off + Ho·Wo` of rows `stride` long, row
-    /// by row of the image (images small enough for a table of taps go through
-    /// [`Self::col2im_side_by_side`]).
-    fn col2im_at(&self, gcols: &[f32], stride: usize, off: usize, img: &mut [f32]) {
-        let (k, n, hw) = (self.k, self.npix(), self.h * self.w);
-        for r in 0..self.kk() {
-            let row = &gcols[r * stride + off..][..n];
-            let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
-            let plane = &mut img[ci * hw..][..hw];
-            let (lo, hi) = self.valid_cols(kx);
-            if lo >= hi {
-                continue;
-            }
-            for oy in 0..self.ho {
-                let iy = (oy * self.s + ky) as isize - self.p as isize;
-                if iy < 0 || iy >= self.h as isize {
-                    continue;
-                }
-                let src = &row[oy * self.wo..][..self.wo];
-                let dst = &mut plane[iy as usize * self.w..][..self.w];
-                let ix0 = lo * self.s + kx - self.p;
-                if self.s == 1 {
-                    for (d, g) in dst[ix0..ix0 + (hi - lo)].iter_mut().zip(&src[lo..hi]) {
-                        *d += g;
-                    }
-                } else {
-                    let targets = dst[ix0..].iter_mut().step_by(self.s);
-                    for (d, g) in targets.zip(&src[lo..hi]) {
-                        *d += g;
-                    }
-                }
-            }
-        }
-    }
 }
 
 /// The upstream gradient `g` where the ReLU's output `y` is positive, else 0, for rows of `n`
