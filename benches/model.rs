@@ -135,7 +135,16 @@ fn winograd_table() {
                 best[i] = best[i].min(t.elapsed().as_secs_f64() * 1e3);
             }
         }
-        let shape = cliport::nn::plan::ConvShape { b, c: ci, h, w, o: co, k: 3, s: 1, p: 1 };
+        let shape = cliport::nn::plan::ConvShape {
+            b,
+            c: ci,
+            h,
+            w,
+            o: co,
+            k: 3,
+            s: 1,
+            p: 1,
+        };
         let planned = cliport::nn::plan::conv_algorithm(
             shape,
             cliport::threads::kernel_threads(),

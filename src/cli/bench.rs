@@ -57,8 +57,7 @@ pub struct BenchArgs {
 
 const STAGES: [&str; 5] = ["tabletop", "clip", "model", "eval", "train"];
 
-impl BenchArgs {
-}
+impl BenchArgs {}
 
 /// Mean wall-clock milliseconds of each stage for one task.
 #[derive(Serialize)]

@@ -1,12 +1,12 @@
 //! One configuration type for every CLIPort size: the original `cliport` and smaller presets of
 //! the same code (width multiplier, small CLIP) for training and tests.
 
-use crate::nn::ops::correlation::CorrelationMethod;
 use super::fusion::StreamFusionKind;
 use super::lingunet::DecoderDims;
 use super::spatial::SpatialWidths;
 use crate::clip::ClipConfig;
 use crate::nn::layers::norm::BnMode;
+use crate::nn::ops::correlation::CorrelationMethod;
 use serde::{Deserialize, Serialize};
 
 /// Everything that fixes the network's shapes and its inference behaviour.

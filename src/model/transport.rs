@@ -1,11 +1,11 @@
 //! The transport (place) module `TwoStreamTransportLangFusionLat` (spec §9).
 
 use super::config::ModelConfig;
-use crate::nn::ops::correlation::{place_logits, CorrelationMethod};
 use super::fusion::StreamFusion;
 use super::semantic::SemanticStream;
 use super::spatial::SpatialStream;
 use crate::nn::layers::norm::BnMode;
+use crate::nn::ops::correlation::{place_logits, CorrelationMethod};
 use crate::nn::ops::warp::{Rotation, WarpTable};
 use crate::vocab::{Pixel, Rotations, OBS_CHANNELS};
 use candle_core::{Result, Tensor};

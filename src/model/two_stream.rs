@@ -186,7 +186,9 @@ impl Cliport {
         // the shorter of the two paths).
         let (picked, kernel, key) = std::thread::scope(|scope| {
             let key_job = scope.spawn(|| {
-                crate::threads::with_kernel_threads(1, || M::measure(|| tr.key(&padded, &l.key, bn)))
+                crate::threads::with_kernel_threads(1, || {
+                    M::measure(|| tr.key(&padded, &l.key, bn))
+                })
             });
             let picked = (|| {
                 let (pick_logits, m) = M::measure(|| self.pick_logits(img, l));

@@ -196,30 +196,72 @@ fn winograd_tile(shape: ConvShape) -> Option<usize> {
 mod tests {
     use super::*;
 
-    fn shape(b: usize, c: usize, h: usize, w: usize, o: usize, k: usize, s: usize, p: usize) -> ConvShape {
-        ConvShape { b, c, h, w, o, k, s, p }
+    fn shape(
+        b: usize,
+        c: usize,
+        h: usize,
+        w: usize,
+        o: usize,
+        k: usize,
+        s: usize,
+        p: usize,
+    ) -> ConvShape {
+        ConvShape {
+            b,
+            c,
+            h,
+            w,
+            o,
+            k,
+            s,
+            p,
+        }
     }
 
     #[test]
     fn each_mode_gets_its_own_kernels() {
         let wide = shape(1, 64, 160, 320, 64, 3, 1, 1);
-        assert_eq!(conv_algorithm(wide, 2, Mode::Inference), Algorithm::Winograd(4));
-        assert_ne!(conv_algorithm(wide, 2, Mode::Training), Algorithm::Winograd(4));
+        assert_eq!(
+            conv_algorithm(wide, 2, Mode::Inference),
+            Algorithm::Winograd(4)
+        );
+        assert_ne!(
+            conv_algorithm(wide, 2, Mode::Training),
+            Algorithm::Winograd(4)
+        );
         // Strided and 1×1 layers never go to Winograd.
         let strided = shape(1, 64, 160, 320, 64, 3, 2, 1);
-        assert_eq!(conv_algorithm(strided, 2, Mode::Inference), Algorithm::Im2col);
+        assert_eq!(
+            conv_algorithm(strided, 2, Mode::Inference),
+            Algorithm::Im2col
+        );
         let pointwise = shape(1, 64, 40, 80, 256, 1, 1, 0);
-        assert_eq!(conv_algorithm(pointwise, 2, Mode::Inference), Algorithm::Pointwise);
+        assert_eq!(
+            conv_algorithm(pointwise, 2, Mode::Inference),
+            Algorithm::Pointwise
+        );
         // Narrow layers stay on the direct kernels.
         let narrow = shape(1, 8, 160, 320, 8, 3, 1, 1);
-        assert_eq!(conv_algorithm(narrow, 1, Mode::Inference), Algorithm::Direct);
+        assert_eq!(
+            conv_algorithm(narrow, 1, Mode::Inference),
+            Algorithm::Direct
+        );
         // Tiny images and the widest layers take the smaller tile.
         let deep = shape(36, 512, 2, 2, 512, 3, 1, 1);
-        assert_eq!(conv_algorithm(deep, 2, Mode::Inference), Algorithm::Winograd(2));
+        assert_eq!(
+            conv_algorithm(deep, 2, Mode::Inference),
+            Algorithm::Winograd(2)
+        );
         let widest = shape(1, 2048, 20, 20, 1024, 3, 1, 1);
-        assert_eq!(conv_algorithm(widest, 2, Mode::Inference), Algorithm::Winograd(2));
+        assert_eq!(
+            conv_algorithm(widest, 2, Mode::Inference),
+            Algorithm::Winograd(2)
+        );
         let mid = shape(1, 1024, 40, 40, 512, 3, 1, 1);
-        assert_eq!(conv_algorithm(mid, 2, Mode::Inference), Algorithm::Winograd(4));
+        assert_eq!(
+            conv_algorithm(mid, 2, Mode::Inference),
+            Algorithm::Winograd(4)
+        );
         // Below 64 channels: im2col.
         let thin = shape(1, 32, 160, 320, 64, 3, 1, 1);
         assert_eq!(conv_algorithm(thin, 2, Mode::Inference), Algorithm::Im2col);

@@ -81,7 +81,16 @@ mod tests {
         assert_eq!(there, 1);
         let ((), none) = counted(|| ());
         assert_eq!(none, 0);
-        let shape = crate::nn::plan::ConvShape { b: 1, c: 64, h: 8, w: 8, o: 64, k: 3, s: 1, p: 1 };
+        let shape = crate::nn::plan::ConvShape {
+            b: 1,
+            c: 64,
+            h: 8,
+            w: 8,
+            o: 64,
+            k: 3,
+            s: 1,
+            p: 1,
+        };
         let ((), w) = counted_work(|| {
             count_planned(shape, crate::nn::plan::Algorithm::Winograd(4));
             count_conv(1, 1, 1, 1, 1, 1);

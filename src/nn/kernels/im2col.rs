@@ -16,9 +16,9 @@
 
 use crate::nn::kernels::cpu_data::with_f32s;
 use crate::nn::kernels::direct;
-use crate::nn::plan::{self, Algorithm, ConvShape, Mode};
 use crate::nn::kernels::gemm::{sgemm, Mat};
 use crate::nn::kernels::scratch::{output_buffer, with_scratch};
+use crate::nn::plan::{self, Algorithm, ConvShape, Mode};
 use crate::threads::kernel_threads;
 use candle_core::{DType, Device, Result, Tensor};
 use rayon::prelude::*;
@@ -77,17 +77,14 @@ fn conv2d_direct(
         s,
     };
     let n_out = o * d.ho() * d.wo();
-    let epilogue = bias.map_or(direct::Epilogue::None, |b| {
-        direct::Epilogue::Bias(b, false)
-    });
+    let epilogue = bias.map_or(direct::Epilogue::None, |b| direct::Epilogue::Bias(b, false));
     // Every value is written by the kernel.
     let mut out = output_buffer(b * n_out);
     let done = with_f32s(x, |xd| {
         with_f32s(w_mat, |wd| {
             let packed = direct::pack(&d, wd);
-            let run = |(img, y): (&[f32], &mut [f32])| {
-                direct::forward(&d, img, &packed, epilogue, y)
-            };
+            let run =
+                |(img, y): (&[f32], &mut [f32])| direct::forward(&d, img, &packed, epilogue, y);
             if threads > 1 {
                 xd.par_chunks(c * h * w)
                     .zip(out.par_chunks_mut(n_out))
@@ -190,7 +187,13 @@ impl Columns {
     /// The column matrix `[C·k·k, G·Ho·Wo]` of the images `i0 .. i0+G` of the batch `x` side by
     /// side (image `j`'s columns at `j·Ho·Wo`), through `table` ([`Self::tap_table`]) for tiny
     /// images.
-    pub fn images(&self, x: &[f32], (i0, imgs): (usize, usize), cols: &mut [f32], table: Option<&[i32]>) {
+    pub fn images(
+        &self,
+        x: &[f32],
+        (i0, imgs): (usize, usize),
+        cols: &mut [f32],
+        table: Option<&[i32]>,
+    ) {
         let (chw, n) = (self.c * self.h * self.w, self.npix());
         let wide = imgs * n;
         if let (Some(t), false) = (table, self.plain()) {
@@ -218,7 +221,12 @@ impl Columns {
             return;
         }
         for r in 0..self.kk() {
-            self.fill_row(x, r, (i0 * self.ho, imgs * self.ho), &mut cols[r * wide..][..wide]);
+            self.fill_row(
+                x,
+                r,
+                (i0 * self.ho, imgs * self.ho),
+                &mut cols[r * wide..][..wide],
+            );
         }
     }
 
@@ -392,7 +400,8 @@ pub fn conv2d_im2col(
                     let (cols, rd) = buf.split_at_mut(kk * max_cols);
                     let (cols, rd) = (&mut cols[..kk * ncol], &mut rd[..o * ncol]);
                     // Every element of a column row is written: a copy or a zero.
-                    let fill = |r: usize, dst_row: &mut [f32]| columns.fill_row(xd, r, (vr0, nr), dst_row);
+                    let fill =
+                        |r: usize, dst_row: &mut [f32]| columns.fill_row(xd, r, (vr0, nr), dst_row);
                     if threads > 1 && kk * ncol >= 1 << 16 {
                         cols.par_chunks_mut(ncol)
                             .enumerate()

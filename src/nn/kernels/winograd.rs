@@ -47,7 +47,8 @@ const POINTS: [f64; 7] = [0.0, 1.0, -1.0, 2.0, -2.0, 0.5, -0.5];
 impl Transforms {
     /// F(m×m, 3×3) for `m` in [`TILE_SIZES`]: `None` for any other size.
     pub fn get(m: usize) -> Option<&'static Transforms> {
-        static CELLS: [OnceLock<Transforms>; 3] = [OnceLock::new(), OnceLock::new(), OnceLock::new()];
+        static CELLS: [OnceLock<Transforms>; 3] =
+            [OnceLock::new(), OnceLock::new(), OnceLock::new()];
         let i = TILE_SIZES.iter().position(|&s| s == m)?;
         Some(CELLS[i].get_or_init(|| Transforms::build(m)))
     }
@@ -122,7 +123,15 @@ const V_BUDGET: usize = 8 << 20;
 /// `V [g][O·C]` for the positions `p0 .. p0 + g` of every kernel of `w [O, C, 3, 3]`: one
 /// product `K [g, 9] × wᵀ [9, O·C]`, `K[j][ky·3 + kx] = G[i][ky] G[jj][kx]` for position
 /// `p0 + j = i·n + jj`, so that each position's `[O, C]` matrix is contiguous.
-fn transform_weight_group(tr: &Transforms, w: &[f32], oc: usize, p0: usize, g: usize, v: &mut [f32], threads: usize) {
+fn transform_weight_group(
+    tr: &Transforms,
+    w: &[f32],
+    oc: usize,
+    p0: usize,
+    g: usize,
+    v: &mut [f32],
+    threads: usize,
+) {
     let n = tr.n;
     let mut k = vec![0f32; g * 9];
     for j in 0..g {
@@ -133,7 +142,13 @@ fn transform_weight_group(tr: &Transforms, w: &[f32], oc: usize, p0: usize, g: u
             }
         }
     }
-    sgemm(&mut v[..g * oc], Mat::rows(&k, g, 9), Mat::rows(w, oc, 9).t(), false, threads);
+    sgemm(
+        &mut v[..g * oc],
+        Mat::rows(&k, g, 9),
+        Mat::rows(w, oc, 9).t(),
+        false,
+        threads,
+    );
 }
 
 /// The shape of one Winograd convolution: `[B, C, H, W]` in, `O` out, zero padding `p ≤ 2`.
@@ -258,7 +273,8 @@ fn conv3x3_within(
                     for kk in 0..n {
                         let iy = (y0 + k) as isize - s.p as isize;
                         let ix = (x0 + kk) as isize - s.p as isize;
-                        let inside = (0..s.h as isize).contains(&iy) && (0..s.w as isize).contains(&ix);
+                        let inside =
+                            (0..s.h as isize).contains(&iy) && (0..s.w as isize).contains(&ix);
                         taps[(k * n + kk) * nt + j] = if inside {
                             ((bi * c * s.h + iy as usize) * s.w + ix as usize) as isize
                         } else {
@@ -271,9 +287,8 @@ fn conv3x3_within(
             // 1. Input transform, a channel at a time: U [C][t²][nt].
             let u = &mut u[..c * nn * nt];
             let plane = s.h * s.w;
-            let input = |(ci, uc): (usize, &mut [f32])| {
-                isa.input_tiles(tr, &x[ci * plane..], taps, nt, uc)
-            };
+            let input =
+                |(ci, uc): (usize, &mut [f32])| isa.input_tiles(tr, &x[ci * plane..], taps, nt, uc);
             if par {
                 u.par_chunks_mut(nn * nt).enumerate().for_each(input);
             } else {
@@ -397,7 +412,16 @@ impl Isa {
 
     /// [`output_tiles`] compiled for this instruction set.
     #[allow(clippy::too_many_arguments)]
-    fn output_tiles(self, tr: &Transforms, mm: &[f32], o: usize, oc: usize, bias: f32, nt: usize, yo: &mut [f32]) {
+    fn output_tiles(
+        self,
+        tr: &Transforms,
+        mm: &[f32],
+        o: usize,
+        oc: usize,
+        bias: f32,
+        nt: usize,
+        yo: &mut [f32],
+    ) {
         match self {
             Isa::Baseline => output_tiles(tr, mm, o, oc, bias, nt, yo),
             // SAFETY: `detect` found the instruction set on this CPU.
@@ -426,7 +450,13 @@ unsafe fn input_tiles_avx2(tr: &Transforms, x: &[f32], taps: &[isize], nt: usize
 /// The CPU must have AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn input_tiles_avx512(tr: &Transforms, x: &[f32], taps: &[isize], nt: usize, uc: &mut [f32]) {
+unsafe fn input_tiles_avx512(
+    tr: &Transforms,
+    x: &[f32],
+    taps: &[isize],
+    nt: usize,
+    uc: &mut [f32],
+) {
     input_tiles(tr, x, taps, nt, uc)
 }
 
@@ -436,7 +466,15 @@ unsafe fn input_tiles_avx512(tr: &Transforms, x: &[f32], taps: &[isize], nt: usi
 /// The CPU must have AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn output_tiles_avx2(tr: &Transforms, mm: &[f32], o: usize, oc: usize, bias: f32, nt: usize, yo: &mut [f32]) {
+unsafe fn output_tiles_avx2(
+    tr: &Transforms,
+    mm: &[f32],
+    o: usize,
+    oc: usize,
+    bias: f32,
+    nt: usize,
+    yo: &mut [f32],
+) {
     output_tiles(tr, mm, o, oc, bias, nt, yo)
 }
 
@@ -446,7 +484,15 @@ unsafe fn output_tiles_avx2(tr: &Transforms, mm: &[f32], o: usize, oc: usize, bi
 /// The CPU must have AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn output_tiles_avx512(tr: &Transforms, mm: &[f32], o: usize, oc: usize, bias: f32, nt: usize, yo: &mut [f32]) {
+unsafe fn output_tiles_avx512(
+    tr: &Transforms,
+    mm: &[f32],
+    o: usize,
+    oc: usize,
+    bias: f32,
+    nt: usize,
+    yo: &mut [f32],
+) {
     output_tiles(tr, mm, o, oc, bias, nt, yo)
 }
 
@@ -502,18 +548,22 @@ fn input_tiles(tr: &Transforms, x: &[f32], taps: &[isize], nt: usize, uc: &mut [
         // Along the rows: h[k][q] = Σ_kk Bᵀ[q][kk] d[k·n + kk].
         for k in 0..n {
             for q in 0..n {
-                combine(&mut h[(k * n + q) * nt..][..nt], &tr.bt[q * n..(q + 1) * n], |kk| {
-                    &d[(k * n + kk) * nt..][..nt]
-                });
+                combine(
+                    &mut h[(k * n + q) * nt..][..nt],
+                    &tr.bt[q * n..(q + 1) * n],
+                    |kk| &d[(k * n + kk) * nt..][..nt],
+                );
             }
         }
         let h: &[f32] = h;
         // Down the columns: U[i·n + q] = Σ_k Bᵀ[i][k] h[k][q].
         for i in 0..n {
             for q in 0..n {
-                combine(&mut uc[(i * n + q) * nt..][..nt], &tr.bt[i * n..(i + 1) * n], |k| {
-                    &h[(k * n + q) * nt..][..nt]
-                });
+                combine(
+                    &mut uc[(i * n + q) * nt..][..nt],
+                    &tr.bt[i * n..(i + 1) * n],
+                    |k| &h[(k * n + q) * nt..][..nt],
+                );
             }
         }
     });
@@ -522,15 +572,25 @@ fn input_tiles(tr: &Transforms, x: &[f32], taps: &[isize], nt: usize, uc: &mut [
 /// `Aᵀ M A + bias` of output channel `oc`'s `nt` tiles (`M [t²][O][nt]`) into `yo [m²][nt]`,
 /// all tiles side by side: `Aᵀ` down the columns, then `A` along the rows.
 #[inline(always)]
-fn output_tiles(tr: &Transforms, mm: &[f32], o: usize, oc: usize, bias: f32, nt: usize, yo: &mut [f32]) {
+fn output_tiles(
+    tr: &Transforms,
+    mm: &[f32],
+    o: usize,
+    oc: usize,
+    bias: f32,
+    nt: usize,
+    yo: &mut [f32],
+) {
     let (m, n) = (tr.m, tr.n);
     with_scratch(m * n * nt, |sbuf| {
         // Down the columns: S[a][q] = Σ_i Aᵀ[a][i] M[i·n + q].
         for a in 0..m {
             for q in 0..n {
-                combine(&mut sbuf[(a * n + q) * nt..][..nt], &tr.at[a * n..(a + 1) * n], |i| {
-                    &mm[((i * n + q) * o + oc) * nt..][..nt]
-                });
+                combine(
+                    &mut sbuf[(a * n + q) * nt..][..nt],
+                    &tr.at[a * n..(a + 1) * n],
+                    |i| &mm[((i * n + q) * o + oc) * nt..][..nt],
+                );
             }
         }
         let sbuf: &[f32] = sbuf;
@@ -538,7 +598,9 @@ fn output_tiles(tr: &Transforms, mm: &[f32], o: usize, oc: usize, bias: f32, nt:
         for a in 0..m {
             for b in 0..m {
                 let dst = &mut yo[(a * m + b) * nt..][..nt];
-                combine(dst, &tr.at[b * n..(b + 1) * n], |q| &sbuf[(a * n + q) * nt..][..nt]);
+                combine(dst, &tr.at[b * n..(b + 1) * n], |q| {
+                    &sbuf[(a * n + q) * nt..][..nt]
+                });
                 if bias != 0.0 {
                     dst.iter_mut().for_each(|v| *v += bias);
                 }
@@ -565,11 +627,14 @@ mod tests {
                                 for kx in 0..3 {
                                     let iy = (oy + ky) as isize - s.p as isize;
                                     let ix = (ox + kx) as isize - s.p as isize;
-                                    if iy < 0 || ix < 0 || iy >= s.h as isize || ix >= s.w as isize {
+                                    if iy < 0 || ix < 0 || iy >= s.h as isize || ix >= s.w as isize
+                                    {
                                         continue;
                                     }
-                                    let xv = x[((bi * s.c + ci) * s.h + iy as usize) * s.w + ix as usize];
-                                    acc += xv as f64 * w[((oc * s.c + ci) * 3 + ky) * 3 + kx] as f64;
+                                    let xv = x
+                                        [((bi * s.c + ci) * s.h + iy as usize) * s.w + ix as usize];
+                                    acc +=
+                                        xv as f64 * w[((oc * s.c + ci) * 3 + ky) * 3 + kx] as f64;
                                 }
                             }
                         }
@@ -628,7 +693,10 @@ mod tests {
                 }
             }
             eprintln!("F({m},3): largest error {worst:e} of the largest output");
-            assert!(worst <= 1e-5, "F({m},3): relative error {worst:e} over 1e-5");
+            assert!(
+                worst <= 1e-5,
+                "F({m},3): relative error {worst:e} over 1e-5"
+            );
         }
     }
 
@@ -642,9 +710,18 @@ mod tests {
             t.bt,
             vec![-1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0, -1.0, 0.0, 1.0]
         );
-        assert_eq!(t.g, vec![-1.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5, -0.5, 0.5, 0.0, 0.0, 1.0]);
+        assert_eq!(
+            t.g,
+            vec![-1.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5, -0.5, 0.5, 0.0, 0.0, 1.0]
+        );
         assert!(Transforms::get(3).is_none());
-        let s = Shape { b: 1, c: 1, h: 4, w: 4, p: 1 };
+        let s = Shape {
+            b: 1,
+            c: 1,
+            h: 4,
+            w: 4,
+            p: 1,
+        };
         assert!(conv3x3(&[0.0; 16], s, 3, &[0.0; 9], None, 1).is_none());
         assert!(conv3x3(&[0.0; 16], s, 4, &[0.0; 8], None, 1).is_none());
         assert!(conv3x3(&[0.0; 15], s, 4, &[0.0; 9], None, 1).is_none());

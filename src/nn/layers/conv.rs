@@ -6,11 +6,11 @@
 //! differentiable op ([`crate::nn::ops::conv`]) that also takes the bias and, through
 //! [`Conv2d::forward_relu`], the ReLU.
 
-use crate::nn::plan::{self, Algorithm, ConvShape, Mode};
 use crate::nn::kernels::cpu_data::with_f32s;
-use crate::nn::ops::conv;
 use crate::nn::kernels::im2col;
 use crate::nn::kernels::winograd;
+use crate::nn::ops::conv;
+use crate::nn::plan::{self, Algorithm, ConvShape, Mode};
 use candle_core::{DType, Device, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
 

@@ -142,9 +142,7 @@ impl ConvOp {
 /// backward: none without them, when the input is read in place, or above [`KEEP_UP_TO`].
 fn keep_per_image(direct: &Option<direct::Shape>, b: usize) -> usize {
     match direct {
-        Some(d) if direct::padded_input_len(d) * b <= KEEP_UP_TO => {
-            direct::padded_input_len(d)
-        }
+        Some(d) if direct::padded_input_len(d) * b <= KEEP_UP_TO => direct::padded_input_len(d),
         _ => 0,
     }
 }
@@ -213,17 +211,15 @@ impl Geometry {
 
     /// The direct kernels' sizes, where they serve this convolution ([`direct::applies`]).
     fn direct(&self) -> Option<direct::Shape> {
-        (self.algorithm() == Algorithm::Direct).then_some(
-            direct::Shape {
-                c: self.c,
-                h: self.h,
-                w: self.w,
-                o: self.o,
-                k: self.k,
-                p: self.p,
-                s: self.s,
-            },
-        )
+        (self.algorithm() == Algorithm::Direct).then_some(direct::Shape {
+            c: self.c,
+            h: self.h,
+            w: self.w,
+            o: self.o,
+            k: self.k,
+            p: self.p,
+            s: self.s,
+        })
     }
 
     /// Images per matrix product: one for large images; for small ones (the deep layers of
@@ -245,7 +241,13 @@ impl Geometry {
 
     /// The column matrix `[C·k·k, G·Ho·Wo]` of images `i0 .. i0+G` side by side
     /// ([`Columns::images`]).
-    fn cols_side_by_side(&self, x: &[f32], imgs: (usize, usize), cols: &mut [f32], table: Option<&[i32]>) {
+    fn cols_side_by_side(
+        &self,
+        x: &[f32],
+        imgs: (usize, usize),
+        cols: &mut [f32],
+        table: Option<&[i32]>,
+    ) {
         self.columns().images(x, imgs, cols, table)
     }
 
@@ -261,7 +263,14 @@ impl Geometry {
     }
 
     /// [`Columns::col2im_images`].
-    fn col2im_side_by_side(&self, gcols: &[f32], imgs: usize, images: &mut [f32], at: (usize, usize), table: &[i32]) {
+    fn col2im_side_by_side(
+        &self,
+        gcols: &[f32],
+        imgs: usize,
+        images: &mut [f32],
+        at: (usize, usize),
+        table: &[i32],
+    ) {
         self.columns().col2im_images(gcols, imgs, images, at, table)
     }
 
@@ -273,21 +282,18 @@ impl Geometry {
     /// The stacked shifted products' sizes, where they serve this convolution (not one the
     /// direct kernels take): [`shifted::applies`].
     fn stacked(&self, direct: bool) -> Option<Stack> {
-        (!direct && self.algorithm() == Algorithm::Shifted).then_some(
-            Stack {
-                b: self.b,
-                h: self.h,
-                w: self.w,
-            },
-        )
+        (!direct && self.algorithm() == Algorithm::Shifted).then_some(Stack {
+            b: self.b,
+            h: self.h,
+            w: self.w,
+        })
     }
 
     /// Whether the backward is [`direct::pointwise_backward`]: a 1×1 layer of a few
     /// channels over images the direct kernels take (smaller ones go side by side through
     /// one product instead of a call per image).
     fn pointwise(&self) -> bool {
-        self.direct().is_some()
-            && direct::pointwise_applies(self.c, self.o, self.k, self.s, self.p)
+        self.direct().is_some() && direct::pointwise_applies(self.c, self.o, self.k, self.s, self.p)
     }
 
     /// A 1×1, stride-1, unpadded convolution reads the image itself as its column matrix.
@@ -300,7 +306,6 @@ impl Geometry {
         sgemm(cols, w.t(), g, false, kernel_threads());
         self.col2im(cols, gx);
     }
-
 }
 
 /// The upstream gradient `g` where the ReLU's output `y` is positive, else 0, for rows of `n`
@@ -451,7 +456,7 @@ impl CustomOp3 for ConvOp {
                 sgemm(y, wm, Mat::rows(img, kk, n), false, kernel_threads());
             } else {
                 with_scratch(kk * n, |cols| {
-                    g.im2col(img, cols);
+                    g.columns().image(img, cols);
                     sgemm(y, wm, Mat::rows(cols, kk, n), false, kernel_threads());
                 });
             }
@@ -672,7 +677,7 @@ impl CustomOp3 for ConvOp {
                 continue;
             }
             with_scratch(kk * n, |cols| {
-                g.im2col(img, cols);
+                g.columns().image(img, cols);
                 sgemm(
                     &mut gw,
                     gmat,
