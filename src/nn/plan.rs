@@ -196,6 +196,7 @@ fn winograd_tile(shape: ConvShape) -> Option<usize> {
 mod tests {
     use super::*;
 
+    #[allow(clippy::too_many_arguments)]
     fn shape(
         b: usize,
         c: usize,
