@@ -19,6 +19,8 @@
 //! # Ok::<(), cliport::tasks::TaskError>(())
 //! ```
 
+#![deny(unsafe_op_in_unsafe_fn)]
+
 pub mod agent;
 pub mod allocator;
 pub mod atomic_file;

@@ -79,7 +79,8 @@ fn conv2d_direct(
     let n_out = o * d.ho() * d.wo();
     let epilogue = bias.map_or(direct::Epilogue::None, |b| direct::Epilogue::Bias(b, false));
     // Every value is written by the kernel.
-    let mut out = output_buffer(b * n_out);
+    // SAFETY: every value is written below before any is read.
+    let mut out = unsafe { output_buffer(b * n_out) };
     let done = with_f32s(x, |xd| {
         with_f32s(w_mat, |wd| {
             let packed = direct::pack(&d, wd);

@@ -30,13 +30,19 @@ pub fn with_scratch<R>(n: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
 /// A vector of `n` values for a kernel that writes every one of them before anything reads
 /// it, without the zero fill `vec![0.0; n]` spends a pass over memory on. In debug builds and
 /// unit tests the values start as NaN, so that a value left unwritten shows up in the results.
-pub fn output_buffer(n: usize) -> Vec<f32> {
+///
+/// # Safety
+/// In release builds the values are uninitialised memory: the caller must write every element
+/// before any element is read (or the vector is handed to anything that may read it). Crate
+/// internal: only the kernels whose loops provably write all of their output call it.
+pub(crate) unsafe fn output_buffer(n: usize) -> Vec<f32> {
     if cfg!(any(test, debug_assertions)) {
         return vec![f32::NAN; n];
     }
     let mut v = Vec::with_capacity(n);
-    // SAFETY: the capacity is `n`, and f32 has no invalid bit patterns; the callers' contract
-    // (every value written before it is read) is the one candle's own `alloc_uninit` has.
+    // SAFETY: the capacity is `n`, and f32 has no invalid bit patterns nor drop glue; the
+    // caller's contract (every value written before any is read) is the one candle's own
+    // `alloc_uninit` has.
     #[allow(clippy::uninit_vec)]
     unsafe {
         v.set_len(n)

@@ -247,7 +247,8 @@ fn conv3x3_within(
     } else {
         total
     };
-    let mut out = output_buffer(s.b * o * ho * wo);
+    // SAFETY: every value is written below before any is read.
+    let mut out = unsafe { output_buffer(s.b * o * ho * wo) };
     let par = threads > 1;
     let isa = Isa::detect();
     let u_len = c * nn * band;

@@ -313,7 +313,8 @@ impl Geometry {
 /// channel), each row's [`lane_sum`] of the masked values added to its channel's.
 fn masked_gradient(g: &[f32], y: &[f32], n: usize, sums: &mut [f32]) -> Vec<f32> {
     // Every value is written below.
-    let mut out = output_buffer(g.len());
+    // SAFETY: every value is written below before any is read.
+    let mut out = unsafe { output_buffer(g.len()) };
     let mask = |d: f32, y: f32| if y > 0.0 { d } else { 0.0 };
     for (k, ((grow, yrow), orow)) in g
         .chunks(n)
@@ -388,7 +389,8 @@ impl CustomOp3 for ConvOp {
             candle_core::bail!("conv: the {what} has {} values, not {want}", third.len());
         }
         // Every value is written below: by the direct kernel, a GEMM or the side-by-side copy.
-        let mut out = output_buffer(g.b * g.o * n);
+        // SAFETY: every value is written below before any is read.
+        let mut out = unsafe { output_buffer(g.b * g.o * n) };
         let wm = Mat::rows(w, g.o, kk);
         // The direct kernels' weights, packed once for every image.
         let direct = g.direct().map(|d| (d, direct::pack(&d, w)));
@@ -401,7 +403,8 @@ impl CustomOp3 for ConvOp {
             keep_per_image(&direct.as_ref().map(|(d, _)| *d), g.b)
         };
         // Every value is written by the kernels' copies.
-        let mut kept = output_buffer(keep_len * g.b);
+        // SAFETY: every value is written below before any is read.
+        let mut kept = unsafe { output_buffer(keep_len * g.b) };
         let stacked = g.stacked(direct.is_some());
         if let Some(st) = stacked {
             // The sums, for the bias or residual and the ReLU below; the stack is kept for ∂w.
@@ -413,7 +416,8 @@ impl CustomOp3 for ConvOp {
             self.keep(sx);
         } else if direct.is_none() && side > 1 {
             // Every value is written by the copies into column matrices.
-            let mut all_cols = output_buffer(kk * g.b * n);
+            // SAFETY: every value is written below before any is read.
+            let mut all_cols = unsafe { output_buffer(kk * g.b * n) };
             for i0 in (0..g.b).step_by(side) {
                 let imgs = side.min(g.b - i0);
                 let wide = imgs * n;
@@ -552,7 +556,8 @@ impl CustomOp3 for ConvOp {
         let mut gx = if !want_x {
             Vec::new()
         } else if direct_dx || g.plain() || stacked.is_some() {
-            output_buffer(xv.len())
+            // SAFETY: every value is written below before any is read.
+            unsafe { output_buffer(xv.len()) }
         } else {
             vec![0f32; xv.len()]
         };
@@ -743,8 +748,10 @@ impl ConvOp {
         };
         let want_masked = self.residual && third.track_op();
         // Every value is written by the pass (the frozen channels' ∂x cleared after it).
-        let mut gx = output_buffer(if want_x { xv.len() } else { 0 });
-        let mut masked = output_buffer(if want_masked { gv.len() } else { 0 });
+        // SAFETY: every value is written below before any is read.
+        let mut gx = unsafe { output_buffer(if want_x { xv.len() } else { 0 }) };
+        // SAFETY: every value is written below before any is read.
+        let mut masked = unsafe { output_buffer(if want_masked { gv.len() } else { 0 }) };
         let mut gw = vec![0f32; g.o * g.kk()];
         let (c0, cn, on) = (self.frozen.min(g.c), g.c * n, g.o * n);
         for i in 0..g.b {

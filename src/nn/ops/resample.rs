@@ -346,7 +346,8 @@ impl candle_core::CustomOp1 for ResizeOp {
         let (h, w) = (self.h, self.w);
         let xd = crate::nn::kernels::cpu_data::f32s(s, l)?;
         // Every value is written below.
-        let mut out = output_buffer(n * c * h * w);
+        // SAFETY: every value is written below before any is read.
+        let mut out = unsafe { output_buffer(n * c * h * w) };
         if self.halves(h_in, w_in) {
             for_planes(&mut out, h * w, |p, dst| {
                 halve_plane(&xd[p * h_in * w_in..][..h_in * w_in], w, dst)
@@ -399,7 +400,8 @@ impl candle_core::CustomOp1 for ResizeOp {
         let (gs, gl) = grad.storage_and_layout();
         let gd = crate::nn::kernels::cpu_data::storage_f32s(&gs, gl)?;
         // Every value is written below.
-        let mut gx = output_buffer(n * c * h_in * w_in);
+        // SAFETY: every value is written below before any is read.
+        let mut gx = unsafe { output_buffer(n * c * h_in * w_in) };
         if self.halves(h_in, w_in) {
             for_planes(&mut gx, h_in * w_in, |p, dst| {
                 unhalve_plane(&gd[p * h * w..][..h * w], w, dst)

@@ -17,67 +17,71 @@ pub unsafe fn block<const S: usize, const L: usize>(
     epilogue: Epilogue,
     out: &mut [f32],
 ) {
-    debug_assert!(s.s == S && xp.len() >= s.padded_len());
-    let (hp, wp) = s.padded();
-    let (ho, wo, kk) = (s.ho(), s.wo(), s.k * s.k);
-    let xptr = xp.as_ptr();
-    let wblock = packed.as_ptr().add(b * s.c * kk * OB);
-    for y in 0..ho {
-        for x0 in (0..wo).step_by(XB) {
-            let mut acc = [[_mm256_setzero_ps(); 2]; L];
-            for ci in 0..s.c {
-                for ky in 0..s.k {
-                    // Row S·y + ky of each parity plane of channel ci.
-                    let row = xptr.add((ci * S * hp + S * y + ky) * wp + x0);
-                    for kx in 0..s.k {
-                        let at = row.add((kx % S) * hp * wp + kx / S);
-                        let a0 = _mm256_loadu_ps(at);
-                        let a1 = _mm256_loadu_ps(at.add(8));
-                        let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
-                        for (j, acc) in acc.iter_mut().enumerate() {
-                            let wj = _mm256_broadcast_ss(&*wv.add(j));
-                            acc[0] = _mm256_fmadd_ps(a0, wj, acc[0]);
-                            acc[1] = _mm256_fmadd_ps(a1, wj, acc[1]);
+    // SAFETY: this function's own contract (its `# Safety` section, or the target
+    // features it is compiled for) is what its caller upholds.
+    unsafe {
+        debug_assert!(s.s == S && xp.len() >= s.padded_len());
+        let (hp, wp) = s.padded();
+        let (ho, wo, kk) = (s.ho(), s.wo(), s.k * s.k);
+        let xptr = xp.as_ptr();
+        let wblock = packed.as_ptr().add(b * s.c * kk * OB);
+        for y in 0..ho {
+            for x0 in (0..wo).step_by(XB) {
+                let mut acc = [[_mm256_setzero_ps(); 2]; L];
+                for ci in 0..s.c {
+                    for ky in 0..s.k {
+                        // Row S·y + ky of each parity plane of channel ci.
+                        let row = xptr.add((ci * S * hp + S * y + ky) * wp + x0);
+                        for kx in 0..s.k {
+                            let at = row.add((kx % S) * hp * wp + kx / S);
+                            let a0 = _mm256_loadu_ps(at);
+                            let a1 = _mm256_loadu_ps(at.add(8));
+                            let wv = wblock.add(((ci * s.k + ky) * s.k + kx) * OB);
+                            for (j, acc) in acc.iter_mut().enumerate() {
+                                let wj = _mm256_broadcast_ss(&*wv.add(j));
+                                acc[0] = _mm256_fmadd_ps(a0, wj, acc[0]);
+                                acc[1] = _mm256_fmadd_ps(a1, wj, acc[1]);
+                            }
                         }
                     }
                 }
-            }
-            let n = (wo - x0).min(XB);
-            for (j, acc) in acc.iter_mut().enumerate() {
-                let o = b * OB + j;
-                let at = (o * ho + y) * wo + x0;
-                let relu = match epilogue {
-                    Epilogue::None => false,
-                    Epilogue::Bias(bias, relu) => {
-                        let bv = _mm256_set1_ps(bias[o]);
-                        acc[0] = _mm256_add_ps(acc[0], bv);
-                        acc[1] = _mm256_add_ps(acc[1], bv);
-                        relu
+                let n = (wo - x0).min(XB);
+                for (j, acc) in acc.iter_mut().enumerate() {
+                    let o = b * OB + j;
+                    let at = (o * ho + y) * wo + x0;
+                    let relu = match epilogue {
+                        Epilogue::None => false,
+                        Epilogue::Bias(bias, relu) => {
+                            let bv = _mm256_set1_ps(bias[o]);
+                            acc[0] = _mm256_add_ps(acc[0], bv);
+                            acc[1] = _mm256_add_ps(acc[1], bv);
+                            relu
+                        }
+                        Epilogue::Residual(r, relu) => {
+                            let r = &r[at..][..n];
+                            let mut rv = [0f32; XB];
+                            rv[..n].copy_from_slice(r);
+                            acc[0] = _mm256_add_ps(acc[0], _mm256_loadu_ps(rv.as_ptr()));
+                            acc[1] = _mm256_add_ps(acc[1], _mm256_loadu_ps(rv.as_ptr().add(8)));
+                            relu
+                        }
+                    };
+                    if relu {
+                        let zero = _mm256_setzero_ps();
+                        acc[0] = _mm256_max_ps(acc[0], zero);
+                        acc[1] = _mm256_max_ps(acc[1], zero);
                     }
-                    Epilogue::Residual(r, relu) => {
-                        let r = &r[at..][..n];
-                        let mut rv = [0f32; XB];
-                        rv[..n].copy_from_slice(r);
-                        acc[0] = _mm256_add_ps(acc[0], _mm256_loadu_ps(rv.as_ptr()));
-                        acc[1] = _mm256_add_ps(acc[1], _mm256_loadu_ps(rv.as_ptr().add(8)));
-                        relu
-                    }
-                };
-                if relu {
-                    let zero = _mm256_setzero_ps();
-                    acc[0] = _mm256_max_ps(acc[0], zero);
-                    acc[1] = _mm256_max_ps(acc[1], zero);
-                }
-                let dst = &mut out[at..][..n];
-                if n == XB {
-                    _mm256_storeu_ps(dst.as_mut_ptr(), acc[0]);
-                    _mm256_storeu_ps(dst.as_mut_ptr().add(8), acc[1]);
-                } else {
-                    let mut tmp = [0f32; XB];
-                    _mm256_storeu_ps(tmp.as_mut_ptr(), acc[0]);
-                    _mm256_storeu_ps(tmp.as_mut_ptr().add(8), acc[1]);
-                    for (d, t) in dst.iter_mut().zip(tmp) {
-                        *d = t;
+                    let dst = &mut out[at..][..n];
+                    if n == XB {
+                        _mm256_storeu_ps(dst.as_mut_ptr(), acc[0]);
+                        _mm256_storeu_ps(dst.as_mut_ptr().add(8), acc[1]);
+                    } else {
+                        let mut tmp = [0f32; XB];
+                        _mm256_storeu_ps(tmp.as_mut_ptr(), acc[0]);
+                        _mm256_storeu_ps(tmp.as_mut_ptr().add(8), acc[1]);
+                        for (d, t) in dst.iter_mut().zip(tmp) {
+                            *d = t;
+                        }
                     }
                 }
             }
@@ -112,39 +116,43 @@ pub unsafe fn weight_sums_k<const K: usize, const S: usize, const L: usize, cons
     ky: usize,
     sums: &mut ChannelSums,
 ) {
-    let (hp, wp) = s.padded();
-    let (ho, wb) = (s.ho(), s.wo_blocks());
-    debug_assert!(
-        s.k == K
-            && s.s == S
-            && ci + G <= s.c
-            && G <= sums.len()
-            && xp.len() >= s.padded_len()
-            && gp.len() >= (b * OB + L) * ho * wb
-    );
-    let mut acc = [[[_mm256_setzero_ps(); K]; L]; G];
-    for y in 0..ho {
-        let grow = gp.as_ptr().add((b * OB * ho + y) * wb);
-        for x0 in (0..wb).step_by(8) {
-            let mut gv = [_mm256_setzero_ps(); L];
-            for (j, v) in gv.iter_mut().enumerate() {
-                *v = _mm256_loadu_ps(grow.add(j * ho * wb + x0));
-            }
-            for (c, acc) in acc.iter_mut().enumerate() {
-                let xrow = xp.as_ptr().add(((ci + c) * S * hp + S * y + ky) * wp);
-                for kx in 0..K {
-                    let xv = _mm256_loadu_ps(xrow.add((kx % S) * hp * wp + x0 + kx / S));
-                    for (acc, g) in acc.iter_mut().zip(&gv) {
-                        acc[kx] = _mm256_fmadd_ps(*g, xv, acc[kx]);
+    // SAFETY: this function's own contract (its `# Safety` section, or the target
+    // features it is compiled for) is what its caller upholds.
+    unsafe {
+        let (hp, wp) = s.padded();
+        let (ho, wb) = (s.ho(), s.wo_blocks());
+        debug_assert!(
+            s.k == K
+                && s.s == S
+                && ci + G <= s.c
+                && G <= sums.len()
+                && xp.len() >= s.padded_len()
+                && gp.len() >= (b * OB + L) * ho * wb
+        );
+        let mut acc = [[[_mm256_setzero_ps(); K]; L]; G];
+        for y in 0..ho {
+            let grow = gp.as_ptr().add((b * OB * ho + y) * wb);
+            for x0 in (0..wb).step_by(8) {
+                let mut gv = [_mm256_setzero_ps(); L];
+                for (j, v) in gv.iter_mut().enumerate() {
+                    *v = _mm256_loadu_ps(grow.add(j * ho * wb + x0));
+                }
+                for (c, acc) in acc.iter_mut().enumerate() {
+                    let xrow = xp.as_ptr().add(((ci + c) * S * hp + S * y + ky) * wp);
+                    for kx in 0..K {
+                        let xv = _mm256_loadu_ps(xrow.add((kx % S) * hp * wp + x0 + kx / S));
+                        for (acc, g) in acc.iter_mut().zip(&gv) {
+                            acc[kx] = _mm256_fmadd_ps(*g, xv, acc[kx]);
+                        }
                     }
                 }
             }
         }
-    }
-    for (acc, sums) in acc.iter().zip(sums.iter_mut()) {
-        for (row, sums) in acc.iter().zip(sums.iter_mut()) {
-            for kx in 0..K {
-                sums[kx] = hsum(row[kx]);
+        for (acc, sums) in acc.iter().zip(sums.iter_mut()) {
+            for (row, sums) in acc.iter().zip(sums.iter_mut()) {
+                for kx in 0..K {
+                    sums[kx] = hsum(row[kx]);
+                }
             }
         }
     }
