@@ -5,7 +5,9 @@
 //! the model's streams. With `CLIPORT_BENCH_FULL=1` it first runs one full act() of the
 //! `cliport` preset on formula weights and prints the per-stage wall and CPU times and the
 //! peak RSS, then criterion times that full-size act() (group `cliport_full`, 10 samples:
-//! a few minutes). The side-by-side comparison with the original is in the README.
+//! a few minutes). The side-by-side comparison with the original is in the README. With
+//! `CLIPORT_BENCH_WINOGRAD=1` it prints instead the per-shape table of im2col against each
+//! Winograd tile that `nn::plan`'s thresholds come from.
 
 use candle_core::Module;
 use candle_core::{Device, Tensor};
@@ -162,6 +164,10 @@ fn winograd_table() {
 }
 
 fn main() {
+    // The process settings the `cliport` binary runs with (cli/mod.rs): freed memory reused,
+    // candle's element-wise ops on the calling thread; before any tensor work or thread.
+    cliport::allocator::keep_freed_memory();
+    cliport::threads::inline_elementwise_ops();
     if std::env::var_os("CLIPORT_BENCH_WINOGRAD").is_some() {
         winograd_table();
         return;
