@@ -62,7 +62,7 @@ pub enum Mode {
 /// The kernels a convolution can run on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Algorithm {
-    /// The register-blocked direct kernels of narrow layers ([`direct_conv`]).
+    /// The register-blocked direct kernels of narrow layers ([`crate::nn::kernels::direct`]).
     Direct,
     /// A 1×1, stride-1, unpadded layer as plain matrix products.
     Pointwise,

@@ -248,7 +248,7 @@ impl Columns {
         (lo, hi.max(lo))
     }
 
-    /// For a small image (at most [`TAP_TABLE_UP_TO`] output pixels): for each tap `(ky, kx)`
+    /// For a small image (at most `TAP_TABLE_UP_TO` output pixels): for each tap `(ky, kx)`
     /// and output pixel, the input offset in a plane, or −1 in the padding. Copying through it
     /// beats the row-by-row copies, which are a few values each there.
     pub fn tap_table(&self) -> Option<Vec<i32>> {

@@ -3,7 +3,7 @@
 //! * per-thread scratch: the column matrices and partial products a convolution needs only
 //!   while it runs. One buffer per thread is kept and grown, so a kernel does not allocate
 //!   (and the OS does not fault in and zero) tens of MB per call;
-//! * [`output_buffer`]: a kernel's result vector, not zero-filled first when the kernel writes
+//! * `output_buffer`: a kernel's result vector, not zero-filled first when the kernel writes
 //!   every value of it anyway.
 
 use std::cell::RefCell;

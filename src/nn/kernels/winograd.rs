@@ -7,7 +7,7 @@
 //! through three steps:
 //! 1. the input transform `Bᵀ d B` of every tile and channel, into `U [C][t²][tiles]`;
 //! 2. one matrix product per tile position `p < t²`: `M_p [O, tiles] = V_p [O, C] × U_p`, with
-//!    the weights `V = G g Gᵀ` transformed at each call (see [`V_BUDGET`] for why not once);
+//!    the weights `V = G g Gᵀ` transformed at each call (see `V_BUDGET` for why not once);
 //! 3. the output transform `Aᵀ M A`, plus the bias, into the output rows.
 //!
 //! The error grows with the tile: the larger tiles' coefficients (up to 32 in `Aᵀ` of F(6,3))

@@ -8,9 +8,9 @@
 //! the output. Backward, per image, with the upstream gradient masked by the ReLU:
 //! `∂w += g · colsᵀ`, `∂b += Σ g`, `∂x = col2im(wᵀ · g)` (only when `x` needs it).
 //!
-//! Faster paths where they apply: the direct kernels for narrow layers ([`direct_conv`]; a
+//! Faster paths where they apply: the direct kernels for narrow layers ([`crate::nn::kernels::direct`]; a
 //! 1×1 layer of a few channels has its whole backward in one pass of them), the
-//! stacked shifted products for stride-1 3×3 layers ([`shifted_gemm`]), and small images side
+//! stacked shifted products for stride-1 3×3 layers ([`crate::nn::kernels::shifted`]), and small images side
 //! by side in one product. What the forward rearranged (column matrices, padded copies, the
 //! stack) is kept for the backward's `∂w`.
 
