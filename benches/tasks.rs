@@ -41,7 +41,6 @@ fn bench_tasks(c: &mut Criterion) {
                     seed,
                     Policy::Oracle,
                     &EpisodeOptions::default(),
-                    &mut |_, _| {},
                 )
                 .unwrap();
                 seed += 2;

@@ -7,11 +7,11 @@ use cliport::prelude::*;
 
 fn main() -> Result<()> {
     let weights = default_weights()?;
-    let (mut agent, _) = CliportAgent::load(&weights, None)?;
+    let mut agent = CliportAgent::load(&weights, None)?;
     let task_name = "packing-boxes-pairs-seen-colors";
     let mut task = make_task_in(task_name, Split::Test)?;
     let seed = 10001;
-    let result = run_episode(
+    let result = run_episode_with(
         task.as_mut(),
         seed,
         Policy::Agent(&mut agent),

@@ -5,9 +5,9 @@
 //! ```no_run
 //! use cliport::prelude::*;
 //!
-//! let (mut agent, _) = CliportAgent::load(&default_weights()?, None)?;
+//! let mut agent = CliportAgent::load(&default_weights()?, None)?;
 //! let mut task = make_task_in("put-block-in-bowl-seen-colors", Split::Test)?;
-//! let result = run_episode(task.as_mut(), 10001, Policy::Agent(&mut agent), &EpisodeOptions::default(), &mut |_, _| {})?;
+//! let result = run_episode(task.as_mut(), 10001, Policy::Agent(&mut agent), &EpisodeOptions::default())?;
 //! println!("score {:.3}", result.total_reward);
 //! # Ok::<(), cliport::Error>(())
 //! ```
@@ -15,7 +15,9 @@
 pub use crate::agent::{Agent, AgentError, CliportAgent};
 pub use crate::bundle::resolve_weights;
 pub use crate::env::{Env, StepOutcome};
-pub use crate::episode::{run_episode, EpisodeOptions, EpisodeResult, Policy, StepRecord};
+pub use crate::episode::{
+    run_episode, run_episode_with, EpisodeOptions, EpisodeResult, Policy, StepRecord,
+};
 pub use crate::error::{Error, Result};
 pub use crate::model::ModelConfig;
 pub use crate::render::ObservationSource;

@@ -10,7 +10,6 @@ const INSTRUCTION: &str = "pack all the red blocks into the brown box";
 fn agent() -> CliportAgent {
     CliportAgent::load("weights/tabletop-fast/model.safetensors".as_ref(), None)
         .expect("the shipped bundle loads")
-        .0
 }
 
 fn refused(agent: &mut CliportAgent, obs: &Observation) -> String {

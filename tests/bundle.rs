@@ -66,7 +66,7 @@ fn the_bundle_is_complete_small_and_says_how_it_was_made() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
     assert_eq!(stated, folder);
     // The library's loader, as the README calls it, builds that network.
-    let (agent, _) = cliport::CliportAgent::load(&weights, None).unwrap();
+    let agent = cliport::CliportAgent::load(&weights, None).unwrap();
     assert_eq!(agent.model().config(), &folder);
     let manifest = std::fs::read_to_string(dir.join("MANIFEST")).unwrap();
     for says in [
@@ -92,14 +92,7 @@ fn the_bundle_solves_a_short_episode_of_each_task_on_a_fixed_seed() {
             template: None,
             ..Default::default()
         };
-        let r = run_episode(
-            task.as_mut(),
-            seed,
-            Policy::Agent(agent.as_mut()),
-            &opts,
-            &mut |_, _| {},
-        )
-        .unwrap();
+        let r = run_episode(task.as_mut(), seed, Policy::Agent(agent.as_mut()), &opts).unwrap();
         let ok = if reach >= 1.0 {
             r.success
         } else {

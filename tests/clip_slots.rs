@@ -15,8 +15,7 @@ fn shipped_clip_rows() -> Vec<cliport::train::clip_slots::SlotCosines> {
     let weights = cliport::bundle::default_bundle()
         .unwrap()
         .expect("the shipped bundle");
-    let (agent, _) =
-        CliportAgent::load(&weights.join(cliport::bundle::BUNDLE_WEIGHTS), None).unwrap();
+    let agent = CliportAgent::load(&weights.join(cliport::bundle::BUNDLE_WEIGHTS), None).unwrap();
     let clip = agent.model().attention.semantic().clip();
     slot_cosines(clip, &ClipTokenizer::bundled().unwrap()).unwrap()
 }

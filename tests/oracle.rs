@@ -12,14 +12,7 @@ fn oracle_stats(task: &str, split: Split, n: usize) -> (f64, f64, f64, Vec<(u64,
     let (mut sum, mut ok, mut fails) = (0.0, 0usize, Vec::new());
     let start = Instant::now();
     for seed in split_seeds(split, n, None) {
-        let r = run_episode(
-            t.as_mut(),
-            seed,
-            Policy::Oracle,
-            &EpisodeOptions::default(),
-            &mut |_, _| {},
-        )
-        .unwrap();
+        let r = run_episode(t.as_mut(), seed, Policy::Oracle, &EpisodeOptions::default()).unwrap();
         sum += r.total_reward;
         if r.success {
             ok += 1;

@@ -104,14 +104,8 @@ fn reward_is_zero_at_reset_and_one_when_the_expert_is_done() {
             t.reset(&mut w, seed).unwrap();
             // The pile starts between the squares, not in the target one (at most a few blocks).
             assert!(t.score(&w) < 0.2, "{name} {seed}");
-            let r = run_episode(
-                t.as_mut(),
-                seed,
-                Policy::Oracle,
-                &EpisodeOptions::default(),
-                &mut |_, _| {},
-            )
-            .unwrap();
+            let r =
+                run_episode(t.as_mut(), seed, Policy::Oracle, &EpisodeOptions::default()).unwrap();
             assert!(r.success, "{name} {seed}: {}", r.total_reward);
             assert_eq!(r.missed_picks, 0);
         }

@@ -40,9 +40,8 @@ fn thousands_of_episodes_keep_memory_flat() {
         .iter()
         .map(|n| make_task_in(n, Split::Test).expect("task"))
         .collect();
-    let (mut agent, _) =
-        CliportAgent::load("weights/tabletop-fast/model.safetensors".as_ref(), None)
-            .expect("the shipped bundle");
+    let mut agent = CliportAgent::load("weights/tabletop-fast/model.safetensors".as_ref(), None)
+        .expect("the shipped bundle");
     let opts = EpisodeOptions::default();
     let t = Instant::now();
     let mut samples = Vec::new();
@@ -71,7 +70,7 @@ fn thousands_of_episodes_keep_memory_flat() {
         } else {
             Policy::Oracle
         };
-        let r = run_episode(task, seed, policy, &opts, &mut |_, _| {}).expect("episode");
+        let r = run_episode(task, seed, policy, &opts).expect("episode");
         if is_agent {
             agent_reward += r.total_reward;
         } else {

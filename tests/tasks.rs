@@ -2,7 +2,7 @@
 //! templates, and episode files written from real episodes.
 
 use cliport::data::{read_episode, write_episode, Dataset, EpisodeData};
-use cliport::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
+use cliport::episode::{run_episode, run_episode_with, EpisodeOptions, Policy, StepRecord};
 use cliport::sim::{ObjectKind, World};
 use cliport::tasks::{make_task, make_task_in, palette, task_names, Slots, Split, Task};
 
@@ -12,7 +12,7 @@ fn record(
     opts: &EpisodeOptions,
 ) -> (Vec<StepRecord>, cliport::episode::EpisodeResult) {
     let mut steps = Vec::new();
-    let r = run_episode(task, seed, Policy::Oracle, opts, &mut |s, _| {
+    let r = run_episode_with(task, seed, Policy::Oracle, opts, &mut |s, _| {
         steps.push(s.clone())
     })
     .unwrap();
@@ -227,7 +227,7 @@ fn templates_are_filled_from_slots_each_step() {
         template: Some("put the {shape} in".into()),
         ..Default::default()
     };
-    let e = run_episode(t.as_mut(), 10001, Policy::Oracle, &bad, &mut |_, _| {})
+    let e = run_episode(t.as_mut(), 10001, Policy::Oracle, &bad)
         .unwrap_err()
         .to_string();
     assert!(e.contains("shape") && e.contains("colors"), "{e}");

@@ -3,7 +3,9 @@
 //! slot values fill the task's template, requested slots, and the families' own facts.
 
 use cliport::episode::apply_action;
-use cliport::episode::{run_episode, run_prepared_episode, EpisodeOptions, Policy, StepRecord};
+use cliport::episode::{
+    run_episode_with, run_prepared_episode, EpisodeOptions, Policy, StepRecord,
+};
 use cliport::sim::{ObjectKind, World};
 use cliport::tasks::{fill_template, make_task, make_task_in, Slots, Split, Task};
 
@@ -18,7 +20,7 @@ const SEQ_TASKS: [&str; 6] = [
 
 fn expert_episode(task: &mut dyn Task, seed: u64) -> (Vec<StepRecord>, f64) {
     let mut steps = Vec::new();
-    let r = run_episode(
+    let r = run_episode_with(
         task,
         seed,
         Policy::Oracle,

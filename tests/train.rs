@@ -3,7 +3,7 @@
 //! (a step of the 36-rotation tiny model takes tens of seconds on 2 busy cores).
 
 use cliport::data::{episode_file_name, write_episode, EpisodeData};
-use cliport::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
+use cliport::episode::{run_episode_with, EpisodeOptions, Policy, StepRecord};
 use cliport::model::ModelConfig;
 use cliport::render::WorldView;
 use cliport::tasks::{make_task_in, split_seeds, Split};
@@ -20,7 +20,7 @@ fn write_demos(dir: &Path, n: usize) {
     let mut saved = 0;
     for seed in split_seeds(Split::Train, 4 * n, None) {
         let mut steps: Vec<StepRecord> = Vec::new();
-        let r = run_episode(
+        let r = run_episode_with(
             task.as_mut(),
             seed,
             Policy::Oracle,
@@ -329,7 +329,7 @@ fn a_coarse_grid_preset_trains_exports_and_acts_in_observation_pixels() {
         (2, 2, (160, 80))
     );
     // The library's own loader (the README's call) builds the stated network, not `tiny`.
-    let (mut agent, _) = CliportAgent::load(&file, None).unwrap();
+    let mut agent = CliportAgent::load(&file, None).unwrap();
     assert_eq!(agent.model().config(), &cfg);
     let mut task = cliport::tasks::make_task_in(TASK, Split::Test).unwrap();
     let mut world = cliport::sim::World::new();

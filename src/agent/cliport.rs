@@ -33,14 +33,14 @@ impl CliportAgent {
 
     /// Loads weights (an original `.ckpt` or our safetensors; the preset is detected from the
     /// keys unless `cfg` is given) and the CLIP tokenizer: a bundle folder's own
-    /// `model.safetensors` + `tokenizer.json` pair, else the bundled one. The report says how
-    /// many CLIP tensors the three copies share.
-    pub fn load(path: &Path, cfg: Option<&ModelConfig>) -> Result<(Self, LoadReport), LoadError> {
-        Self::load_on(path, cfg, &Device::Cpu)
+    /// `model.safetensors` + `tokenizer.json` pair, else the bundled one.
+    pub fn load(path: &Path, cfg: Option<&ModelConfig>) -> Result<Self, LoadError> {
+        Self::load_reporting(path, cfg, &Device::Cpu).map(|(agent, _)| agent)
     }
 
-    /// [`Self::load`] onto `device` ([`crate::model::load_cliport_on`]).
-    pub fn load_on(
+    /// [`Self::load`] onto `device` ([`crate::model::load_cliport_on`]), with the load's report
+    /// (how many CLIP tensors the three copies share).
+    pub fn load_reporting(
         path: &Path,
         cfg: Option<&ModelConfig>,
         device: &Device,

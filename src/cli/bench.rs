@@ -174,7 +174,7 @@ fn bench_tabletop(args: &BenchArgs) -> anyhow::Result<serde_json::Value> {
                 pp += ms(t);
             }
             let t = Instant::now();
-            let r = run_episode(task.as_mut(), seed, Policy::Oracle, &opts, &mut |_, _| {})?;
+            let r = run_episode(task.as_mut(), seed, Policy::Oracle, &opts)?;
             episode += ms(t);
             reward += r.total_reward;
             bar.inc(1);

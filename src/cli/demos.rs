@@ -4,7 +4,7 @@
 use anyhow::{bail, Context};
 use clap::Args;
 use cliport::data::{episode_file_name, write_episode, EpisodeData};
-use cliport::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
+use cliport::episode::{run_episode_with, EpisodeOptions, Policy, StepRecord};
 use cliport::eval::{build_agent, AgentSpec};
 use cliport::tasks::{make_task_in, task_names, Split};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -113,7 +113,7 @@ pub fn main(args: DemosArgs) -> anyhow::Result<()> {
             Some(a) => Policy::Relabel(a.as_mut()),
             None => Policy::Oracle,
         };
-        let result = run_episode(task.as_mut(), seed, policy, &opts, &mut |s, _| {
+        let result = run_episode_with(task.as_mut(), seed, policy, &opts, &mut |s, _| {
             steps.push(s.clone())
         })
         .with_context(|| format!("episode with seed {seed}"))?;

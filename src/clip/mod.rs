@@ -1,7 +1,6 @@
 //! The frozen CLIP of CLIPort's "what" pathway: tokenizer, RN50 image tower, text tower,
-//! a ViT backbone adapter, text-feature cache and the ways of loading weights.
+//! a ViT backbone adapter and the ways of loading weights.
 
-mod cache;
 mod clean;
 mod config;
 mod error;
@@ -13,7 +12,6 @@ mod text;
 mod tokenizer;
 mod vit;
 
-pub use cache::{TextFeatureCache, TextFeatures};
 pub use clean::clean_prompt;
 pub use config::ClipConfig;
 pub use error::ClipError;

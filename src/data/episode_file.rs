@@ -429,7 +429,7 @@ pub fn parse_episode(path: &Path, buf: &[u8]) -> Result<EpisodeData, DataError> 
 mod tests {
     use super::*;
     use crate::agent::fixed::Fixed;
-    use crate::episode::{run_episode, EpisodeOptions, Policy};
+    use crate::episode::{run_episode_with, EpisodeOptions, Policy};
     use crate::tasks::{make_task_in, Split};
 
     fn sample_episode() -> EpisodeData {
@@ -520,7 +520,7 @@ mod tests {
             rot: crate::vocab::Rotations::EXPERT.index(0),
         };
         let mut steps = Vec::new();
-        let r = run_episode(
+        let r = run_episode_with(
             task.as_mut(),
             0,
             Policy::Relabel(&mut agent),
@@ -572,7 +572,7 @@ mod tests {
         assert_eq!(ep.total_reward, r.total_reward);
 
         // The other policies label nothing.
-        let r = run_episode(task.as_mut(), 0, Policy::Oracle, &opts, &mut |s, _| {
+        let r = run_episode_with(task.as_mut(), 0, Policy::Oracle, &opts, &mut |s, _| {
             assert!(s.expert.is_none())
         })
         .unwrap();

@@ -2,7 +2,7 @@
 //! hold goal objects in every variant; other picks are told apart.
 
 use crate::agent::{Agent, AgentError};
-use crate::episode::{run_episode, run_prepared_episode, EpisodeOptions, Policy, StepRecord};
+use crate::episode::{run_episode_with, run_prepared_episode, EpisodeOptions, Policy, StepRecord};
 use crate::render::WorldView;
 use crate::sim::{ObjectId, World};
 use crate::tasks::{make_task_in, task_names, Split, Task};
@@ -84,7 +84,7 @@ fn the_experts_picks_hold_goal_objects_in_every_variant() {
         let mut task = make_task_in(&name, Split::Val).unwrap();
         for seed in [1, 3, 5] {
             let mut steps: Vec<StepRecord> = Vec::new();
-            let r = run_episode(
+            let r = run_episode_with(
                 task.as_mut(),
                 seed,
                 Policy::Oracle,

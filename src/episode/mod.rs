@@ -117,6 +117,17 @@ pub fn run_episode(
     seed: u64,
     policy: Policy,
     opts: &EpisodeOptions,
+) -> Result<EpisodeResult, EpisodeError> {
+    run_episode_with(task, seed, policy, opts, &mut |_, _| {})
+}
+
+/// [`run_episode`], calling `on_step` after every step with its record and, for a learned
+/// agent, the affordances it acted on.
+pub fn run_episode_with(
+    task: &mut dyn Task,
+    seed: u64,
+    policy: Policy,
+    opts: &EpisodeOptions,
     on_step: &mut dyn FnMut(&StepRecord, Option<&Affordances>),
 ) -> Result<EpisodeResult, EpisodeError> {
     let mut world = World::new();
@@ -263,7 +274,7 @@ mod tests {
             ..Default::default()
         };
         let mut held = Vec::new();
-        let r = run_episode(
+        let r = run_episode_with(
             task.as_mut(),
             10001,
             Policy::Agent(&mut Fixed {
@@ -280,7 +291,7 @@ mod tests {
         assert_eq!((r.steps, r.missed_picks), (3, 3));
         assert_eq!((r.picked_goal, r.picked_other, r.missed_picks), (0, 0, 3));
         assert_eq!(held, [false; 3]);
-        let r = run_episode(task.as_mut(), 10001, Policy::Oracle, &opts, &mut |s, _| {
+        let r = run_episode_with(task.as_mut(), 10001, Policy::Oracle, &opts, &mut |s, _| {
             assert!(
                 s.outcome.picked.is_some(),
                 "the expert's pick holds a block"

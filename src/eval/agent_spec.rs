@@ -74,12 +74,10 @@ pub fn preferred_op_threads(spec: &AgentSpec) -> Option<usize> {
 /// The learned agent from a weight file, with the configuration the file states
 /// ([`crate::model::stated_config`]) or else the preset its keys match.
 pub fn load_cliport_agent(path: &Path) -> Result<CliportAgent, EvalError> {
-    CliportAgent::load(path, None)
-        .map(|(agent, _report)| agent)
-        .map_err(|source| EvalError::ModelLoad {
-            path: path.to_path_buf(),
-            source: Box::new(source),
-        })
+    CliportAgent::load(path, None).map_err(|source| EvalError::ModelLoad {
+        path: path.to_path_buf(),
+        source: Box::new(source),
+    })
 }
 
 /// Builds the agent for `spec`; `None` stands for the scripted expert (the episode loop's

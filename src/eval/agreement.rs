@@ -4,7 +4,7 @@
 
 use super::EvalError;
 use crate::agent::{Agent, AgentError};
-use crate::episode::{run_episode, EpisodeOptions, Policy};
+use crate::episode::{run_episode_with, EpisodeOptions, Policy};
 use crate::tasks::{make_task_in, split_seeds, Split};
 
 /// Counts of equal choices over the observations the reference agent met.
@@ -55,7 +55,7 @@ pub fn action_agreement(
                 message,
             };
             let mut failed: Option<AgentError> = None;
-            run_episode(
+            run_episode_with(
                 task.as_mut(),
                 seed,
                 Policy::Agent(&mut *reference),

@@ -6,7 +6,7 @@ use super::record::EpisodeOutcome;
 use super::runner::EpisodeSource;
 use super::sweep::Job;
 use crate::agent::Agent;
-use crate::episode::{run_episode, EpisodeOptions, Policy};
+use crate::episode::{run_episode_with, EpisodeOptions, Policy};
 use crate::render::ObservationSource;
 use crate::tasks::{make_task_in, Split, Task};
 use crate::viz::EpisodeRecorder;
@@ -76,7 +76,7 @@ impl EpisodeSource for SimEpisodes {
             .save_dir
             .as_deref()
             .map(|d| EpisodeRecorder::new(&Self::picture_dir(d, job)));
-        let result = run_episode(task.as_mut(), job.seed, policy, &opts, &mut |step, aff| {
+        let result = run_episode_with(task.as_mut(), job.seed, policy, &opts, &mut |step, aff| {
             if let Some(r) = recorder.as_mut() {
                 r.on_step(
                     step.index,

@@ -6,7 +6,7 @@ use super::sample::{augment, sample_from, Sample};
 use super::trainer::{ClipSource, PickLabel, TrainSettings, Trainer};
 use super::{AdamWParams, TrainError};
 use crate::data::EpisodeData;
-use crate::episode::{run_episode, EpisodeOptions, Policy, StepRecord};
+use crate::episode::{run_episode_with, EpisodeOptions, Policy, StepRecord};
 use crate::model::ModelConfig;
 use crate::nn::kernels::gemm;
 use crate::tasks::{make_task_in, Split};
@@ -54,7 +54,7 @@ pub fn expert_samples(n: usize, n_rotations: usize, seed: u64) -> Result<Vec<Sam
     let mut ep_seed = 0u64;
     while out.len() < n {
         let mut steps: Vec<StepRecord> = Vec::new();
-        let result = run_episode(
+        let result = run_episode_with(
             task.as_mut(),
             ep_seed,
             Policy::Oracle,

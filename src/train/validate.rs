@@ -34,13 +34,7 @@ pub fn validate(
         let mut task = make_task_in(name, Split::Val)?;
         let mut total = 0.0;
         for seed in split_seeds(Split::Val, episodes, None) {
-            let r = run_episode(
-                task.as_mut(),
-                seed,
-                Policy::Agent(&mut agent),
-                &opts,
-                &mut |_, _| {},
-            )?;
+            let r = run_episode(task.as_mut(), seed, Policy::Agent(&mut agent), &opts)?;
             total += r.total_reward;
         }
         per_task.push((name.clone(), total / episodes.max(1) as f64));
