@@ -241,12 +241,20 @@ mod tests {
             conv_algorithm(pointwise, 2, Mode::Inference),
             Algorithm::Pointwise
         );
-        // Narrow layers stay on the direct kernels.
+        // Narrow layers stay on the direct kernels (where the CPU has them: AVX2 and FMA).
         let narrow = shape(1, 8, 160, 320, 8, 3, 1, 1);
-        assert_eq!(
-            conv_algorithm(narrow, 1, Mode::Inference),
-            Algorithm::Direct
-        );
+        if direct::applies(8, 8, 3, 1, 1, 320) {
+            assert_eq!(
+                conv_algorithm(narrow, 1, Mode::Inference),
+                Algorithm::Direct
+            );
+            assert_eq!(conv_algorithm(narrow, 1, Mode::Training), Algorithm::Direct);
+        } else {
+            assert_eq!(
+                conv_algorithm(narrow, 1, Mode::Inference),
+                Algorithm::Im2col
+            );
+        }
         // Tiny images and the widest layers take the smaller tile.
         let deep = shape(36, 512, 2, 2, 512, 3, 1, 1);
         assert_eq!(
