@@ -43,7 +43,8 @@ pub fn with_kernel_threads<R>(n: usize, f: impl FnOnce() -> R) -> R {
 
 /// Makes candle's element-wise operations run on the calling thread: its pool gets no worker
 /// threads (which would otherwise spin-wait between operations, and serialise two threads that
-/// both compute). For programs whose parallelism is their own, like sharded training. Call it
+/// both compute). For programs whose parallelism is their own: sharded training, an act()'s two
+/// stream threads (every `cliport` command calls it). Call it
 /// before any tensor work and before other threads exist (it writes the environment).
 pub fn inline_elementwise_ops() {
     if std::env::var_os(CANDLE_POOL_ENV).is_none() {

@@ -15,19 +15,9 @@ use std::path::{Path, PathBuf};
 mod support;
 use support::fidelity::build_scene;
 
-/// Occupancy (height > 5 mm) IoU of two maps.
+/// Occupancy (height > 5 mm) IoU of two maps: [`iou_off_band`] leaving out no cell.
 fn iou(a: &[f32], b: &[f32]) -> f64 {
-    let (mut inter, mut union) = (0usize, 0usize);
-    for (&x, &y) in a.iter().zip(b) {
-        let (p, q) = (x > 0.005, y > 0.005);
-        inter += (p && q) as usize;
-        union += (p || q) as usize;
-    }
-    if union == 0 {
-        1.0
-    } else {
-        inter as f64 / union as f64
-    }
+    iou_off_band(a, b, -1.0)
 }
 
 /// Median |Δh| over the cells occupied in `reference`.
@@ -161,7 +151,8 @@ fn one_variant_per_family() -> Vec<String> {
 
 /// Occupancy IoU leaving out the cells where the threshold runs through a surface: those
 /// whose top-down height (exact) lies within `band` of 5 mm (the 5 mm kit plate and pyramid
-/// stand, which the cameras read 1–2 mm higher, as the original's fusion does).
+/// stand, which the cameras read 1–2 mm higher, as the original's fusion does); a negative
+/// `band` leaves out nothing.
 fn iou_off_band(cams: &[f32], top: &[f32], band: f32) -> f64 {
     let (mut inter, mut union) = (0usize, 0usize);
     for (&c, &t) in cams.iter().zip(top) {

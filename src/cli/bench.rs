@@ -57,8 +57,6 @@ pub struct BenchArgs {
 
 const STAGES: [&str; 5] = ["tabletop", "clip", "model", "eval", "train"];
 
-impl BenchArgs {}
-
 /// Mean wall-clock milliseconds of each stage for one task.
 #[derive(Serialize)]
 struct TaskTiming {

@@ -181,7 +181,7 @@ pub fn conv3x3(
     bias: Option<&[f32]>,
     threads: usize,
 ) -> Option<Vec<f32>> {
-    conv3x3_within(x, s, m, w, bias, threads, V_BUDGET)
+    conv3x3_within(x, s, m, w, bias, threads, (V_BUDGET, BAND_VALUES))
 }
 
 /// Where the tiles of a convolution are: tile `t` (over all images, row-major within each)
@@ -201,7 +201,8 @@ impl Tiling {
     }
 }
 
-/// [`conv3x3`] holding at most `v_budget` transformed weights at once.
+/// [`conv3x3`] holding at most `v_budget` transformed weights and (above 64 tiles) about
+/// `band_values` transformed input values at once.
 fn conv3x3_within(
     x: &[f32],
     s: Shape,
@@ -209,7 +210,7 @@ fn conv3x3_within(
     w: &[f32],
     bias: Option<&[f32]>,
     threads: usize,
-    v_budget: usize,
+    (v_budget, band_values): (usize, usize),
 ) -> Option<Vec<f32>> {
     let tr = Transforms::get(m)?;
     let n = tr.n;
@@ -235,18 +236,21 @@ fn conv3x3_within(
     };
     let total = s.b * tiling.per_image;
     // All positions' weights at once when they fit the budget (transformed once, whatever
-    // the number of bands); else one band of every tile, its positions a group at a time.
+    // the number of bands); else a group of positions at a time, in every band.
     let v_whole = nn * o * c <= v_budget;
     let group = if v_whole {
         nn
     } else {
         (v_budget / (o * c)).clamp(1, nn)
     };
-    let band = if v_whole {
-        (BAND_VALUES / (c * nn)).clamp(64, total.max(64)).min(total)
+    // A grouped layer transforms its weights again in every band: it takes bands 8× larger
+    // (the widest layers of the act, at 1/32 of the image, fit one band).
+    let band_values = if v_whole {
+        band_values
     } else {
-        total
+        8 * band_values
     };
+    let band = (band_values / (c * nn)).max(64).min(total);
     // SAFETY: every value is written below before any is read.
     let mut out = unsafe { output_buffer(s.b * o * ho * wo) };
     let par = threads > 1;
@@ -671,6 +675,7 @@ mod tests {
             (1, 16, 17, 23, 8, 1),
             (3, 7, 6, 5, 3, 0),
             (1, 64, 20, 40, 32, 1),
+            (2, 8, 33, 37, 5, 1),
             (2, 4, 3, 3, 2, 2),
         ];
         for &m in &TILE_SIZES {
@@ -681,9 +686,18 @@ mod tests {
                 let wt = values(o * c * 9, 100 + si as u64);
                 let bias = values(o, 200 + si as u64);
                 let reference = direct(&x, s, &wt, o, Some(&bias));
-                // Both threadings; all positions' weights at once, and a few at a time.
-                for (threads, budget) in [(1, V_BUDGET), (2, V_BUDGET), (2, 5 * o * c), (1, 1)] {
-                    let ours = conv3x3_within(&x, s, m, &wt, Some(&bias), threads, budget).unwrap();
+                // Both threadings; all positions' weights at once, and a few at a time; one
+                // band, and bands of 64 tiles.
+                let small_bands = 64 * c * (m + 2) * (m + 2) / 8;
+                for (threads, limits) in [
+                    (1, (V_BUDGET, BAND_VALUES)),
+                    (2, (V_BUDGET, BAND_VALUES)),
+                    (2, (5 * o * c, BAND_VALUES)),
+                    (1, (1, BAND_VALUES)),
+                    (2, (V_BUDGET, small_bands)),
+                    (1, (1, small_bands)),
+                ] {
+                    let ours = conv3x3_within(&x, s, m, &wt, Some(&bias), threads, limits).unwrap();
                     assert_eq!(ours.len(), reference.len());
                     let scale = reference.iter().fold(0f64, |a, v| a.max(v.abs()));
                     let err = ours

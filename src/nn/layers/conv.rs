@@ -1,9 +1,11 @@
 //! 2-D convolution as used by every stream, with the fast paths that matter on a CPU.
 //!
-//! candle's CPU `conv2d` goes through a tiled im2col with small GEMMs. Here inference uses a
-//! banded im2col with one GEMM per band, or for a 1×1 convolution plain matrix products, with
-//! the bias added as the result is written ([`crate::nn::kernels::im2col`]); training uses one fused
-//! differentiable op ([`crate::nn::ops::conv`]) that also takes the bias and, through
+//! candle's CPU `conv2d` goes through a tiled im2col with small GEMMs. Here inference runs on
+//! the kernel [`crate::nn::plan`] picks for the call's shape: Winograd for wide stride-1 3×3
+//! layers ([`crate::nn::kernels::winograd`]), the direct kernels for narrow ones, else a banded
+//! im2col with one GEMM per band or, for a 1×1 convolution, plain matrix products
+//! ([`crate::nn::kernels::im2col`]), the bias added as the result is written. Training uses one
+//! fused differentiable op ([`crate::nn::ops::conv`]) that also takes the bias and, through
 //! [`Conv2d::forward_relu`], the ReLU.
 
 use crate::nn::kernels::cpu_data::with_f32s;
